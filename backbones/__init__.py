@@ -1,0 +1,1 @@
+"""Backbone adapters (plain nn.Modules; configs choose them by class path)."""

@@ -1,0 +1,68 @@
+"""The ``tracs`` console script: one entry point, subcommands loaded on demand.
+
+Each subcommand lives in the module that owns its behaviour and exposes
+``main(argv: list[str]) -> int``; importing only the chosen one keeps ``tracs rules
+check`` fast (no torch/Lightning import) while ``tracs fit`` gets the full LightningCLI.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+__all__ = ["main", "COMMANDS"]
+
+#: (command, optional sub-command) -> (module, help). Longest match wins.
+COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
+    ("rules",): ("tracs_plugins.resin.cli", "check and evaluate Resin rule programs"),
+    ("rules", "landscape"): ("tracs_plugins.starmap.landscape_cli", "draw P(target) over a scene"),
+    ("starmap",): ("tracs_plugins.starmap.cli", "compute and draw Transitional StaR Map relations"),
+    ("sim",): ("tracs_plugins.sim.cli", "generate AV2-format scenarios with Eclipse SUMO"),
+    ("trust",): ("tracs_plugins.trust.cli", "fit and evaluate the trust gate"),
+    ("report",): ("tracs_plugins.reports.cli", "tables and plots from result files"),
+    ("demo",): ("tracs_plugins.lightning.demo", "run the whole pipeline on the embedded default"),
+    ("fit",): ("tracs_plugins.lightning.cli", "LightningCLI: train (reference backbone, trust head)"),
+    ("validate",): ("tracs_plugins.lightning.cli", "LightningCLI: validate"),
+    ("test",): ("tracs_plugins.lightning.cli", "LightningCLI: test with the TraCS callback"),
+    ("predict",): ("tracs_plugins.lightning.cli", "LightningCLI: predict and fill the prediction cache"),
+}
+
+_LIGHTNING = {"fit", "validate", "test", "predict"}
+
+
+def _usage() -> str:
+    lines = ["usage: tracs COMMAND [ARGS...]", "", "commands:"]
+    for key, (_, text) in COMMANDS.items():
+        lines.append(f"  {' '.join(key):<18} {text}")
+    lines.append("")
+    lines.append("Run `tracs COMMAND --help` for the options of a command.")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in {"-h", "--help", "help"}:
+        print(_usage())
+        return 0
+    if argv[0] in {"--version", "-V"}:
+        from tracs_plugins import __version__
+
+        print(f"tracs {__version__}")
+        return 0
+    key: tuple[str, ...] | None = None
+    if len(argv) >= 2 and (argv[0], argv[1]) in COMMANDS:
+        key, rest = (argv[0], argv[1]), argv[2:]
+    elif (argv[0],) in COMMANDS:
+        key, rest = (argv[0],), argv[1:]
+    if key is None:
+        print(f"tracs: unknown command {argv[0]!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[key][0])
+    if key[0] in _LIGHTNING:
+        rest = [key[0], *rest]
+    result = module.main(rest)
+    return int(result or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,148 @@
+"""One AV2 scenario and its map, loaded with the ``av2`` API from the standard layout.
+
+``<root>/<split>/<scenario_id>/{scenario_<id>.parquet, log_map_archive_*.json}`` is
+the layout of real AV2 and of the folders written by :mod:`tracs_plugins.sim`, so
+everything downstream runs on the same loader.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
+
+__all__ = ["Scene", "SceneError", "load_scene", "find_scenario_files", "DEFAULT_HISTORY_STEPS"]
+
+#: AV2 motion forecasting: 5 s observed at 10 Hz (50 steps), 6 s predicted (60 steps).
+DEFAULT_HISTORY_STEPS = 50
+
+
+class SceneError(ValueError):
+    """A scenario folder that cannot be loaded; the message names the file and the fix."""
+
+
+def find_scenario_files(scenario_dir: str | Path) -> tuple[Path, Path]:
+    """The scenario parquet and map JSON of one scenario folder, with clear errors."""
+    scenario_dir = Path(scenario_dir)
+    if not scenario_dir.is_dir():
+        raise SceneError(f"{scenario_dir}: not a directory; expected an AV2 scenario folder")
+    parquets = sorted(scenario_dir.glob("scenario_*.parquet"))
+    if not parquets:
+        raise SceneError(
+            f"{scenario_dir}: no `scenario_<id>.parquet` file; is this an AV2 motion-forecasting scenario folder?"
+        )
+    maps = sorted(scenario_dir.glob("log_map_archive_*.json"))
+    if not maps:
+        raise SceneError(
+            f"{scenario_dir}: no `log_map_archive_*.json` map file; every AV2 scenario folder needs its map"
+        )
+    return parquets[0], maps[0]
+
+
+@dataclass
+class Scene:
+    """A loaded scenario.
+
+    Attributes:
+        scenario: the ``av2`` ``ArgoverseScenario``.
+        static_map: the ``av2`` ``ArgoverseStaticMap``.
+        map_json: the raw map JSON (``av2``'s ``LaneSegment`` drops native centerlines).
+        directory: the scenario folder.
+        num_history_steps: number of observed steps (AV2: 50).
+    """
+
+    scenario: Any
+    static_map: Any
+    map_json: dict[str, Any]
+    directory: Path
+    num_history_steps: int = DEFAULT_HISTORY_STEPS
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def scenario_id(self) -> str:
+        return str(self.scenario.scenario_id)
+
+    @property
+    def num_steps(self) -> int:
+        return len(self.scenario.timestamps_ns)
+
+    @property
+    def num_future_steps(self) -> int:
+        return self.num_steps - self.num_history_steps
+
+    @cached_property
+    def focal_track(self) -> Any:
+        focal_id = self.scenario.focal_track_id
+        for track in self.scenario.tracks:
+            if track.track_id == focal_id:
+                return track
+        raise SceneError(
+            f"{self.directory}: focal track {focal_id!r} is not among the scenario's tracks; "
+            "the file is corrupt or not an AV2 motion-forecasting scenario"
+        )
+
+    @property
+    def focal_class(self) -> str | None:
+        """The focal agent's class (one of AGENT_CLASSES), or None for other AV2 types."""
+        return AV2_OBJECT_TYPE_TO_CLASS.get(self.focal_track.object_type.value)
+
+    def track_positions(self, track: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``[num_steps, 2]`` positions (NaN where unobserved) and ``[num_steps]`` validity."""
+        pos = np.full((self.num_steps, 2), np.nan)
+        valid = np.zeros(self.num_steps, dtype=bool)
+        for state in track.object_states:
+            t = int(state.timestep)
+            if 0 <= t < self.num_steps:
+                pos[t] = state.position
+                valid[t] = True
+        return pos, valid
+
+    @cached_property
+    def focal_positions(self) -> np.ndarray:
+        """``[num_steps, 2]`` focal positions; NaN where unobserved (test split future)."""
+        return self.track_positions(self.focal_track)[0]
+
+    @property
+    def focal_history(self) -> np.ndarray:
+        return self.focal_positions[: self.num_history_steps]
+
+    @property
+    def focal_future(self) -> np.ndarray:
+        return self.focal_positions[self.num_history_steps :]
+
+
+def load_scene(scenario_dir: str | Path, num_history_steps: int = DEFAULT_HISTORY_STEPS) -> Scene:
+    """Load one AV2 scenario folder; every failure names the file and what to do."""
+    from av2.datasets.motion_forecasting.scenario_serialization import load_argoverse_scenario_parquet
+    from av2.map.map_api import ArgoverseStaticMap
+
+    parquet, map_path = find_scenario_files(scenario_dir)
+    try:
+        scenario = load_argoverse_scenario_parquet(Path(parquet))
+    except Exception as exc:  # av2 raises KeyError/ArrowInvalid/... for foreign files
+        raise SceneError(f"{parquet}: not an AV2 scenario parquet ({type(exc).__name__}: {exc})") from exc
+    try:
+        with open(map_path, encoding="utf-8") as fh:
+            map_json = json.load(fh)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SceneError(f"{map_path}: cannot read the map JSON ({exc})") from exc
+    missing = {"lane_segments", "drivable_areas", "pedestrian_crossings"} - set(map_json)
+    if missing:
+        raise SceneError(f"{map_path}: not an AV2 map JSON, missing keys {sorted(missing)}")
+    try:
+        static_map = ArgoverseStaticMap.from_json(Path(map_path))
+    except Exception as exc:
+        raise SceneError(f"{map_path}: av2 cannot load this map ({type(exc).__name__}: {exc})") from exc
+    scene = Scene(scenario, static_map, map_json, Path(scenario_dir), num_history_steps)
+    if scene.num_steps <= num_history_steps:
+        raise SceneError(
+            f"{parquet}: {scene.num_steps} timesteps, expected more than the {num_history_steps} observed steps"
+        )
+    _ = scene.focal_track  # fail now, not deep inside a relation
+    return scene
