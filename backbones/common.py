@@ -1,0 +1,53 @@
+"""Small tensor helpers shared by the built-in backbones (plain torch, no Lightning).
+
+Batches are the dicts of ``tracs_plugins.lightning.AV2DataModule``: positions of
+``agent_positions`` are in the focal agent's frame at the last observed step, ``future``
+is global; ``origin`` ``[B, 2]`` and ``rotation`` ``[B, 2, 2]`` map agent -> global.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from torch import nn
+
+__all__ = ["MaskedMeanPool", "future_in_agent_frame", "step_velocities", "require_keys"]
+
+
+def require_keys(batch: Mapping[str, Any], keys: tuple[str, ...], who: str) -> None:
+    """Fail with the missing batch keys and where batches like this come from."""
+    missing = [k for k in keys if k not in batch]
+    if missing:
+        raise KeyError(
+            f"{who}: batch is missing {missing}; expected a batch of "
+            "tracs_plugins.lightning.AV2DataModule (or an adapter producing these keys)"
+        )
+
+
+def future_in_agent_frame(batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+    """``future`` ``[B, T, 2]`` (global) in the focal agent frame; NaN stays NaN."""
+    origin = batch["origin"].to(batch["future"].dtype)
+    rot = batch["rotation"].to(batch["future"].dtype)
+    return (batch["future"] - origin[:, None, :]) @ rot
+
+
+def step_velocities(positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Per-step displacement ``[..., H, 2]`` (metres per step), 0 where either end is unobserved."""
+    disp = torch.zeros_like(positions)
+    disp[..., 1:, :] = positions[..., 1:, :] - positions[..., :-1, :]
+    both = torch.zeros_like(valid)
+    both[..., 1:] = valid[..., 1:] & valid[..., :-1]
+    return disp * both[..., None]
+
+
+class MaskedMeanPool(nn.Module):
+    """Mean of ``tokens`` ``[B, N, D]`` over the True entries of ``mask`` ``[B, N]``.
+
+    A module of its own so a forward hook can capture the scene-averaged latent.
+    """
+
+    def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        w = mask.to(tokens.dtype)[..., None]
+        return (tokens * w).sum(1) / w.sum(1).clamp_min(1.0)

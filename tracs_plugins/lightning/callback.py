@@ -1,0 +1,371 @@
+"""``TraCSCallback``: TraCS scoring, gating, fusion and Base vs +TraCS metrics in ``trainer.test``.
+
+Add it to any ``Trainer`` whose LightningModule returns ``{"forecast": Forecast,
+"truth": GroundTruth | None, "batch": dict}`` from ``test_step`` (``BackboneWrapper``
+does). Per test batch it scores the K candidates with the compiled rules over the
+Transitional StaR Map, gates with the trust head (or a fixed ``w``) and fuses; at the
+end of the epoch it gathers the per-scenario rows of all ranks, drops the duplicates
+``DistributedSampler`` pads with, logs the metrics to every attached logger and (on
+rank 0) writes the results parquet, metrics JSON/CSV, Table 1, plots and optionally an
+AV2 submission.
+
+Example:
+    >>> from lightning.pytorch import Trainer
+    >>> cb = TraCSCallback(rules="configs/rules/all.resin", w=1.0)  # doctest: +SKIP
+    >>> Trainer(callbacks=[cb]).test(model, datamodule=dm)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from collections.abc import Sequence
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from lightning.pytorch.callbacks import Callback
+from typing_extensions import override
+
+from tracs_plugins.contracts import Forecast, GroundTruth
+from tracs_plugins.lightning.postprocess import (
+    DEFAULT_RULES,
+    ScoringPool,
+    ScoringSpec,
+    SymbolicBatch,
+    TraCSPostProcessor,
+    resolve_rules,
+)
+from tracs_plugins.lightning.results import ScenarioResults, aggregate_metrics, write_run_outputs
+
+__all__ = ["TraCSCallback"]
+
+logger = logging.getLogger(__name__)
+
+
+class TraCSCallback(Callback):
+    """TraCS post-processing of a frozen backbone's test predictions.
+
+    Args:
+        rules: one ``.resin`` file or several (combined by conjunction of their targets).
+        starmap: ``StarMapConfig``, a dict of its fields, or None for the defaults.
+        trust_checkpoint: a ``trust_head.ckpt`` from ``tracs trust fit``; its threshold
+            theta gates the fusion (binary, as in the paper).
+        theta: overrides the checkpoint's threshold.
+        w: fixed fusion weight for every scenario instead of a trust gate (default 1.0
+            when no checkpoint is given: ungated fusion, which the paper finds harmful
+            on average; use it for rule development, not for reported numbers).
+        output_dir: where the result files go (default ``<trainer.log_dir>/tracs``).
+        data_root: AV2-layout root to load scenes from (default: the datamodule's).
+        split: split folder when the batch does not say (default ``"test"``).
+        write_submission: also write ``submission.parquet`` (AV2 challenge format) of the
+            fused predictions.
+        ks: metrics at these k.
+        scoring_workers: processes for the heavy scoring stage (0: inline). With workers
+            the scoring of batch i overlaps the backbone's forward pass of batch i+1.
+        max_pending: batches in flight before the loop waits (bounds memory); default
+            ``2 * scoring_workers``.
+        eps: clamp of P(C) before the log in eq. 3.
+        backbone_name: label of the backbone in Table 1 (default: the module's class).
+        plots: write (and log to wandb) the per-class change and tail-risk pictures.
+    """
+
+    def __init__(
+        self,
+        rules: str | Sequence[str] = DEFAULT_RULES,
+        starmap: Any = None,
+        trust_checkpoint: str | None = None,
+        theta: float | None = None,
+        w: float | None = None,
+        output_dir: str | None = None,
+        data_root: str | None = None,
+        split: str = "test",
+        write_submission: bool = False,
+        ks: Sequence[int] = (1, 6),
+        scoring_workers: int = 0,
+        max_pending: int | None = None,
+        eps: float = 1e-6,
+        backbone_name: str | None = None,
+        plots: bool = True,
+    ) -> None:
+        super().__init__()
+        if trust_checkpoint is not None and w is not None:
+            raise ValueError("Expected either `trust_checkpoint` or a fixed `w`, not both")
+        if trust_checkpoint is not None and not Path(trust_checkpoint).is_file():
+            raise FileNotFoundError(
+                f"trust_checkpoint {trust_checkpoint!r} does not exist; run `tracs trust fit` or pass a fixed `w`"
+            )
+        if theta is not None and not 0.0 <= float(theta) <= 1.0:
+            raise ValueError(f"Expected `theta` to be in [0, 1] but got {theta!r}")
+        if theta is not None and trust_checkpoint is None:
+            raise ValueError("Expected `theta` only together with a `trust_checkpoint` (it thresholds the trust head)")
+        if w is not None and float(w) < 0:
+            raise ValueError(f"Expected `w` to be >= 0 but got {w!r}")
+        if not isinstance(scoring_workers, int) or scoring_workers < 0:
+            raise ValueError(f"Expected `scoring_workers` to be an int >= 0 but got {scoring_workers!r}")
+        if data_root is not None and not Path(data_root).is_dir():
+            raise FileNotFoundError(f"data_root {data_root!r} is not a directory; expected an AV2-layout root")
+        ks = tuple(int(k) for k in ks)
+        if not ks or min(ks) < 1:
+            raise ValueError(f"Expected `ks` to be positive ints but got {ks}")
+        self.rules = resolve_rules(rules)
+        self.starmap = starmap
+        self.trust_checkpoint = trust_checkpoint
+        self.theta = None if theta is None else float(theta)
+        self.w = None if w is None else float(w)
+        self.output_dir = output_dir
+        self.data_root = data_root
+        self.split = split
+        self.write_submission = write_submission
+        self.ks = ks
+        self.scoring_workers = scoring_workers
+        self.max_pending = max(1, 2 * scoring_workers) if max_pending is None else int(max_pending)
+        self.eps = float(eps)
+        self.backbone_name = backbone_name
+        self.plots = plots
+        self._pool: ScoringPool | None = None
+        self._post: TraCSPostProcessor | None = None
+        self._pending: deque[tuple[Future[SymbolicBatch], Forecast, GroundTruth | None]] = deque()
+        self._parts: list[ScenarioResults] = []
+        self._predictions: list[tuple[list[str], list[str], np.ndarray, np.ndarray]] = []
+        self.metrics: dict[str, float] = {}
+        self.results: ScenarioResults | None = None
+        self.output_path: Path | None = None
+
+    # -- identity and resume -----------------------------------------------------------
+    @property
+    @override
+    def state_key(self) -> str:
+        return self._generate_state_key(
+            rules=[Path(r).name for r in self.rules],
+            trust_checkpoint=self.trust_checkpoint,
+            theta=self.theta,
+            w=self.w,
+            split=self.split,
+        )
+
+    @override
+    def state_dict(self) -> dict[str, Any]:
+        """Rows scored so far (plain numpy), so an interrupted test can resume from a checkpoint."""
+        self._drain(wait_until=0)
+        rows = ScenarioResults.concat(self._parts)
+        return {"columns": dict(rows.columns), "ks": list(self.ks)}
+
+    @override
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        columns = state_dict.get("columns") or {}
+        if list(state_dict.get("ks", self.ks)) != list(self.ks):
+            logger.warning("TraCSCallback state has ks=%s, this callback ks=%s: ignoring it", state_dict.get("ks"), self.ks)
+            return
+        self._parts = [ScenarioResults(dict(columns))] if columns else []
+
+    # -- lifecycle ------------------------------------------------------------------------
+    @override
+    def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
+        if stage != "test":
+            return
+        gate = None
+        if self.trust_checkpoint is not None:
+            from tracs_plugins.trust.gate import TrustGate
+
+            gate = TrustGate.from_checkpoint(self.trust_checkpoint)
+            if self.theta is not None:
+                gate.theta = self.theta
+        elif self.w is None:
+            logger.warning(
+                "TraCSCallback: no trust_checkpoint and no w given, fusing every scenario with w=1 (ungated); "
+                "fit a gate with `tracs trust fit` for reportable numbers"
+            )
+        use_origin = True if gate is None else bool(gate.info.get("use_focal_origin", gate.info.get("origin", True)))
+        self._post = TraCSPostProcessor(gate=gate, w=1.0 if self.w is None else self.w, ks=self.ks,
+                                        use_focal_origin=use_origin)
+        spec = ScoringSpec(self.rules, self.starmap, self.eps, self._history_steps(trainer))
+        self._pool = ScoringPool(spec, self.scoring_workers)
+        self._pending.clear()
+        self._predictions = []
+
+    @override
+    def teardown(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+
+    @override
+    def on_test_epoch_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        if self._pool is None:
+            raise RuntimeError("TraCSCallback.setup did not run for stage 'test'; use it with `trainer.test`")
+
+    @override
+    def on_test_batch_end(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        outputs: Any,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        forecast, truth, batch_info = self._unpack(outputs, batch_idx)
+        assert self._pool is not None
+        split = self._batch_split(batch_info if batch_info is not None else batch)
+        forecast = forecast.to("cpu")
+        truth = None if truth is None else GroundTruth(truth.positions.detach().cpu(), truth.valid.detach().cpu())
+        if self.scoring_workers == 0 and self.data_root is None and hasattr(trainer.datamodule, "scene"):
+            dm = trainer.datamodule
+            future = self._pool.submit(forecast, scene_loader=lambda sid: dm.scene(sid, split))
+        else:
+            dirs = [self._scenario_dir(trainer, sid, split) for sid in forecast.scenario_id]
+            future = self._pool.submit(forecast, scenario_dirs=dirs)
+        self._pending.append((future, forecast, truth))
+        self._drain(wait_until=self.max_pending)
+
+    @override
+    def on_test_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        self._drain(wait_until=0)
+        local = ScenarioResults.concat(self._parts)
+        gathered = _all_gather(trainer, local)
+        results = ScenarioResults.concat(gathered).deduplicated().sorted()
+        n_rows = sum(len(p) for p in gathered)
+        self.results = results
+        self.metrics = aggregate_metrics(results)
+        logger.info(
+            "TraCS scored %d scenarios (%d rows over %d ranks; %d duplicates from sampler padding dropped)",
+            len(results), n_rows, len(gathered), n_rows - len(results),
+        )
+        if self.metrics:
+            log_dict = {f"tracs/{k}": v for k, v in self.metrics.items() if np.isfinite(v)}
+            pl_module.log_dict(log_dict, sync_dist=trainer.world_size > 1)
+        predictions = self._gather_predictions(trainer) if self.write_submission else None
+        if trainer.is_global_zero:
+            out = self._output_dir(trainer)
+            self.output_path = out
+            info = {
+                "rules": list(self.rules),
+                "trust_checkpoint": self.trust_checkpoint,
+                "theta": None if self._post is None or self._post.gate is None else self._post.gate.theta,
+                "w": self.w,
+                "num_scenarios": len(results),
+                "num_rows_before_dedup": n_rows,
+                "world_size": trainer.world_size,
+                "split": self.split,
+            }
+            write_run_outputs(
+                out,
+                results,
+                self.metrics,
+                info,
+                backbone=self.backbone_name or type(pl_module).__name__,
+                loggers=trainer.loggers,
+                plots=self.plots,
+                predictions=predictions,
+            )
+        self._parts = []
+        self._predictions = []
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _unpack(self, outputs: Any, batch_idx: int) -> tuple[Forecast, GroundTruth | None, Any]:
+        if isinstance(outputs, Forecast):
+            return outputs, None, None
+        if not isinstance(outputs, dict) or not isinstance(outputs.get("forecast"), Forecast):
+            got = type(outputs).__name__ if not isinstance(outputs, dict) else f"dict with keys {sorted(outputs)}"
+            raise TypeError(
+                f"TraCSCallback: test batch {batch_idx}: expected `test_step` to return "
+                f"{{'forecast': Forecast, 'truth': GroundTruth | None, 'batch': dict}} but got {got}; "
+                "wrap the backbone in `BackboneWrapper`"
+            )
+        truth = outputs.get("truth")
+        if truth is not None and not isinstance(truth, GroundTruth):
+            raise TypeError(f"TraCSCallback: test batch {batch_idx}: `truth` must be a GroundTruth or None")
+        return outputs["forecast"], truth, outputs.get("batch")
+
+    def _batch_split(self, batch: Any) -> str:
+        split = batch.get("split") if isinstance(batch, dict) else None
+        if isinstance(split, list | tuple) and split:
+            split = split[0]
+        return str(split) if split else self.split
+
+    def _scenario_dir(self, trainer: pl.Trainer, scenario_id: str, split: str) -> Path:
+        if self.data_root is not None:
+            return Path(self.data_root) / split / scenario_id
+        dm = getattr(trainer, "datamodule", None)
+        if dm is not None and hasattr(dm, "scenario_dir"):
+            return Path(dm.scenario_dir(scenario_id, split))
+        if dm is not None and hasattr(dm, "root"):
+            return Path(dm.root) / split / scenario_id
+        raise ValueError(
+            "TraCSCallback needs the scenario folders: pass `data_root` or use a datamodule with "
+            "`scenario_dir(scenario_id, split)` (AV2DataModule)"
+        )
+
+    def _history_steps(self, trainer: pl.Trainer) -> int:
+        features = getattr(getattr(trainer, "datamodule", None), "features", None)
+        return int(getattr(features, "num_history_steps", 50))
+
+    def _drain(self, wait_until: int | None) -> None:
+        """Finish completed batches in submission order. With ``wait_until`` block until at
+        most that many batches are still in flight (0 at epoch end); None never blocks."""
+        while self._pending:
+            future, forecast, truth = self._pending[0]
+            if not future.done() and (wait_until is None or len(self._pending) <= wait_until):
+                return
+            try:
+                symbolic = future.result()
+            except Exception as exc:
+                more = " ..." if forecast.batch_size > 5 else ""
+                raise RuntimeError(
+                    f"TraCS scoring failed for scenarios {forecast.scenario_id[:5]}{more}: {type(exc).__name__}: {exc}"
+                ) from exc
+            self._pending.popleft()
+            assert self._post is not None
+            rows = self._post.finish(forecast, truth, symbolic)
+            self._parts.append(rows)
+            if self.write_submission:
+                self._predictions.append(
+                    (list(forecast.scenario_id), [str(t) for t in forecast.track_id],
+                     forecast.trajectories.detach().cpu().numpy(), rows["p_fused"])
+                )
+
+    def _gather_predictions(self, trainer: pl.Trainer) -> tuple[list[str], list[str], np.ndarray, np.ndarray] | None:
+        parts = _gather_to_zero(trainer, self._predictions)
+        if parts is None:
+            return None
+        flat = [p for rank in parts for p in rank]
+        if not flat:
+            return None
+        sids = [s for p in flat for s in p[0]]
+        tids = [t for p in flat for t in p[1]]
+        traj = np.concatenate([p[2] for p in flat])
+        probs = np.concatenate([p[3] for p in flat])
+        seen: dict[tuple[str, str], int] = {}
+        for i, key in enumerate(zip(sids, tids, strict=True)):
+            seen.setdefault(key, i)
+        keep = np.array(sorted(seen.values()), dtype=np.int64)
+        return [sids[i] for i in keep], [tids[i] for i in keep], traj[keep], probs[keep]
+
+    def _output_dir(self, trainer: pl.Trainer) -> Path:
+        if self.output_dir is not None:
+            return Path(self.output_dir)
+        base = trainer.log_dir or trainer.default_root_dir
+        return Path(base) / "tracs"
+
+
+def _all_gather(trainer: pl.Trainer, obj: Any) -> list[Any]:
+    """``obj`` of every rank (a one-element list outside distributed runs)."""
+    if trainer.world_size <= 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
+        return [obj]
+    parts: list[Any] = [None] * torch.distributed.get_world_size()
+    torch.distributed.all_gather_object(parts, obj)
+    return parts
+
+
+def _gather_to_zero(trainer: pl.Trainer, obj: Any) -> list[Any] | None:
+    """``obj`` of every rank on rank 0 (None elsewhere): the big submission arrays go to one rank only."""
+    if trainer.world_size <= 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
+        return [obj]
+    rank = torch.distributed.get_rank()
+    parts: list[Any] | None = [None] * torch.distributed.get_world_size() if rank == 0 else None
+    torch.distributed.gather_object(obj, parts, dst=0)
+    return parts

@@ -1,0 +1,284 @@
+"""Agent-centric tensors of one AV2 scenario folder, built with array operations.
+
+The reference backbone (and any backbone that wants the same inputs) reads these
+tensors. They are built from the very files :func:`tracs_plugins.scene.load_scene`
+reads (``scenario_<id>.parquet`` and ``log_map_archive_*.json``) but straight from
+the parquet table and the map JSON: av2's object model builds one Python object per
+state, which is ~30x slower than the column arrays used here (0.7 s vs 20 ms a scenario).
+
+Frames: everything model-facing is in the focal agent's frame at the last observed
+step (origin = focal position, x axis = focal heading); ``origin`` and ``rotation``
+map it back (``global = local @ rotation.T + origin``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import asdict, dataclass
+from hashlib import sha1
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from tracs_plugins.contracts import class_index
+from tracs_plugins.scene import DEFAULT_HISTORY_STEPS, SceneError, find_scenario_files
+from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
+
+__all__ = [
+    "FeatureConfig",
+    "AV2_OBJECT_TYPES",
+    "LANE_TYPES",
+    "extract_features",
+    "to_global",
+    "to_local",
+]
+
+logger = logging.getLogger(__name__)
+
+#: AV2 ``ObjectType`` values in a fixed order (index = ``agent_type`` in the tensors).
+AV2_OBJECT_TYPES: tuple[str, ...] = (
+    "vehicle",
+    "pedestrian",
+    "motorcyclist",
+    "cyclist",
+    "bus",
+    "static",
+    "background",
+    "construction",
+    "riderless_bicycle",
+    "unknown",
+)
+#: Polyline kinds of ``lane_type``: the three AV2 lane types, then pedestrian crossings.
+LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS", "BIKE", "CROSSING")
+
+_COLUMNS = ["track_id", "object_type", "timestep", "position_x", "position_y", "heading",
+            "scenario_id", "focal_track_id"]
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """What one scenario item holds.
+
+    Attributes:
+        num_history_steps: observed steps (AV2: 50); the last one is the reference frame.
+        num_future_steps: predicted steps (AV2: 60); scenarios without them (AV2 test
+            split) get NaN futures with ``future_valid`` False.
+        max_agents: agents kept per scenario, focal first, then the nearest at the last
+            observed step.
+        max_lanes: polylines kept (lane centerlines and crossings), nearest first.
+        lane_points: points each polyline is resampled to (uniform in arc length).
+        max_lane_distance: polylines farther than this (metres) from the focal agent are dropped.
+    """
+
+    num_history_steps: int = DEFAULT_HISTORY_STEPS
+    num_future_steps: int = 60
+    max_agents: int = 32
+    max_lanes: int = 96
+    lane_points: int = 20
+    max_lane_distance: float = 120.0
+
+    def __post_init__(self) -> None:
+        for name in ("num_history_steps", "num_future_steps", "max_agents", "max_lanes"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"Expected `{name}` to be a positive integer but got {getattr(self, name)!r}")
+        if self.num_history_steps < 2:
+            raise ValueError(f"Expected `num_history_steps` >= 2 (velocity needs two steps) but got {self.num_history_steps}")
+        if self.lane_points < 2:
+            raise ValueError(f"Expected `lane_points` >= 2 but got {self.lane_points}")
+
+    @property
+    def digest(self) -> str:
+        """Short hash of the settings; part of on-disk feature cache names."""
+        return sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def to_local(points: np.ndarray, origin: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """Global ``[..., 2]`` -> agent frame (``rotation`` maps local to global)."""
+    return (points - origin) @ rotation
+
+
+def to_global(points: Any, origin: Any, rotation: Any) -> Any:
+    """Agent frame -> global for batched tensors or arrays.
+
+    ``points`` ``[B, ..., 2]``, ``origin`` ``[B, 2]``, ``rotation`` ``[B, 2, 2]``.
+    """
+    b = points.shape[0]
+    flat = points.reshape(b, -1, 2)
+    if isinstance(points, torch.Tensor):
+        out = flat @ rotation.to(flat.dtype).transpose(-1, -2) + origin.to(flat.dtype)[:, None, :]
+    else:
+        out = flat @ np.swapaxes(rotation, -1, -2) + origin[:, None, :]
+    return out.reshape(points.shape)
+
+
+def _read_table(parquet: Path) -> pd.DataFrame:
+    try:
+        df = pd.read_parquet(parquet, columns=_COLUMNS)
+    except Exception as exc:  # pyarrow raises ArrowInvalid / KeyError for foreign files
+        raise SceneError(f"{parquet}: not an AV2 scenario parquet ({type(exc).__name__}: {exc})") from exc
+    if df.empty:
+        raise SceneError(f"{parquet}: the scenario table is empty")
+    return df
+
+
+def _polylines(map_json: dict[str, Any], map_path: Path) -> tuple[list[np.ndarray], list[int], list[bool]]:
+    """Lane centerlines (native, from the JSON) and crossing mid-lines with their kind."""
+    lines: list[np.ndarray] = []
+    kinds: list[int] = []
+    inter: list[bool] = []
+    for lane_id, lane in map_json.get("lane_segments", {}).items():
+        try:
+            pts = lane.get("centerline")
+            if not pts:  # older maps: mean of the two boundaries at matching arc length
+                left = np.array([[p["x"], p["y"]] for p in lane["left_lane_boundary"]], dtype=float)
+                right = np.array([[p["x"], p["y"]] for p in lane["right_lane_boundary"]], dtype=float)
+                n = max(len(left), len(right))
+                pts_xy = 0.5 * (_resample([left], n)[0] + _resample([right], n)[0])
+            else:
+                pts_xy = np.array([[p["x"], p["y"]] for p in pts], dtype=float)
+            kind = LANE_TYPES.index(str(lane["lane_type"]))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise SceneError(f"{map_path}: lane segment {lane_id} is malformed ({type(exc).__name__}: {exc})") from exc
+        lines.append(pts_xy)
+        kinds.append(kind)
+        inter.append(bool(lane.get("is_intersection", False)))
+    for cid, crossing in map_json.get("pedestrian_crossings", {}).items():
+        try:
+            e1 = np.array([[p["x"], p["y"]] for p in crossing["edge1"]], dtype=float)
+            e2 = np.array([[p["x"], p["y"]] for p in crossing["edge2"]], dtype=float)
+        except (KeyError, TypeError) as exc:
+            raise SceneError(f"{map_path}: pedestrian crossing {cid} is malformed ({exc})") from exc
+        # the crossing's walking direction: from the middle of one end to the middle of the other
+        lines.append(np.stack([0.5 * (e1[0] + e2[0]), 0.5 * (e1[-1] + e2[-1])]))
+        kinds.append(LANE_TYPES.index("CROSSING"))
+        inter.append(False)
+    return lines, kinds, inter
+
+
+def _resample(lines: list[np.ndarray], num_points: int) -> np.ndarray:
+    """Resample polylines of different lengths to ``num_points`` uniform in arc length, all at once."""
+    n = np.array([len(p) for p in lines])
+    m = int(n.max())
+    padded = np.zeros((len(lines), m, 2))
+    mask = np.arange(m)[None, :] < n[:, None]
+    padded[mask] = np.concatenate(lines, axis=0)
+    # pad with each line's last point so padded segments have length zero
+    last = padded[np.arange(len(lines)), n - 1]
+    padded = np.where(mask[..., None], padded, last[:, None, :])
+    seg = np.linalg.norm(np.diff(padded, axis=1), axis=-1)  # [L, m-1]
+    cum = np.concatenate([np.zeros((len(lines), 1)), np.cumsum(seg, axis=1)], axis=1)  # [L, m]
+    total = cum[:, -1]
+    target = np.linspace(0.0, 1.0, num_points)[None, :] * total[:, None]  # [L, P]
+    idx = (cum[:, None, :] <= target[:, :, None]).sum(-1) - 1
+    idx = np.clip(idx, 0, np.maximum(n - 2, 0)[:, None])
+    rows = np.arange(len(lines))[:, None]
+    c0 = cum[rows, idx]
+    length = np.maximum(cum[rows, np.minimum(idx + 1, m - 1)] - c0, 1e-9)
+    frac = np.clip((target - c0) / length, 0.0, 1.0)[..., None]
+    p0 = padded[rows, idx]
+    p1 = padded[rows, np.minimum(idx + 1, m - 1)]
+    return p0 + frac * (p1 - p0)
+
+
+def extract_features(scenario_dir: str | Path, config: FeatureConfig = FeatureConfig()) -> dict[str, Any]:
+    """One scenario's item (numpy arrays and strings); raises :class:`SceneError` with the file.
+
+    Returns a dict with ``scenario_id``, ``track_id``, ``agent_class`` (index into
+    AGENT_CLASSES, -1 for other AV2 types), ``history`` ``[H, 2]`` and ``future``
+    ``[T, 2]`` (global), ``future_valid`` ``[T]``, ``origin`` ``[2]``, ``rotation``
+    ``[2, 2]``, ``agent_positions`` ``[A, H, 2]`` (local, 0 where invalid),
+    ``agent_valid`` ``[A, H]``, ``agent_type`` ``[A]`` (index into AV2_OBJECT_TYPES),
+    ``lane_points`` ``[L, P, 2]`` (local), ``lane_type`` ``[L]``, ``lane_intersection`` ``[L]``.
+    """
+    parquet, map_path = find_scenario_files(scenario_dir)
+    df = _read_table(parquet)
+    try:
+        with open(map_path, encoding="utf-8") as fh:
+            map_json = json.load(fh)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SceneError(f"{map_path}: cannot read the map JSON ({exc})") from exc
+
+    h, t_future = config.num_history_steps, config.num_future_steps
+    steps = h + t_future
+    codes, uniques = pd.factorize(df["track_id"], sort=False)
+    ts = df["timestep"].to_numpy(dtype=np.int64)
+    keep = (ts >= 0) & (ts < steps)
+    pos = np.full((len(uniques), steps, 2), np.nan)
+    heading = np.full((len(uniques), steps), np.nan)
+    pos[codes[keep], ts[keep]] = df[["position_x", "position_y"]].to_numpy(dtype=float)[keep]
+    heading[codes[keep], ts[keep]] = df["heading"].to_numpy(dtype=float)[keep]
+    valid = ~np.isnan(pos[..., 0])
+
+    focal_id = str(df["focal_track_id"].iloc[0])
+    matches = np.flatnonzero(np.asarray(uniques.astype(str)) == focal_id)
+    if len(matches) == 0:
+        raise SceneError(f"{parquet}: focal track {focal_id!r} has no rows; the file is corrupt")
+    f = int(matches[0])
+    if not valid[f, h - 1]:
+        raise SceneError(
+            f"{parquet}: focal track {focal_id!r} is not observed at step {h - 1}; "
+            f"check `num_history_steps` ({h}) against the data"
+        )
+    origin = pos[f, h - 1].copy()
+    theta = float(heading[f, h - 1])
+    c, s = np.cos(theta), np.sin(theta)
+    rotation = np.array([[c, -s], [s, c]])
+
+    # agents: focal first, then the nearest (at their last observed history step)
+    hist_valid = valid[:, :h]
+    last_idx = np.where(hist_valid.any(1), h - 1 - np.argmax(hist_valid[:, ::-1], axis=1), 0)
+    last_pos = pos[np.arange(len(uniques)), last_idx]
+    dist = np.linalg.norm(last_pos - origin, axis=-1)
+    dist[~hist_valid.any(1)] = np.inf
+    dist[f] = -1.0
+    order = np.argsort(dist, kind="stable")
+    order = order[np.isfinite(dist[order])][: config.max_agents]
+    agent_xy = to_local(np.nan_to_num(pos[order, :h]), origin, rotation)
+    agent_valid = hist_valid[order]
+    agent_xy[~agent_valid] = 0.0
+    types = df.groupby(codes, sort=True)["object_type"].first()
+    type_names = types.to_numpy(dtype=str)[order]
+    type_index = {name: i for i, name in enumerate(AV2_OBJECT_TYPES)}
+    agent_type = np.array([type_index.get(t, type_index["unknown"]) for t in type_names], dtype=np.int64)
+    focal_type = str(type_names[0])
+    focal_class = AV2_OBJECT_TYPE_TO_CLASS.get(focal_type)
+    if focal_class is None:
+        logger.warning("%s: focal agent type %r is not one of the agent classes; agent_class=-1", parquet, focal_type)
+
+    # map polylines, nearest first
+    lines, kinds, inter = _polylines(map_json, map_path)
+    p = config.lane_points
+    if lines:
+        res = to_local(_resample(lines, p), origin, rotation)  # [L, P, 2]
+        near = np.linalg.norm(res, axis=-1).min(axis=1)
+        order_l = np.argsort(near, kind="stable")
+        order_l = order_l[near[order_l] <= config.max_lane_distance][: config.max_lanes]
+        lane_points = res[order_l]
+        lane_type = np.asarray(kinds, dtype=np.int64)[order_l]
+        lane_inter = np.asarray(inter, dtype=bool)[order_l]
+    else:
+        lane_points = np.zeros((0, p, 2))
+        lane_type = np.zeros(0, dtype=np.int64)
+        lane_inter = np.zeros(0, dtype=bool)
+
+    future = pos[f, h:]
+    return {
+        "scenario_id": str(df["scenario_id"].iloc[0]),
+        "track_id": focal_id,
+        "agent_class": class_index(focal_class) if focal_class is not None else -1,
+        "history": pos[f, :h].astype(np.float32),
+        "future": future.astype(np.float32),
+        "future_valid": valid[f, h:],
+        "origin": origin.astype(np.float64),
+        "rotation": rotation.astype(np.float32),
+        "agent_positions": agent_xy.astype(np.float32),
+        "agent_valid": agent_valid,
+        "agent_type": agent_type,
+        "lane_points": lane_points.astype(np.float32),
+        "lane_type": lane_type,
+        "lane_intersection": lane_inter,
+    }

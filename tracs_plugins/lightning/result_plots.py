@@ -1,0 +1,96 @@
+"""Pictures of one TraCS test run, from its per-scenario rows (matplotlib, Agg, PNG).
+
+- ``delta_by_class.png``: per-scenario change of bMinADE1 (+TraCS minus Base) per focal
+  class, over the scenarios where the gate fired (w > 0), as in the paper's Fig. 5
+  (histograms here; the KDE version belongs to the reports).
+- ``tail_risk.png``: mean change of bMinADE1 per backbone-error percentile bin (Fig. 3's
+  view: TraCS as a tail-risk treatment).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from tracs_plugins.cache import atomic_write_bytes
+from tracs_plugins.lightning.results import ScenarioResults
+from tracs_plugins.vocabulary import AGENT_CLASSES
+
+__all__ = ["plot_delta_by_class", "plot_tail_risk", "write_plots"]
+
+_METRIC = "bMinADE1"
+
+
+def _figure():  # noqa: ANN202 - matplotlib types
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(plt, fig, path: Path) -> Path:  # noqa: ANN001 - matplotlib types
+    """PNG written atomically (no half-written picture if the run is killed)."""
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+    return path
+
+
+def plot_delta_by_class(results: ScenarioResults, path: Path, metric: str = _METRIC) -> Path | None:
+    """Histogram of the per-scenario change per class where the gate fired; None without metrics."""
+    if f"base_{metric}" not in results.columns:
+        return None
+    plt = _figure()
+    delta = results[f"tracs_{metric}"] - results[f"base_{metric}"]
+    fired = results["gate"].astype(np.float64) > 0
+    cls = results["agent_class"].astype(str)
+    classes = [c for c in AGENT_CLASSES if bool((cls == c).any())]
+    fig, axes = plt.subplots(1, max(1, len(classes)), figsize=(3.2 * max(1, len(classes)), 3.0), squeeze=False)
+    for ax, c in zip(axes[0], classes, strict=False):
+        d = delta[(cls == c) & fired]
+        if d.size:
+            lim = max(float(np.abs(d).max()), 1e-6)
+            bins = np.linspace(-lim, lim, 31)
+            ax.hist(d[d < 0], bins=bins, color="tab:green", alpha=0.8)
+            ax.hist(d[d >= 0], bins=bins, color="tab:red", alpha=0.8)
+        ax.axvline(0.0, color="grey", lw=0.8)
+        ax.set_title(f"{c} (n={d.size})", fontsize=9)
+        ax.set_xlabel(f"Δ {metric}")
+    axes[0][0].set_ylabel("scenarios (gate fired)")
+    return _save(plt, fig, path)
+
+
+def plot_tail_risk(results: ScenarioResults, path: Path, metric: str = _METRIC, bins: int = 10) -> Path | None:
+    """Mean change per percentile bin of the backbone's own error; None without metrics."""
+    if f"base_{metric}" not in results.columns or len(results) < 2:
+        return None
+    plt = _figure()
+    base = results[f"base_{metric}"].astype(np.float64)
+    delta = results[f"tracs_{metric}"].astype(np.float64) - base
+    rank = np.argsort(np.argsort(base, kind="stable"), kind="stable")
+    percentile = 100.0 * (rank + 0.5) / len(base)
+    edges = np.linspace(0.0, 100.0, bins + 1)
+    which = np.clip(np.digitize(percentile, edges) - 1, 0, bins - 1)
+    counts = np.bincount(which, minlength=bins)
+    means = np.bincount(which, weights=delta, minlength=bins) / np.maximum(counts, 1)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    fig, ax = plt.subplots(figsize=(5.0, 3.0))
+    colors = ["tab:green" if m < 0 else "tab:red" for m in means]
+    ax.bar(centres, means, width=100.0 / bins * 0.9, color=colors)
+    ax.axhline(0.0, color="grey", lw=0.8)
+    ax.set_xlabel("backbone-error percentile (Base " + metric + ")")
+    ax.set_ylabel(f"mean Δ {metric}")
+    return _save(plt, fig, path)
+
+
+def write_plots(results: ScenarioResults, out_dir: Path) -> list[Path]:
+    """All pictures that the rows allow (none on splits without ground truth)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    made = [plot_delta_by_class(results, out_dir / "delta_by_class.png"), plot_tail_risk(results, out_dir / "tail_risk.png")]
+    return [p for p in made if p is not None]

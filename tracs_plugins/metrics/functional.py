@@ -1,0 +1,310 @@
+"""AV2 forecasting metrics per scenario, as plain functions (torch or numpy in).
+
+Conventions (ARCHITECTURE.md section 7, the official AV1/AV2 definition, QCNet):
+
+1. The k candidates are the k most probable modes (stable descending sort: equal
+   probabilities keep their original order, lower index first).
+2. Among them the *best* mode is the one with the smallest endpoint error (FDE);
+   ties go to the first candidate in that order (``argmin`` semantics), i.e. the
+   more probable mode, then the lower index.
+3. ``minADE`` is the best mode's ADE (not an independent min over modes), ``minFDE``
+   its FDE, ``MR`` whether its FDE exceeds ``miss_threshold`` (2 m, strict ``>``),
+   and the Brier variants add ``(1 - p_best)^2`` of that same mode.
+
+With ``k = 1`` the best mode is simply the most probable one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+
+from tracs_plugins.metrics.checks import (
+    OnUnnormalized,
+    as_tensor,
+    check_finite,
+    check_probabilities,
+    check_shape,
+)
+from tracs_plugins.vocabulary import AGENT_CLASSES
+
+__all__ = [
+    "METRIC_NAMES",
+    "MISS_THRESHOLD_M",
+    "metric_key",
+    "best_mode",
+    "forecast_metrics",
+    "class_summary",
+    "class_indices",
+    "check_classes",
+]
+
+#: Per-scenario metric names returned by :func:`forecast_metrics`, in state order.
+METRIC_NAMES: tuple[str, ...] = ("minADE", "minFDE", "MR", "brier_minADE", "brier_minFDE")
+
+#: AV2 miss threshold on the endpoint error, metres.
+MISS_THRESHOLD_M = 2.0
+
+_SHORT = {
+    "minADE": "minADE",
+    "minFDE": "minFDE",
+    "MR": "MR",
+    "brier_minADE": "bMinADE",
+    "brier_minFDE": "bMinFDE",
+}
+
+
+def metric_key(name: str, k: int, group: str) -> str:
+    """The reported key, e.g. ``metric_key("brier_minADE", 6, "bus") == "bMinADE6/bus"``."""
+    return f"{_SHORT[name]}{k}/{group}"
+
+
+def _check_inputs(
+    trajectories: Any,
+    probabilities: Any,
+    gt: Any,
+    k: int,
+    gt_valid: Any | None,
+    on_unnormalized: OnUnnormalized,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Validated ``traj [B,K,T,2]``, ``prob [B,K]``, ``gt [B,T,2]`` (0 where invalid), ``valid [B,T]``."""
+    traj, _ = as_tensor(trajectories, "trajectories")
+    prob, _ = as_tensor(probabilities, "probabilities")
+    gt_t, _ = as_tensor(gt, "gt")
+    check_shape(traj, "trajectories", 4, "[B, K, T, 2]")
+    if traj.shape[-1] != 2:
+        raise ValueError(
+            f"Expected `trajectories` to be of shape [B, K, T, 2] but got shape {tuple(traj.shape)}"
+        )
+    b, num_modes, t = traj.shape[:3]
+    if tuple(prob.shape) != (b, num_modes):
+        raise ValueError(
+            f"Expected `probabilities` to be of shape [B, K]={[b, num_modes]} but got shape {tuple(prob.shape)}"
+        )
+    if tuple(gt_t.shape) != (b, t, 2):
+        raise ValueError(
+            f"Expected `gt` to be of shape [B, T, 2]={[b, t, 2]} but got shape {tuple(gt_t.shape)}"
+        )
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise ValueError(f"Expected `k` to be a positive int but got {k!r}")
+    if num_modes < k:
+        raise ValueError(f"Expected `trajectories` to have at least k={k} modes but got K={num_modes}")
+    dtype = torch.promote_types(torch.promote_types(traj.dtype, prob.dtype), gt_t.dtype)
+    traj = traj.to(dtype)
+    device = traj.device
+    prob = prob.to(device=device, dtype=dtype)
+    gt_t = gt_t.to(device=device, dtype=dtype)
+    if gt_valid is None:
+        valid = torch.ones(b, t, dtype=torch.bool, device=device)
+    else:
+        valid = torch.as_tensor(gt_valid, device=device).bool()
+        if tuple(valid.shape) != (b, t):
+            raise ValueError(
+                f"Expected `gt_valid` to be of shape [B, T]={[b, t]} but got shape {tuple(valid.shape)}"
+            )
+        none = ~valid.any(dim=-1)
+        if bool(none.any()):
+            rows = torch.nonzero(none).flatten()[:5].tolist()
+            raise ValueError(
+                f"Expected `gt_valid` to mark at least one future step per scenario but got none in rows {rows}; "
+                "drop those scenarios (e.g. with the metric's `mask`)"
+            )
+    check_finite(traj, "trajectories")
+    gt_t = torch.where(valid.unsqueeze(-1), gt_t, torch.zeros((), dtype=dtype, device=device))
+    check_finite(gt_t, "gt")
+    prob = check_probabilities(prob, "probabilities", on_unnormalized=on_unnormalized)
+    return traj, prob, gt_t, valid
+
+
+def _candidate_errors(
+    traj: torch.Tensor, prob: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, k: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Indices ``[B,k]`` of the k most probable modes, their probabilities, ADEs and FDEs."""
+    order = torch.sort(prob, dim=-1, descending=True, stable=True).indices[:, :k]
+    cand_prob = prob.gather(-1, order)
+    b, _, t, _ = traj.shape
+    cand = traj.gather(1, order[:, :, None, None].expand(b, k, t, 2))
+    err = torch.linalg.vector_norm(cand - gt.unsqueeze(1), dim=-1)  # [B, k, T]
+    v = valid.unsqueeze(1).to(err.dtype)
+    ade = (err * v).sum(dim=-1) / v.sum(dim=-1)
+    steps = torch.arange(t, device=traj.device)
+    last = torch.where(valid, steps, torch.full_like(steps, -1)).amax(dim=-1)  # last valid step [B]
+    fde = err.gather(-1, last[:, None, None].expand(b, k, 1)).squeeze(-1)
+    return order, cand_prob, ade, fde
+
+
+def _forecast_update(
+    traj: torch.Tensor,
+    prob: torch.Tensor,
+    gt: torch.Tensor,
+    valid: torch.Tensor,
+    k: int,
+    miss_threshold: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-scenario values ``[B, len(METRIC_NAMES)]`` and best-mode indices ``[B]`` (into K)."""
+    order, cand_prob, ade, fde = _candidate_errors(traj, prob, gt, valid, k)
+    best = fde.argmin(dim=-1, keepdim=True)  # first minimum in probability order
+    min_ade = ade.gather(-1, best).squeeze(-1)
+    min_fde = fde.gather(-1, best).squeeze(-1)
+    brier = (1.0 - cand_prob.gather(-1, best).squeeze(-1)).square()
+    missed = (min_fde > miss_threshold).to(min_fde.dtype)
+    values = torch.stack([min_ade, min_fde, missed, min_ade + brier, min_fde + brier], dim=-1)
+    return values, order.gather(-1, best).squeeze(-1)
+
+
+def best_mode(
+    trajectories: Any,
+    probabilities: Any,
+    gt: Any,
+    k: int,
+    *,
+    gt_valid: Any | None = None,
+    on_unnormalized: OnUnnormalized = "raise",
+) -> torch.Tensor:
+    """Index into K ``[B]`` of the mode the metrics at ``k`` evaluate (see module docstring)."""
+    traj, prob, gt_t, valid = _check_inputs(trajectories, probabilities, gt, k, gt_valid, on_unnormalized)
+    return _forecast_update(traj, prob, gt_t, valid, k, MISS_THRESHOLD_M)[1]
+
+
+def forecast_metrics(
+    trajectories: Any,
+    probabilities: Any,
+    gt: Any,
+    k: int,
+    *,
+    gt_valid: Any | None = None,
+    miss_threshold: float = MISS_THRESHOLD_M,
+    on_unnormalized: OnUnnormalized = "raise",
+) -> dict[str, torch.Tensor]:
+    """Per-scenario AV2 metrics at ``k``: ``{name: Tensor[B]}`` for each of :data:`METRIC_NAMES`.
+
+    Args:
+        trajectories: ``[B, K, T, 2]`` candidates (same frame as ``gt``).
+        probabilities: ``[B, K]`` mode probabilities summing to 1.
+        gt: ``[B, T, 2]`` ground-truth future.
+        k: number of most probable modes considered (AV2: 1 and 6).
+        gt_valid: optional ``[B, T]`` bool: ADE averages valid steps, FDE uses the last
+            valid one (AV2 focal agents are fully observed: leave it None).
+        miss_threshold: MR counts ``FDE > miss_threshold`` metres.
+        on_unnormalized: probability rows not summing to 1: ``"raise"`` or ``"renormalize"``.
+
+    Example:
+        >>> import torch
+        >>> traj = torch.zeros(1, 2, 3, 2); traj[0, 1] += 3.0
+        >>> out = forecast_metrics(traj, torch.tensor([[0.25, 0.75]]), torch.zeros(1, 3, 2), k=2)
+        >>> [round(float(out[n][0]), 4) for n in ("minFDE", "brier_minFDE", "MR")]
+        [0.0, 0.5625, 0.0]
+    """
+    traj, prob, gt_t, valid = _check_inputs(trajectories, probabilities, gt, k, gt_valid, on_unnormalized)
+    values, _ = _forecast_update(traj, prob, gt_t, valid, k, miss_threshold)
+    return {name: values[:, i] for i, name in enumerate(METRIC_NAMES)}
+
+
+def class_indices(agent_class: Any, classes: Sequence[str], device: torch.device) -> torch.Tensor:
+    """Position of each scenario's class in ``classes`` ``[B]`` (-1 where not among them).
+
+    ``agent_class`` holds indices into :data:`AGENT_CLASSES` (the Forecast contract; -1
+    for other AV2 types) or class names.
+    """
+    lookup = torch.full((len(AGENT_CLASSES),), -1, dtype=torch.long)
+    for j, name in enumerate(classes):
+        lookup[AGENT_CLASSES.index(name)] = j
+    if isinstance(agent_class, torch.Tensor):
+        idx = agent_class.detach().to("cpu").long().flatten()
+        if bool(((idx < -1) | (idx >= len(AGENT_CLASSES))).any()):
+            raise ValueError(
+                f"Expected `agent_class` to index {list(AGENT_CLASSES)} (or -1) but got values "
+                f"{sorted(set(idx.tolist()))}"
+            )
+    else:
+        names = list(agent_class)
+        unknown = sorted({str(n) for n in names if n not in AGENT_CLASSES})
+        if unknown:
+            raise ValueError(f"Expected `agent_class` names in {list(AGENT_CLASSES)} but got {unknown}")
+        idx = torch.tensor([AGENT_CLASSES.index(n) for n in names], dtype=torch.long)
+    out = torch.where(idx >= 0, lookup[idx.clamp(min=0)], torch.full_like(idx, -1))
+    return out.to(device)
+
+
+def check_classes(classes: Sequence[str]) -> tuple[str, ...]:
+    """``classes`` as a tuple of known, distinct class names (raises otherwise)."""
+    classes = tuple(classes)
+    unknown = [c for c in classes if c not in AGENT_CLASSES]
+    if unknown or len(set(classes)) != len(classes) or not classes:
+        raise ValueError(
+            f"Expected `classes` to be distinct names from {list(AGENT_CLASSES)} but got {list(classes)}"
+        )
+    return classes
+
+
+def _group_sums(
+    values: torch.Tensor, cls: torch.Tensor, num_classes: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sufficient statistics of ``values [B, M]``: per-class sums ``[M, C]``, counts ``[C]``,
+    overall sums ``[M]`` and count ``[]``."""
+    in_class = cls >= 0
+    onehot = torch.zeros(values.shape[0], num_classes, dtype=values.dtype, device=values.device)
+    onehot[in_class, cls[in_class]] = 1.0
+    return (
+        values.T @ onehot,
+        onehot.sum(dim=0),
+        values.sum(dim=0),
+        torch.tensor(float(values.shape[0]), dtype=values.dtype, device=values.device),
+    )
+
+
+def _summary_compute(
+    sums: torch.Tensor,
+    counts: torch.Tensor,
+    overall_sums: torch.Tensor,
+    overall_count: torch.Tensor,
+    names: Sequence[str],
+    classes: Sequence[str],
+) -> dict[str, torch.Tensor]:
+    """Means per group from sums ``[M, C]``: keys ``"<name>/<group>"`` for overall, each class, balanced.
+
+    A class with no scenario gives NaN and is left out of the balanced mean (the mean
+    over the classes present); with no class present the balanced value is NaN.
+    """
+    nan = torch.tensor(float("nan"), dtype=sums.dtype, device=sums.device)
+    per_class = torch.where(counts > 0, sums / counts.clamp(min=1), nan)  # [M, C]
+    present = counts > 0
+    out: dict[str, torch.Tensor] = {}
+    for i, name in enumerate(names):
+        out[f"{name}/overall"] = overall_sums[i] / overall_count if overall_count > 0 else nan
+        for j, c in enumerate(classes):
+            out[f"{name}/{c}"] = per_class[i, j]
+        out[f"{name}/balanced"] = per_class[i, present].mean() if bool(present.any()) else nan
+    return out
+
+
+def class_summary(
+    per_scenario: Mapping[str, Any],
+    agent_class: Any,
+    classes: Sequence[str] = AGENT_CLASSES,
+    mask: Any | None = None,
+) -> dict[str, torch.Tensor]:
+    """Overall, per-class and class-balanced means of per-scenario values.
+
+    Args:
+        per_scenario: ``{name: [B]}``, e.g. :func:`forecast_metrics` output.
+        agent_class: ``[B]`` indices into :data:`AGENT_CLASSES` (-1: overall only) or names.
+        classes: classes to report (and to balance over).
+        mask: optional ``[B]`` bool, scenarios to include.
+
+    Returns ``{"<name>/<group>": scalar}`` with groups ``overall``, each class and ``balanced``.
+    """
+    classes = check_classes(classes)
+    names = list(per_scenario)
+    if not names:
+        raise ValueError("Expected `per_scenario` to hold at least one metric but got an empty mapping")
+    values = torch.stack([as_tensor(per_scenario[n], n)[0].flatten() for n in names], dim=-1)
+    cls = class_indices(agent_class, classes, values.device)
+    if cls.shape[0] != values.shape[0]:
+        raise ValueError(f"Expected `agent_class` to have {values.shape[0]} entries but got {cls.shape[0]}")
+    if mask is not None:
+        keep = torch.as_tensor(mask, device=values.device).bool().flatten()
+        values, cls = values[keep], cls[keep]
+    return _summary_compute(*_group_sums(values.double(), cls, len(classes)), names, classes)

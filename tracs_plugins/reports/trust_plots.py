@@ -1,0 +1,89 @@
+"""Trust-gate figures (paper Figs. 5-6 of appendix B): learning curves and the threshold sweep.
+
+Both take plain data (rows / :class:`~tracs_plugins.trust.sweep.SweepResult`), draw
+with matplotlib's Agg backend and save a PNG atomically.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from tracs_plugins.cache import atomic_write_bytes
+
+__all__ = ["plot_learning_curves", "plot_threshold_sweep"]
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=150, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buffer.getvalue())
+    return Path(path)
+
+
+def _figure(**kwargs: Any) -> tuple[Any, Any]:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(**kwargs)
+
+
+def plot_learning_curves(
+    curves: Sequence[dict[str, float]], best_epoch: int, path: str | Path, title: str = "Trust head"
+) -> Path:
+    """Train and validation BCE per epoch; a dashed line marks the restored best epoch."""
+    fig, ax = _figure(figsize=(6.0, 3.6))
+    for key, label, style in (("train_loss", "training fold", "-"), ("val_loss", "internal validation fold", "-")):
+        pts = [(r["epoch"], r[key]) for r in curves if key in r]
+        if pts:
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], style, label=label)
+    ax.axvline(best_epoch, color="k", linestyle="--", linewidth=1, label=f"best epoch ({best_epoch})")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("BCE loss")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_threshold_sweep(sweep: Any, path: str | Path, title: str = "Gating-threshold sweep",
+                         theta: float | None = None) -> Path:
+    """Change in overall and class-balanced bMinADE1 against theta, both policies.
+
+    Negative (green region) is an improvement over the backbone; the vertical line
+    marks ``theta`` (default: the sweep's selected one).
+    """
+    fig, ax = _figure(figsize=(6.4, 3.8))
+    colours = {"overall": "tab:blue", "balanced": "tab:orange"}
+    styles = {"binary": "-", "continuous": ":"}
+    lo, hi = 0.0, 0.0
+    for policy, style in styles.items():
+        rows = sorted(sweep.table(policy), key=lambda r: r["theta"])
+        if not rows:
+            continue
+        thetas = [r["theta"] for r in rows]
+        for group, colour in colours.items():
+            values = [r[f"delta_{group}"] for r in rows]
+            lo, hi = min(lo, *values), max(hi, *values)
+            ax.plot(thetas, values, style, color=colour, marker="o" if policy == "binary" else None,
+                    markersize=3, label=f"{group} ({policy})")
+    pad = 0.05 * (hi - lo or 1.0)
+    ax.axhspan(lo - pad, 0.0, color="tab:green", alpha=0.08)
+    ax.axhspan(0.0, hi + pad, color="tab:red", alpha=0.08)
+    ax.axhline(0.0, color="k", linewidth=0.8)
+    chosen = sweep.theta if theta is None else theta
+    ax.axvline(chosen, color="k", linestyle="--", linewidth=1, label=f"selected theta = {chosen:.2f}")
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlabel(r"gate threshold $\theta$")
+    ax.set_ylabel(r"$\Delta$ bMinADE$_1$ (lower is better)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, path)

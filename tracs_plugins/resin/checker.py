@@ -1,0 +1,335 @@
+"""Checker: binds atoms to sources or rules, checks types, safety and stratification.
+
+Resolution of an atom, in order: an explicit source line, a rule head (derived), the
+vocabulary table (:mod:`tracs_plugins.vocabulary`). Anything else is an error rather
+than silently false, because a silently-false atom makes a rule quietly vacuous.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from dataclasses import dataclass, field
+
+from tracs_plugins import vocabulary as voc
+from tracs_plugins.vocabulary import SourceKind
+
+from .errors import Diagnostic, DiagnosticSink, ResinCheckError
+from .syntax import Atom, Clause, Comparison, Literal, Program, Span
+
+__all__ = ["BoundSource", "CheckedProgram", "check_program", "analyse", "DEFAULT_TARGET", "DEFAULT_TOPIC"]
+
+DEFAULT_TARGET = "landscape"
+DEFAULT_TOPIC = "/landscape"
+_TOPIC = re.compile(r"^(/[A-Za-z0-9_.\-]+)+$")
+
+
+@dataclass(frozen=True)
+class BoundSource:
+    """A source atom as the evaluator sees it: its key, kind and topic."""
+
+    key: str
+    kind: SourceKind
+    topic: str
+    explicit: bool  # declared by a source line (else bound from the vocabulary)
+
+
+@dataclass
+class CheckedProgram:
+    """A program that passed the checker, with everything the grounder needs."""
+
+    program: Program
+    sources: dict[str, BoundSource]  # ground source atoms by key (explicit + vocabulary)
+    targets: list[tuple[str, str]]  # (atom key, topic)
+    relation_variables: set[str]  # vocabulary relations used with a variable argument
+    diagnostics: list[Diagnostic] = field(default_factory=list)
+
+    def source_kind(self, key: str) -> SourceKind | None:
+        """Kind of the ground source atom ``key`` (explicit line first, then vocabulary)."""
+        bound = self.sources.get(key)
+        if bound is not None:
+            return bound.kind
+        entry = voc.lookup(key)
+        return entry.kind if entry is not None else None
+
+
+def _vocabulary_summary() -> str:
+    rels = ", ".join(f"{r}(X)" for r in voc.RELATIONS)
+    return (f"vocabulary atoms are {rels} for X in {', '.join(voc.FEATURE_TYPES)}; "
+            f"{', '.join(voc.KINEMATICS)}; {', '.join(voc.CONTEXT_ATOMS)}")
+
+
+class _Checker:
+    def __init__(self, program: Program) -> None:
+        self.program = program
+        self.sink = DiagnosticSink(program.path)
+        self.explicit: dict[str, tuple[SourceKind, str, Span]] = {}
+        self.heads: dict[tuple[str, int], list[Atom]] = {}
+        self.used_sources: dict[str, BoundSource] = {}
+        self.relation_variables: set[str] = set()
+        self.used_explicit: set[str] = set()
+
+    def err(self, message: str, span: Span, hint: str | None = None, code: str = "error") -> None:
+        self.sink.error(message, span.line, span.column, hint, code, span.path)
+
+    def warn(self, message: str, span: Span | None, hint: str | None = None, code: str = "warning") -> None:
+        self.sink.warning(message, span.line if span else None, span.column if span else None, hint, code,
+                          span.path if span else None)
+
+    # -- declarations ----------------------------------------------------------------
+    def collect(self) -> None:
+        for decl in self.program.sources:
+            key = decl.atom.key
+            if not decl.atom.is_ground:
+                self.err(f"source atom '{key}' has variables", decl.span,
+                         "declare one source line per ground atom, e.g. over(crossing)", "non-ground-source")
+                continue
+            if not _TOPIC.match(decl.topic):
+                self.err(f"malformed topic '{decl.topic}'", decl.topic_span,
+                         "topics look like \"/star_map/over/crossing\": '/'-separated names of letters, "
+                         "digits, '_', '-', '.'", "malformed-topic")
+            if key in self.explicit:
+                kind, topic, span = self.explicit[key]
+                if (kind, topic) != (decl.kind, decl.topic):
+                    self.err(f"source '{key}' declared twice with different topic or type (first at line "
+                             f"{span.line})", decl.span, "keep one source line per atom", "duplicate-source")
+                continue
+            entry = voc.lookup(key)
+            if entry is not None and entry.kind != decl.kind:
+                self.warn(f"source type {decl.kind.value} of '{key}' differs from the vocabulary's "
+                          f"{entry.kind.value}", decl.span,
+                          f"the StaR Map provides {entry.kind.value} values for this atom", "kind-override")
+            self.explicit[key] = (decl.kind, decl.topic, decl.span)
+        for clause in self.program.clauses:
+            self.heads.setdefault(clause.head.signature, []).append(clause.head)
+            head = clause.head
+            if head.key in self.explicit or (head.is_ground and voc.lookup(head.key) is not None) or (
+                    head.name in voc.RELATIONS and len(head.args) == 1):
+                self.err(f"'{head.key}' is a source atom and cannot be the head of a rule", head.span,
+                         f"sources get their values from the StaR Map or sensors; derive a new name such as "
+                         f"'my_{head.name}'", "source-as-head")
+
+    # -- atoms -----------------------------------------------------------------------
+    def bind_source(self, key: str, span: Span) -> SourceKind:
+        if key in self.explicit:
+            kind, topic, _ = self.explicit[key]
+            self.used_explicit.add(key)
+            self.used_sources[key] = BoundSource(key, kind, topic, True)
+            return kind
+        entry = voc.lookup(key)
+        assert entry is not None
+        self.used_sources.setdefault(key, BoundSource(key, entry.kind, entry.topic, False))
+        return entry.kind
+
+    def classify(self, atom: Atom) -> str | None:
+        """'boolean' or 'numeric' for a defined atom; None (after an error) otherwise."""
+        key = atom.key
+        if atom.is_ground and key in self.explicit:
+            return "numeric" if self.bind_source(key, atom.span).is_numeric else "boolean"
+        if atom.signature in self.heads:
+            if atom.is_ground and not any(_unifies(h, atom) for h in self.heads[atom.signature]):
+                heads = ", ".join(sorted({h.key for h in self.heads[atom.signature]}))
+                self.err(f"atom '{key}' matches no rule head", atom.span,
+                         f"rules define {heads}", "undefined-atom")
+                return None
+            return "boolean"
+        if atom.is_ground and voc.lookup(key) is not None:
+            return "numeric" if self.bind_source(key, atom.span).is_numeric else "boolean"
+        if not atom.is_ground and atom.name in voc.RELATIONS and len(atom.args) == 1:
+            self.relation_variables.add(atom.name)
+            return "numeric" if voc.RELATIONS[atom.name].is_numeric else "boolean"
+        self.err(f"undefined atom '{key}'", atom.span, self.undefined_hint(atom), "undefined-atom")
+        return None
+
+    def undefined_hint(self, atom: Atom) -> str:
+        known = list(voc.vocabulary()) + list(self.explicit)
+        known += sorted({h.key for hs in self.heads.values() for h in hs})
+        close = difflib.get_close_matches(atom.key, known, n=3, cutoff=0.6)
+        hint = ""
+        if close:
+            hint = "did you mean " + " or ".join(f"'{c}'" for c in close) + "? "
+        if atom.name in voc.RELATIONS and len(atom.args) == 1:
+            hint += "feature types are " + ", ".join(voc.FEATURE_TYPES)
+            return hint
+        return hint + "define it by a rule, declare it with a source line, or use a vocabulary atom; " + \
+            _vocabulary_summary()
+
+    # -- clauses ---------------------------------------------------------------------
+    def check_clause(self, clause: Clause) -> None:
+        bound: set[str] = set()
+        for item in clause.body:
+            kind = self.classify(item.atom)
+            if isinstance(item, Comparison):
+                if kind == "boolean":
+                    self.err(f"comparison on boolean atom '{item.atom.key}'", item.span,
+                             f"use it as a literal: '{item.atom.key}' or 'not {item.atom.key}'",
+                             "comparison-on-boolean")
+            elif kind == "numeric":
+                self.err(f"numeric atom '{item.atom.key}' used as a boolean", item.span,
+                         f"compare it with a number, e.g. '{item.atom.key} < 5'", "numeric-as-boolean")
+            if not item.negated:
+                bound.update(item.atom.variables)
+        for var, span, where in self.variable_uses(clause):
+            if var not in bound:
+                self.err(f"unsafe variable '{var}' in {where} of the rule for '{clause.head.key}'", span,
+                         "every variable must also appear in a positive body atom", "unsafe-variable")
+
+    @staticmethod
+    def variable_uses(clause: Clause):
+        seen: set[str] = set()
+        for var in clause.head.variables:
+            if var not in seen:
+                seen.add(var)
+                yield var, clause.head.span, "the head"
+        for item in clause.body:
+            if item.negated:
+                for var in item.atom.variables:
+                    if var not in seen:
+                        seen.add(var)
+                        yield var, item.span, "a negated literal"
+
+    # -- stratification ----------------------------------------------------------------
+    def check_stratification(self) -> None:
+        graph: dict[tuple[str, int], list[tuple[tuple[str, int], bool, Span]]] = {s: [] for s in self.heads}
+        for clause in self.program.clauses:
+            for item in clause.body:
+                if isinstance(item, Literal) and item.atom.signature in self.heads:
+                    graph[clause.head.signature].append((item.atom.signature, item.negated, item.span))
+        comp = _scc(list(graph), lambda s: [t for t, _, _ in graph[s]])
+        reported: set[tuple[str, int]] = set()
+        for src, edges in graph.items():
+            for dst, negated, span in edges:
+                if negated and comp[src] == comp[dst] and src not in reported:
+                    reported.add(src)
+                    path = _path(graph, dst, src) or [dst, src]
+                    cycle = " -> ".join([_sig(src), "not " + _sig(dst)] + [_sig(p) for p in path[1:]])
+                    self.err(f"non-stratified negation: '{_sig(src)}' depends on 'not {_sig(dst)}' inside a "
+                             f"cycle ({cycle})", span,
+                             "an atom may not depend on its own negation; break the cycle", "non-stratified")
+
+    # -- targets -----------------------------------------------------------------------
+    def check_targets(self) -> list[tuple[str, str]]:
+        targets: list[tuple[str, str]] = []
+        seen: set[str] = set()
+        for decl in self.program.targets:
+            key = decl.atom.key
+            if not _TOPIC.match(decl.topic):
+                self.err(f"malformed topic '{decl.topic}'", decl.topic_span,
+                         'topics look like "/landscape"', "malformed-topic")
+            if not decl.atom.is_ground:
+                self.err(f"target '{key}' has variables", decl.span, "targets are ground atoms", "non-ground-target")
+                continue
+            if self.classify(decl.atom) is None:
+                continue
+            if key in seen:
+                self.warn(f"target '{key}' declared twice", decl.span, None, "duplicate-target")
+                continue
+            seen.add(key)
+            targets.append((key, decl.topic))
+        if not self.program.targets:
+            if (DEFAULT_TARGET, 0) in self.heads:
+                self.warn(f"no target declared; using '{DEFAULT_TARGET}'", None,
+                          f"add '{DEFAULT_TARGET} -> target(\"{DEFAULT_TOPIC}\").'", "default-target")
+                targets.append((DEFAULT_TARGET, DEFAULT_TOPIC))
+            else:
+                self.sink.error("no target: the program declares no target and derives no 'landscape'", None, None,
+                                f"close the program with 'landscape if ...' and 'landscape -> "
+                                f"target(\"{DEFAULT_TOPIC}\").'", "no-target")
+        return targets
+
+    def run(self) -> CheckedProgram:
+        self.collect()
+        for clause in self.program.clauses:
+            self.check_clause(clause)
+        self.check_stratification()
+        targets = self.check_targets()
+        for key, (_, _, span) in self.explicit.items():
+            if key not in self.used_explicit:
+                self.warn(f"source '{key}' is declared but never used", span, None, "unused-source")
+        return CheckedProgram(self.program, dict(self.used_sources), targets, set(self.relation_variables),
+                              list(self.sink.items))
+
+
+def _unifies(head: Atom, atom: Atom) -> bool:
+    return all(h.is_variable or a.is_variable or h.text == a.text for h, a in zip(head.args, atom.args, strict=True))
+
+
+def _sig(sig: tuple[str, int]) -> str:
+    return sig[0] if sig[1] == 0 else f"{sig[0]}/{sig[1]}"
+
+
+def _path(graph, start, goal):
+    """Shortest dependency path start -> ... -> goal (for the cycle in an error message)."""
+    prev = {start: None}
+    queue = [start]
+    for node in queue:
+        if node == goal:
+            out = []
+            while node is not None:
+                out.append(node)
+                node = prev[node]
+            return out[::-1]
+        for nxt, _, _ in graph.get(node, []):
+            if nxt not in prev:
+                prev[nxt] = node
+                queue.append(nxt)
+    return None
+
+
+def _scc(nodes, succ) -> dict:
+    """Tarjan's strongly connected components (iterative); returns node -> component id."""
+    index: dict = {}
+    low: dict = {}
+    comp: dict = {}
+    stack: list = []
+    on_stack: set = set()
+    counter = 0
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, iter(succ(root)))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, it = work[-1]
+            advanced = False
+            for nxt in it:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = counter
+                    counter += 1
+                    stack.append(nxt)
+                    on_stack.add(nxt)
+                    work.append((nxt, iter(succ(nxt))))
+                    advanced = True
+                    break
+                if nxt in on_stack:
+                    low[node] = min(low[node], index[nxt])
+            if advanced:
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    comp[member] = node
+                    if member == node:
+                        break
+    return comp
+
+
+def check_program(program: Program) -> list[Diagnostic]:
+    """All diagnostics (errors and warnings) for a parsed program; never raises."""
+    return _Checker(program).run().diagnostics
+
+
+def analyse(program: Program) -> CheckedProgram:
+    """Check ``program``; raise :class:`ResinCheckError` with every error, else return the bound program."""
+    checked = _Checker(program).run()
+    errors = [d for d in checked.diagnostics if d.is_error]
+    if errors:
+        raise ResinCheckError(errors)
+    return checked

@@ -1,0 +1,234 @@
+"""Arithmetic circuits: decision diagrams -> hash-consed expressions -> straight-line tapes.
+
+A diagram node on variable ``v`` with children ``c_0..c_m`` has value
+``sum_i P(v = i) * c_i``. For an interval variable with cumulative probabilities
+``F_j = P(x below cut j)`` Abel summation turns that into ``c_last + sum_r F_(b_r) *
+(c_r - c_(r+1))`` over runs of equal children, so a threshold test costs one leaf and
+no ``1 - F``. Expressions are hash-consed, so sub-circuits shared between targets or
+between agent-class specialisations are computed once. A :class:`Tape` is the
+topologically ordered instruction list with register reuse that backends execute.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .compiler import CompiledDiagram
+from .mdd import FALSE, TRUE
+
+__all__ = ["Expressions", "Tape", "Instruction"]
+
+# Expression nodes: ("const", v) | ("prob", key) | ("cum", key, threshold, inclusive)
+#                   | ("add", a, b) | ("sub", a, b) | ("mul", a, b)
+
+
+class Expressions:
+    """Hash-consed arithmetic expressions with constant folding."""
+
+    def __init__(self) -> None:
+        self.nodes: list[tuple] = []
+        self._index: dict[tuple, int] = {}
+        self.zero = self.const(0.0)
+        self.one = self.const(1.0)
+
+    def _make(self, node: tuple) -> int:
+        found = self._index.get(node)
+        if found is None:
+            found = len(self.nodes)
+            self.nodes.append(node)
+            self._index[node] = found
+        return found
+
+    def const(self, value: float) -> int:
+        return self._make(("const", float(value)))
+
+    def value_of(self, n: int) -> float | None:
+        node = self.nodes[n]
+        return node[1] if node[0] == "const" else None
+
+    def leaf(self, node: tuple) -> int:
+        return self._make(node)
+
+    def add(self, a: int, b: int) -> int:
+        va, vb = self.value_of(a), self.value_of(b)
+        if va is not None and vb is not None:
+            return self.const(va + vb)
+        if va == 0.0:
+            return b
+        if vb == 0.0:
+            return a
+        return self._make(("add", min(a, b), max(a, b)))
+
+    def sub(self, a: int, b: int) -> int:
+        va, vb = self.value_of(a), self.value_of(b)
+        if va is not None and vb is not None:
+            return self.const(va - vb)
+        if vb == 0.0:
+            return a
+        if a == b:
+            return self.zero
+        return self._make(("sub", a, b))
+
+    def mul(self, a: int, b: int) -> int:
+        va, vb = self.value_of(a), self.value_of(b)
+        if va is not None and vb is not None:
+            return self.const(va * vb)
+        if va == 0.0 or vb == 0.0:
+            return self.zero
+        if va == 1.0:
+            return b
+        if vb == 1.0:
+            return a
+        return self._make(("mul", min(a, b), max(a, b)))
+
+    def add_scaled(self, acc: int, f: int, d: int) -> int:
+        """``acc + f * d`` without multiplying by the constants +-1."""
+        vd = self.value_of(d)
+        if vd == 1.0:
+            return self.add(acc, f)
+        if vd == -1.0:
+            return self.sub(acc, f)
+        return self.add(acc, self.mul(f, d))
+
+
+class DiagramArithmetic:
+    """Turns diagram nodes into expressions (memoised per node, shared across roots)."""
+
+    def __init__(self, diagram: CompiledDiagram, exprs: Expressions) -> None:
+        self.diagram = diagram
+        self.exprs = exprs
+        self.memo: dict[int, int] = {FALSE: exprs.zero, TRUE: exprs.one}
+
+    def weight_leaf(self, var_index: int, cut: int | None = None) -> int:
+        var = self.diagram.variables[var_index]
+        if var.role == "clause":
+            return self.exprs.const(var.probability)  # type: ignore[arg-type]
+        if var.role == "interval":
+            threshold, inclusive = var.cuts[cut]  # type: ignore[index]
+            return self.exprs.leaf(("cum", var.key, threshold, inclusive))
+        return self.exprs.leaf(("prob", var.key))
+
+    def expr(self, root: int) -> int:
+        mdd = self.diagram.mdd
+        for n in mdd.reachable(root):
+            if n in self.memo:
+                continue
+            var = mdd.var[n]
+            kids = [self.memo[c] for c in mdd.children[n]]
+            info = self.diagram.variables[var]
+            e = self.exprs
+            if info.role != "interval":
+                c_false, c_true = kids
+                p = self.weight_leaf(var)
+                # c_false + p * (c_true - c_false)
+                self.memo[n] = e.add_scaled(c_false, p, e.sub(c_true, c_false))
+                continue
+            runs: list[tuple[int, int]] = []  # (last value index of the run, child expr)
+            for i, child in enumerate(kids):
+                if runs and runs[-1][1] == child:
+                    runs[-1] = (i, child)
+                else:
+                    runs.append((i, child))
+            acc = runs[-1][1]
+            for r in range(len(runs) - 1):
+                cut = runs[r][0]  # the run ends at interval `cut`, i.e. below cut `cut`
+                acc = e.add_scaled(acc, self.weight_leaf(var, cut), e.sub(runs[r][1], runs[r + 1][1]))
+            self.memo[n] = acc
+        return self.memo[root]
+
+
+@dataclass(frozen=True)
+class Instruction:
+    """``out = op(a, b)``; operands are slot numbers (registers, then leaves, then constants)."""
+
+    op: str  # "add" | "sub" | "mul" | "cum"
+    out: int
+    a: int
+    b: int
+    leaf: tuple | None = None  # for "cum": ("cum", key, threshold, inclusive)
+
+
+@dataclass
+class Tape:
+    """Straight-line program for some roots: registers are reused once their value is dead.
+
+    Slots ``0..n_registers-1`` are registers, then ``inputs`` (source atom keys whose
+    probabilities enter directly), then ``constants``. ``outputs`` are slots.
+    """
+
+    code: list[Instruction]
+    n_registers: int
+    inputs: list[str]
+    constants: list[float]
+    outputs: list[int]
+
+    @property
+    def size(self) -> int:
+        return len(self.code)
+
+    @staticmethod
+    def build(exprs: Expressions, roots: list[int]) -> Tape:
+        nodes = exprs.nodes
+        order: list[int] = []
+        seen: set[int] = set()
+        for root in roots:  # iterative post-order over the expression DAG
+            stack = [(root, False)]
+            while stack:
+                n, done = stack.pop()
+                if done:
+                    order.append(n)
+                    continue
+                if n in seen:
+                    continue
+                seen.add(n)
+                stack.append((n, True))
+                if nodes[n][0] in ("add", "sub", "mul"):
+                    stack.extend((c, False) for c in (nodes[n][2], nodes[n][1]) if c not in seen)
+        inputs: list[str] = []
+        constants: list[float] = []
+        computed = [n for n in order if nodes[n][0] in ("add", "sub", "mul", "cum")]
+        last_use: dict[int, int] = {}
+        for step, n in enumerate(computed):
+            if nodes[n][0] != "cum":
+                last_use[nodes[n][1]] = step
+                last_use[nodes[n][2]] = step
+        for n in roots:
+            last_use[n] = len(computed)
+        free: list[int] = []
+        reg_of: dict[int, int] = {}
+        n_registers = 0
+        leaf_slot: dict[int, tuple[str, int]] = {}
+        for n in order:
+            kind = nodes[n][0]
+            if kind == "prob":
+                leaf_slot[n] = ("in", len(inputs))
+                inputs.append(nodes[n][1])
+            elif kind == "const":
+                leaf_slot[n] = ("const", len(constants))
+                constants.append(nodes[n][1])
+        pending: list[tuple[str, int, object, object, tuple | None]] = []
+        for step, n in enumerate(computed):
+            node = nodes[n]
+            args = () if node[0] == "cum" else (node[1], node[2])
+            for a in dict.fromkeys(args):  # free dead operands before allocating: in-place reuse is safe elementwise
+                if a in reg_of and last_use.get(a) == step and a not in roots:
+                    free.append(reg_of[a])
+            if free:
+                reg = free.pop()
+            else:
+                reg = n_registers
+                n_registers += 1
+            reg_of[n] = reg
+            pending.append((node[0], reg, args[0] if args else None, args[1] if args else None,
+                            node if node[0] == "cum" else None))
+
+        def slot(n: object) -> int:
+            if n is None:
+                return -1
+            if n in reg_of:
+                return reg_of[n]  # type: ignore[index]
+            kind, i = leaf_slot[n]  # type: ignore[index]
+            return n_registers + i if kind == "in" else n_registers + len(inputs) + i
+
+        code = [Instruction(op, reg, slot(a), slot(b), leaf) for op, reg, a, b, leaf in pending]
+        return Tape(code, n_registers, inputs, constants, [slot(r) for r in roots])

@@ -1,0 +1,236 @@
+"""Knowledge compilation: ground rules -> one decision diagram per target.
+
+Each ground atom's truth is a Boolean function of the random choices (sources,
+comparison intervals, probabilistic-clause instances). Strongly connected components
+of the ground dependency graph are solved bottom-up; a component with positive
+recursion is iterated to its least fixpoint (monotone, so it stops after at most
+|component| rounds). Negation only refers to lower components (stratification), so
+each world has exactly one perfect model and P(target) is the diagram's weighted count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from tracs_plugins import vocabulary as voc
+from tracs_plugins.vocabulary import SourceKind
+
+from .checker import CheckedProgram, _scc
+from .errors import Diagnostic, ResinGroundingError
+from .grounder import GroundingLimits, GroundProgram
+from .mdd import FALSE, MDD, TRUE, deep_recursion
+
+__all__ = ["Variable", "CompiledDiagram", "compile_ground"]
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A random variable of the compiled program.
+
+    ``role`` is ``"boolean"`` (a Probability/Boolean source, two values: false, true),
+    ``"context"`` (a context atom such as ``is_bus``; like boolean, but evaluators may
+    specialise on it), ``"interval"`` (a numeric source; value ``v`` = the ``v``-th
+    interval between ``cuts``) or ``"clause"`` (one ground probabilistic clause, constant p).
+    """
+
+    role: str
+    key: str  # atom key of the source (or clause symbol)
+    kind: SourceKind | None = None
+    cuts: tuple[tuple[float, bool], ...] = ()  # sorted (threshold, inclusive): below means x<t / x<=t
+    probability: float | None = None
+
+    @property
+    def arity(self) -> int:
+        return len(self.cuts) + 1 if self.role == "interval" else 2
+
+
+@dataclass
+class CompiledDiagram:
+    """Target functions as MDD roots over ``variables`` (index = diagram variable)."""
+
+    mdd: MDD
+    variables: list[Variable]
+    roots: dict[str, int]  # target key -> root node
+    topics: dict[str, str]  # target key -> topic
+    sources: dict[str, SourceKind] = field(default_factory=dict)  # atom key -> kind, for all source leaves
+
+    def required_atoms(self) -> dict[str, SourceKind]:
+        """Source atoms the targets actually depend on (after simplification), in variable order."""
+        needed = self.mdd.support(*self.roots.values()) if self.roots else set()
+        out: dict[str, SourceKind] = {}
+        for index in sorted(needed):
+            var = self.variables[index]
+            if var.role != "clause":
+                out[var.key] = self.sources[var.key]
+        return out
+
+
+def _cut_of(op: str, threshold: float) -> tuple[tuple[float, bool], bool]:
+    """(cut, below): ``x < t`` is below the exclusive cut at t; ``x > t`` is above the inclusive one."""
+    if op == "<":
+        return (threshold, False), True
+    if op == ">=":
+        return (threshold, False), False
+    if op == "<=":
+        return (threshold, True), True
+    return (threshold, True), False  # ">"
+
+
+class _Compiler:
+    def __init__(self, checked: CheckedProgram, ground: GroundProgram, limits: GroundingLimits) -> None:
+        self.checked = checked
+        self.ground = ground
+        self.limits = limits
+        self.mdd = MDD(limits.max_nodes)
+        self.variables: list[Variable] = []
+        self.var_of: dict[str, int] = {}
+        self.sources: dict[str, SourceKind] = {}
+        self.rules: dict[int, list[tuple[int, ...]]] = {}
+        self.choices: dict[int, list[tuple[int, ...]]] = {}
+        for head, body in ground.rules:
+            self.rules.setdefault(head, []).append(body)
+        for head, body in ground.choices:
+            self.choices.setdefault(head, []).append(body)
+        self.cuts: dict[str, set[tuple[float, bool]]] = {}
+        for symbol in ground.symbols.values():
+            if symbol.name == "__cmp":
+                op, threshold = ground.comparisons[symbol.arguments[1].number]
+                self.cuts.setdefault(str(symbol.arguments[0]), set()).add(_cut_of(op, threshold)[0])
+        self.value: dict[int, int] = {}
+
+    def kind(self, key: str) -> SourceKind:
+        kind = self.checked.source_kind(key)
+        if kind is None:  # pragma: no cover - the checker binds every source
+            raise ResinGroundingError(f"internal error: no source kind for '{key}'", path=self.checked.program.path)
+        return kind
+
+    def new_variable(self, var: Variable) -> int:
+        if len(self.variables) >= self.limits.max_variables:
+            raise ResinGroundingError(Diagnostic(
+                f"the program has more than {self.limits.max_variables} random variables", code="variable-limit",
+                path=self.checked.program.path,
+                hint="fewer sources or probabilistic clause instances, or raise GroundingLimits.max_variables"))
+        index = self.mdd.add_variable(var.arity)
+        self.variables.append(var)
+        self.var_of[var.key] = index
+        if var.role != "clause":
+            self.sources[var.key] = var.kind  # type: ignore[assignment]
+        return index
+
+    def source_variable(self, key: str) -> int:
+        index = self.var_of.get(key)
+        if index is not None:
+            return index
+        kind = self.kind(key)
+        if kind.is_numeric:
+            cuts = tuple(sorted(self.cuts.get(key, ())))
+            return self.new_variable(Variable("interval", key, kind, cuts))
+        role = "context" if key in voc.CONTEXT_ATOMS else "boolean"
+        return self.new_variable(Variable(role, key, kind))
+
+    def choice_literal(self, symbol) -> int:
+        """The diagram of a choice atom, given the meaning of its symbol."""
+        if symbol.name == "__cmp":
+            key = str(symbol.arguments[0])
+            op, threshold = self.ground.comparisons[symbol.arguments[1].number]
+            cut, below = _cut_of(op, threshold)
+            var = self.source_variable(key)
+            j = self.variables[var].cuts.index(cut)
+            values = range(0, j + 1) if below else range(j + 1, len(self.variables[var].cuts) + 1)
+            return self.mdd.literal(var, frozenset(values))
+        if symbol.name == "__pc":
+            key = str(symbol)
+            var = self.var_of.get(key)
+            if var is None:
+                p = self.ground.clause_probability[symbol.arguments[0].number]
+                var = self.new_variable(Variable("clause", key, None, (), p))
+            return self.mdd.literal(var, {1})
+        return self.mdd.literal(self.source_variable(str(symbol)), {1})
+
+    def body(self, body: tuple[int, ...]) -> int:
+        node = TRUE
+        for lit in body:
+            f = self.atom(abs(lit))
+            node = self.mdd.apply_and(node, f if lit > 0 else self.mdd.negate(f))
+            if node == FALSE:
+                break
+        return node
+
+    def atom_once(self, atom: int) -> int:
+        """One application of the atom's rules, reading current values of its component."""
+        node = FALSE
+        for body in self.choices.get(atom, ()):
+            symbol = self.ground.symbols.get(atom)
+            if symbol is None:  # pragma: no cover - only our own choice rules exist
+                raise ResinGroundingError("internal error: anonymous choice atom", path=self.checked.program.path)
+            node = self.mdd.apply_or(node, self.mdd.apply_and(self.choice_literal(symbol), self.body(body)))
+        for body in self.rules.get(atom, ()):
+            node = self.mdd.apply_or(node, self.body(body))
+            if node == TRUE:
+                break
+        return node
+
+    def atom(self, atom: int) -> int:
+        found = self.value.get(atom)
+        if found is not None:
+            return found
+        members = self.component.get(atom)
+        if members is None:
+            result = self.atom_once(atom)
+            self.value[atom] = result
+            return result
+        # Positive recursion: iterate the component from all-false to its least fixpoint.
+        current = dict.fromkeys(members, FALSE)
+        while True:
+            self.value.update(current)
+            new = {m: self.atom_once(m) for m in members}
+            if new == current:
+                break
+            current = new
+        return current[atom]
+
+    def recursive_components(self, roots: list[int]) -> None:
+        """Find the ground atoms on positive cycles (they need fixpoint iteration)."""
+        deps: dict[int, list[int]] = {}
+        stack = list(roots)
+        while stack:
+            atom = stack.pop()
+            if atom in deps:
+                continue
+            nxt = [abs(lit) for body in self.rules.get(atom, []) + self.choices.get(atom, []) for lit in body]
+            deps[atom] = nxt
+            stack.extend(n for n in nxt if n not in deps)
+        comp = _scc(list(deps), lambda a: deps.get(a, ()))
+        groups: dict[int, list[int]] = {}
+        for atom, c in comp.items():
+            groups.setdefault(c, []).append(atom)
+        self.component: dict[int, list[int]] = {}
+        for members in groups.values():
+            if len(members) > 1 or members[0] in deps.get(members[0], ()):
+                for m in members:
+                    self.component[m] = members
+
+    def run(self) -> CompiledDiagram:
+        by_text = {str(sym): atom for atom, sym in self.ground.symbols.items()}
+        chosen = {atom for atom, _ in self.ground.choices}
+        context = [k for k in voc.CONTEXT_ATOMS if k in by_text and by_text[k] in chosen]
+        for key in context:  # context atoms first: specialising on them is a cut at the top
+            self.source_variable(key)
+        roots_atoms = [by_text[key] for key, _ in self.checked.targets if key in by_text]
+        self.recursive_components(roots_atoms)
+        roots: dict[str, int] = {}
+        with deep_recursion(10 * self.limits.max_variables + 10_000):
+            for key, _topic in self.checked.targets:
+                if key in self.ground.facts:
+                    roots[key] = TRUE
+                elif key in by_text:
+                    roots[key] = self.atom(by_text[key])
+                else:
+                    roots[key] = FALSE
+        return CompiledDiagram(self.mdd, self.variables, roots, dict(self.checked.targets), dict(self.sources))
+
+
+def compile_ground(checked: CheckedProgram, ground: GroundProgram,
+                   limits: GroundingLimits | None = None) -> CompiledDiagram:
+    """Compile the ground program's targets into decision diagrams."""
+    return _Compiler(checked, ground, limits or GroundingLimits()).run()

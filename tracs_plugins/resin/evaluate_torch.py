@@ -1,0 +1,88 @@
+"""Torch entry point of the evaluator: tensors in, a tensor out, same device, differentiable."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from tracs_plugins.sources import Normal
+from tracs_plugins.vocabulary import SourceKind
+
+from .backend_torch import run_tape
+from .errors import Diagnostic, ResinEvaluationError
+
+__all__ = ["evaluate_torch"]
+
+
+def evaluate_torch(evaluator, target: str, values: dict[str, Any], validate: bool) -> torch.Tensor:
+    leaves = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))]
+    tensors = [x for x in leaves if isinstance(x, torch.Tensor)]
+    device = tensors[0].device
+    floats = [x.dtype for x in tensors if x.is_floating_point()]
+    dtype = torch.float64 if torch.float64 in floats else (floats[0] if floats else torch.get_default_dtype())
+
+    def conv(x: Any, numeric: bool) -> torch.Tensor:
+        t = torch.as_tensor(x, device=device)
+        if t.is_floating_point() or not numeric:
+            t = t.to(dtype)
+        return t
+
+    env: dict[str, Any] = {}
+    for key, v in values.items():
+        kind = evaluator.diagram.sources[key]
+        if isinstance(v, Normal):
+            env[key] = Normal(conv(v.mean, True), conv(v.std, True))
+        else:
+            env[key] = conv(v, kind is SourceKind.NUMBER)
+    flat = [x for v in env.values() for x in (v if isinstance(v, Normal) else (v,))]
+    try:
+        shape = torch.broadcast_shapes(*(x.shape for x in flat))
+    except RuntimeError as exc:
+        raise ResinEvaluationError(Diagnostic("source tensors do not broadcast to one shape", code="shape",
+                                              path=evaluator.path, hint="give every atom the same shape")) from exc
+    if validate:
+        _validate(evaluator, env)
+    ctx_keys = [evaluator.diagram.variables[v].key for v in evaluator.context[target]]
+    codes, present = _codes(env, ctx_keys, shape)
+    tape = evaluator.plan(target, present)
+    results = run_tape(tape, env, dtype)
+    results = [r if isinstance(r, torch.Tensor) else torch.tensor(r, dtype=dtype, device=device) for r in results]
+    if len(present) == 1:
+        return torch.broadcast_to(results[0], shape)
+    out = torch.broadcast_to(results[0], shape)
+    for code, value in zip(present[1:], results[1:], strict=True):
+        out = torch.where(codes == code, value, out)
+    return out
+
+
+def _codes(env: dict[str, Any], ctx_keys: list[str], shape) -> tuple[Any, tuple[int, ...]]:
+    if not ctx_keys:
+        return None, (-1,)
+    values = [env[k].detach() for k in ctx_keys]
+    deterministic = all(bool(torch.all((v == 0) | (v == 1))) for v in values)
+    if not deterministic:
+        return None, (-1,)
+    codes = torch.zeros(shape, dtype=torch.int64, device=values[0].device)
+    for i, v in enumerate(values):
+        codes = codes + (v == 1).to(torch.int64) * (1 << i)
+    present = tuple(int(c) for c in torch.unique(codes).tolist())
+    return codes, present
+
+
+def _validate(evaluator, env: dict[str, Any]) -> None:
+    for key, value in env.items():
+        kind = evaluator.diagram.sources[key]
+        bad = None
+        if kind is SourceKind.DENSITY:
+            if not bool(torch.all(torch.isfinite(value.mean))) or not bool(torch.all(value.std >= 0)):
+                bad = "Normal parameters must be finite with std >= 0"
+        elif kind is SourceKind.NUMBER:
+            if value.is_floating_point() and bool(torch.any(torch.isnan(value))):
+                bad = "numbers must not be NaN"
+        elif not bool(torch.all((value >= 0) & (value <= 1))):
+            bad = "probabilities must lie in [0, 1]"
+        if bad:
+            raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {bad}", path=evaluator.path,
+                                                  code="invalid-values",
+                                                  hint="check the StaR Map output for this atom, or pass validate=False"))

@@ -1,0 +1,245 @@
+"""Batched evaluation of compiled targets over source arrays (NumPy or torch).
+
+Context atoms (``is_bus``, ...) that are exactly 0/1 for a group of points select a
+circuit specialised to that agent class: the diagram is restricted on them (they are
+at its top), so each point only pays for the rules that apply to its class. Several
+classes mixed in one chunk share every common sub-circuit and are merged with a
+select. Fractional context values fall back to the unspecialised circuit, where they
+act as Bernoulli probabilities: the result is exact either way.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from tracs_plugins.sources import Normal
+from tracs_plugins.vocabulary import SourceKind
+
+from .circuit import DiagramArithmetic, Expressions, Tape
+from .compiler import CompiledDiagram
+from .errors import Diagnostic, ResinEvaluationError
+from .grounder import GroundingLimits
+
+__all__ = ["Evaluator", "DEFAULT_CHUNK"]
+
+DEFAULT_CHUNK = 1 << 15
+_GENERAL = -1  # plan key for "no specialisation"
+
+
+def _is_torch(value: Any) -> bool:
+    return type(value).__module__.startswith("torch")
+
+
+class Evaluator:
+    """Plans (tapes) per target and per set of context codes, built lazily and cached."""
+
+    def __init__(self, diagram: CompiledDiagram, limits: GroundingLimits, path: str | None = None) -> None:
+        self.diagram = diagram
+        self.limits = limits
+        self.path = path
+        self.exprs = Expressions()
+        self.arith = DiagramArithmetic(diagram, self.exprs)
+        self._plans: dict[tuple[str, tuple[int, ...]], Tape] = {}
+        self._roots: dict[tuple[str, int], int] = {}
+        self.required: dict[str, dict[str, SourceKind]] = {}
+        self.context: dict[str, list[int]] = {}  # target -> context variables it depends on
+        for target, root in diagram.roots.items():
+            support = sorted(diagram.mdd.support(root))
+            self.required[target] = {diagram.variables[v].key: diagram.sources[diagram.variables[v].key]
+                                     for v in support if diagram.variables[v].role != "clause"}
+            self.context[target] = [v for v in support if diagram.variables[v].role == "context"]
+
+    # -- plans -------------------------------------------------------------------------
+    def root_expr(self, target: str, code: int) -> int:
+        key = (target, code)
+        found = self._roots.get(key)
+        if found is None:
+            root = self.diagram.roots[target]
+            if code != _GENERAL:
+                ctx = self.context[target]
+                root = self.diagram.mdd.restrict(root, {v: (code >> i) & 1 for i, v in enumerate(ctx)})
+            found = self.arith.expr(root)
+            self._roots[key] = found
+        return found
+
+    def plan(self, target: str, codes: tuple[int, ...]) -> Tape:
+        key = (target, codes)
+        tape = self._plans.get(key)
+        if tape is None:
+            tape = Tape.build(self.exprs, [self.root_expr(target, c) for c in codes])
+            if tape.size > self.limits.max_circuit_ops:
+                raise ResinEvaluationError(Diagnostic(
+                    f"the circuit for '{target}' has {tape.size} operations, more than "
+                    f"{self.limits.max_circuit_ops}", path=self.path, code="circuit-limit",
+                    hint="split the program into smaller targets or raise GroundingLimits.max_circuit_ops"))
+            self._plans[key] = tape
+        return tape
+
+    # -- inputs --------------------------------------------------------------------------
+    def check_inputs(self, target: str, sources: Mapping[str, Any]) -> dict[str, Any]:
+        required = self.required[target]
+        missing = [k for k in required if k not in sources]
+        if missing:
+            listed = ", ".join(f"'{k}' ({required[k].value}{': give Normal(mean, std)' if required[k] is SourceKind.DENSITY else ''})"
+                               for k in missing)
+            raise ResinEvaluationError(Diagnostic(
+                f"missing values for {len(missing)} required atom(s) of target '{target}': {listed}",
+                path=self.path, code="missing-atoms",
+                hint="CompiledProgram.required_atoms lists every atom the program needs"))
+        out: dict[str, Any] = {}
+        for key, kind in required.items():
+            value = sources[key]
+            is_normal = isinstance(value, tuple) and len(value) == 2 and not hasattr(value, "shape")
+            if kind is SourceKind.DENSITY:
+                if not is_normal:
+                    raise ResinEvaluationError(Diagnostic(
+                        f"atom '{key}' is a Density source and needs Normal(mean, std), got {type(value).__name__}",
+                        path=self.path, code="wrong-source-form",
+                        hint="from tracs_plugins.sources import Normal; pass Normal(mean_array, std_array) "
+                             "(std 0 for an exact value)"))
+                out[key] = Normal(*value)
+            else:
+                if is_normal:
+                    raise ResinEvaluationError(Diagnostic(
+                        f"atom '{key}' is a {kind.value} source and needs an array, got a Normal",
+                        path=self.path, code="wrong-source-form",
+                        hint="only Density sources take Normal(mean, std)"))
+                out[key] = value
+        return out
+
+    # -- evaluation ------------------------------------------------------------------------
+    def evaluate(self, target: str, sources: Mapping[str, Any], validate: bool = True,
+                 chunk_size: int = DEFAULT_CHUNK, threads: int | None = None) -> Any:
+        values = self.check_inputs(target, sources)
+        leaves = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))]
+        if any(_is_torch(x) for x in leaves):
+            from .evaluate_torch import evaluate_torch
+
+            return evaluate_torch(self, target, values, validate)
+        return self.evaluate_numpy(target, values, validate, chunk_size, threads)
+
+    def evaluate_numpy(self, target: str, values: dict[str, Any], validate: bool, chunk_size: int,
+                       threads: int | None) -> np.ndarray:
+        arrays: dict[str, Any] = {}
+        for key, v in values.items():
+            arrays[key] = Normal(np.asarray(v.mean), np.asarray(v.std)) if isinstance(v, Normal) else np.asarray(v)
+        leaves = [x for v in arrays.values() for x in (v if isinstance(v, Normal) else (v,))]
+        try:
+            shape = np.broadcast_shapes(*(x.shape for x in leaves)) if leaves else ()
+        except ValueError as exc:
+            shapes = ", ".join(f"'{k}': {tuple(np.shape(v.mean if isinstance(v, Normal) else v))}"
+                               for k, v in arrays.items())
+            raise ResinEvaluationError(Diagnostic(f"source arrays do not broadcast to one shape ({shapes})",
+                                                  path=self.path, code="shape",
+                                                  hint="give every atom the same shape, e.g. [K, T]")) from exc
+        floats = [x.dtype for x in leaves if np.issubdtype(x.dtype, np.floating)]
+        dtype = np.float32 if floats and all(d == np.float32 for d in floats) else np.float64
+        n = int(np.prod(shape, dtype=np.int64))
+
+        def flat(x: np.ndarray) -> Any:
+            if x.size == 1:
+                return x.reshape(()).astype(dtype if np.issubdtype(x.dtype, np.floating) else x.dtype)[()]
+            if x.size == n:
+                return x.reshape(-1)
+            return np.broadcast_to(x, shape).reshape(-1)
+
+        env = {k: Normal(flat(v.mean), flat(v.std)) if isinstance(v, Normal) else flat(v) for k, v in arrays.items()}
+        out = np.empty(n, dtype=dtype)
+        if n == 0:
+            return out.reshape(shape)
+        ctx_keys = [self.diagram.variables[v].key for v in self.context[target]]
+        starts = list(range(0, n, chunk_size))
+        threads = threads or min(len(os.sched_getaffinity(0)), 8)
+        threads = max(1, min(threads, len(starts)))
+        size = min(chunk_size, n)
+        per_worker = [(starts[i::threads]) for i in range(threads)]
+
+        def work(chunk_starts: list[int]) -> None:
+            registers: list[np.ndarray] = []
+            for start in chunk_starts:
+                stop = min(start + size, n)
+                chunk = {k: _slice(v, start, stop) for k, v in env.items()}
+                if validate:
+                    self.validate_chunk(chunk, start)
+                self.run_chunk(target, chunk, ctx_keys, registers, size, out[start:stop], dtype)
+
+        if threads == 1:
+            work(starts)
+        else:
+            with ThreadPoolExecutor(threads) as pool:
+                for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
+                    future.result()
+        return out.reshape(shape)
+
+    def run_chunk(self, target: str, chunk: dict[str, Any], ctx_keys: list[str], registers: list[np.ndarray],
+                  size: int, out: np.ndarray, dtype: Any) -> None:
+        from .backend_numpy import run_tape
+
+        m = out.shape[0]
+        codes, present = _context_codes(chunk, ctx_keys, m)
+        tape = self.plan(target, present)
+        while len(registers) < tape.n_registers:
+            registers.append(np.empty(size, dtype=dtype))
+        results = run_tape(tape, chunk, registers, m)
+        if len(present) == 1:
+            out[...] = results[0]
+            return
+        for code, value in zip(present, results, strict=True):
+            np.copyto(out, value, where=codes == code)
+
+    def validate_chunk(self, chunk: dict[str, Any], offset: int) -> None:
+        for key, value in chunk.items():
+            kind = self.diagram.sources[key]
+            if kind is SourceKind.DENSITY:
+                _, std = value
+                if not np.all(np.isfinite(value.mean)) or not np.min(std) >= 0:
+                    self._bad(key, "Normal parameters must be finite with std >= 0", value.mean, std, offset)
+            elif kind is SourceKind.NUMBER:
+                if np.isnan(np.min(value)):
+                    self._bad(key, "numbers must not be NaN", value, None, offset)
+            else:
+                lo, hi = np.min(value), np.max(value)
+                if not (lo >= 0 and hi <= 1):
+                    self._bad(key, f"probabilities must lie in [0, 1] (got min {lo:g}, max {hi:g})", value, None,
+                              offset)
+
+    def _bad(self, key: str, what: str, a: Any, b: Any, offset: int) -> None:
+        raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {what}", path=self.path,
+                                              code="invalid-values",
+                                              hint="check the StaR Map output for this atom, or pass validate=False"))
+
+
+def _slice(value: Any, start: int, stop: int) -> Any:
+    if isinstance(value, Normal):
+        return Normal(_slice(value.mean, start, stop), _slice(value.std, start, stop))
+    return value[start:stop] if np.ndim(value) else value
+
+
+def _context_codes(chunk: dict[str, Any], ctx_keys: list[str], m: int) -> tuple[Any, tuple[int, ...]]:
+    """Agent-class code per point (bit i = context atom i) and the codes present; (_GENERAL,) if fractional."""
+    if not ctx_keys:
+        return None, (_GENERAL,)
+    scalar = all(np.ndim(chunk[k]) == 0 for k in ctx_keys)
+    if scalar:
+        code = 0
+        for i, key in enumerate(ctx_keys):
+            v = float(chunk[key])
+            if v not in (0.0, 1.0):
+                return None, (_GENERAL,)
+            code |= int(v) << i
+        return None, (code,)
+    codes = np.zeros(m, dtype=np.int16)
+    for i, key in enumerate(ctx_keys):
+        v = chunk[key]
+        one = v == 1
+        if np.ndim(v) and not np.all(one | (v == 0)):
+            return None, (_GENERAL,)
+        codes += np.left_shift(one, i, dtype=np.int16) if np.ndim(v) else (int(one) << i)
+    counts = np.bincount(codes, minlength=1 << len(ctx_keys))
+    present = tuple(int(c) for c in np.flatnonzero(counts))
+    return codes, present

@@ -1,0 +1,164 @@
+"""Grounding with clingo: checked program -> ground rules over numbered atoms.
+
+Random inputs become free choice atoms so clingo keeps them open while it grounds:
+boolean sources ``{ over(crossing) }.``, comparisons ``{ __cmp(distance(crossing), k) }.``
+(``k`` indexes the (operator, threshold) table) and one ``__pc(i, Vars)`` per ground
+instance of probabilistic clause ``i``. The rules clingo emits are read back through
+its observer interface; the circuit compiler then gives every choice atom its meaning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from tracs_plugins import vocabulary as voc
+
+from .checker import CheckedProgram
+from .errors import Diagnostic, ResinGroundingError
+from .syntax import Atom, Clause, Comparison
+
+__all__ = ["GroundProgram", "GroundingLimits", "ground_program"]
+
+
+@dataclass(frozen=True)
+class GroundingLimits:
+    """Documented limits: grounding or compilation stops with ResinGroundingError past them."""
+
+    max_ground_rules: int = 200_000
+    max_variables: int = 2_000  # random variables (sources, comparison groups, clause instances)
+    max_nodes: int = 500_000  # decision-diagram nodes during compilation
+    max_circuit_ops: int = 200_000  # arithmetic operations in one compiled circuit
+
+
+@dataclass
+class GroundProgram:
+    """Ground rules as clingo's observer reported them (atom ids are clingo's aspif ids)."""
+
+    rules: list[tuple[int, tuple[int, ...]]] = field(default_factory=list)  # (head, body literals)
+    choices: list[tuple[int, tuple[int, ...]]] = field(default_factory=list)  # (head atom, body literals)
+    symbols: dict[int, object] = field(default_factory=dict)  # atom id -> clingo.Symbol
+    facts: set[str] = field(default_factory=set)  # symbols clingo derived as facts
+    comparisons: list[tuple[str, float]] = field(default_factory=list)  # k -> (op, threshold)
+    clause_probability: dict[int, float] = field(default_factory=dict)  # clause index -> p
+
+
+class _Observer:
+    """clingo observer: collects normal and choice rules and the symbol table."""
+
+    def __init__(self, ground: GroundProgram, limits: GroundingLimits, path: str | None) -> None:
+        self.ground = ground
+        self.limits = limits
+        self.path = path
+        self.count = 0
+
+    def rule(self, choice: bool, head, body) -> None:
+        self.count += 1
+        if self.count > self.limits.max_ground_rules:
+            raise ResinGroundingError(Diagnostic(
+                f"grounding produced more than {self.limits.max_ground_rules} ground rules", path=self.path,
+                hint="the program's variables join too many constants; restrict them with more specific body "
+                     "atoms, or raise GroundingLimits.max_ground_rules", code="grounding-limit"))
+        body = tuple(body)
+        if choice:
+            for atom in head:
+                self.ground.choices.append((atom, body))
+        else:
+            for atom in head:  # normal rules have one head; an empty head would be an integrity constraint
+                self.ground.rules.append((atom, body))
+
+    def weight_rule(self, choice: bool, head, lower_bound, body) -> None:  # pragma: no cover - never emitted
+        raise ResinGroundingError("internal error: clingo emitted a weight rule", path=self.path)
+
+    def output_atom(self, symbol, atom: int) -> None:
+        if atom == 0:
+            self.ground.facts.add(str(symbol))
+        else:
+            self.ground.symbols[atom] = symbol
+
+
+def _cmp_index(table: dict[tuple[str, float], int], item: Comparison) -> int:
+    return table.setdefault((item.op, item.value), len(table))
+
+
+def _literal(item, table) -> str:
+    text = f"__cmp({item.atom.key},{_cmp_index(table, item)})" if isinstance(item, Comparison) else item.atom.key
+    return f"not {text}" if item.negated else text
+
+
+def _clause_variables(clause: Clause) -> list[str]:
+    names: list[str] = []
+    for atom in [clause.head] + [item.atom for item in clause.body]:
+        for var in atom.variables:
+            if var not in names:
+                names.append(var)
+    return names
+
+
+def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], dict[int, float]]:
+    """The ASP text clingo grounds, the comparison table and the clause probabilities."""
+    table: dict[tuple[str, float], int] = {}
+    lines: list[str] = []
+    probabilities: dict[int, float] = {}
+    rel_cmps: dict[str, set[int]] = {}
+    for index, clause in enumerate(checked.program.clauses):
+        body = [_literal(item, table) for item in clause.body]
+        for item in clause.body:
+            if isinstance(item, Comparison) and not item.atom.is_ground:
+                rel_cmps.setdefault(item.atom.name, set()).add(_cmp_index(table, item))
+        if clause.probability is None:
+            lines.append(clause.head.key + (" :- " + ", ".join(body) if body else "") + ".")
+        else:
+            probabilities[index] = clause.probability
+            args = ",".join([str(index)] + _clause_variables(clause))
+            choice = f"__pc({args})"
+            lines.append("{ " + choice + " }" + (" :- " + ", ".join(body) if body else "") + ".")
+            lines.append(f"{clause.head.key} :- {choice}" + (", " + ", ".join(body) if body else "") + ".")
+    choices: list[str] = []
+    for key, bound in checked.sources.items():
+        if not bound.kind.is_numeric:
+            choices.append(key)
+    for clause in checked.program.clauses:
+        for item in clause.body:
+            if isinstance(item, Comparison) and item.atom.is_ground:
+                choices.append(f"__cmp({item.atom.key},{_cmp_index(table, item)})")
+    for relation in sorted(checked.relation_variables):
+        for feature in voc.FEATURE_TYPES:
+            key = voc.atom_key(relation, feature)
+            kind = checked.source_kind(key)
+            if kind is None:
+                continue
+            if kind.is_numeric:
+                choices.extend(f"__cmp({key},{k})" for k in sorted(rel_cmps.get(relation, ())))
+            else:
+                choices.append(key)
+    lines.extend("{ " + c + " }." for c in dict.fromkeys(choices))
+    comparisons = [pair for pair, _ in sorted(table.items(), key=lambda kv: kv[1])]
+    return "\n".join(lines) + "\n", comparisons, probabilities
+
+
+def ground_program(checked: CheckedProgram, limits: GroundingLimits | None = None) -> GroundProgram:
+    """Ground ``checked`` with clingo; raise ResinGroundingError past ``limits`` or on clingo errors."""
+    import clingo
+
+    limits = limits or GroundingLimits()
+    path = checked.program.path
+    text, comparisons, probabilities = translate(checked)
+    ground = GroundProgram(comparisons=comparisons, clause_probability=probabilities)
+    messages: list[str] = []
+    ctl = clingo.Control(["--warn=none"], logger=lambda code, msg: messages.append(msg), message_limit=20)
+    ctl.register_observer(_Observer(ground, limits, path))
+    try:
+        ctl.add("base", [], text)
+        ctl.ground([("base", [])])
+    except ResinGroundingError:
+        raise
+    except RuntimeError as exc:
+        detail = "; ".join(m.strip() for m in messages) or str(exc)
+        raise ResinGroundingError(Diagnostic(f"clingo could not ground the program: {detail}", path=path,
+                                             code="clingo")) from exc
+    return ground
+
+
+def atom_text(atom: Atom) -> str:
+    """The symbol text clingo prints for ``atom`` (same as its Resin key)."""
+    return atom.key

@@ -1,0 +1,173 @@
+"""Point probabilities -> trajectory scores -> fused mode probabilities (eqs. 3 and 4).
+
+Equation 3 (geometric mean, normalised over the K modes)::
+
+    p_sym[k] ∝ exp( mean_t log P(C | x_t) )
+
+Equation 4 (log-linear opinion pool, symbolic term centred on the uniform baseline)::
+
+    p_fused[k] ∝ exp( log p_neural[k] + w · (log p_sym[k] - log(1/K)) )
+
+Both are computed in log space with ``logsumexp`` so no intermediate under- or
+overflows; both take numpy arrays (returned as numpy) or torch tensors (returned on
+the same device, differentiable in their float inputs and in ``w``).
+
+The paper writes eq. 3 with ``1/N Σ_n``; the sum runs over the T states of the
+trajectory (N is the StaR Map sample count elsewhere), so here it is the mean over T.
+
+>>> import numpy as np
+>>> scores = trajectory_scores(np.array([[[1.0, 1.0], [0.5, 0.5]]]))
+>>> np.round(scores, 4).tolist()
+[[0.6667, 0.3333]]
+>>> fuse(np.array([[0.5, 0.5]]), scores, w=0.0).tolist()
+[[0.5, 0.5]]
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+
+from tracs_plugins.metrics.checks import (
+    OnUnnormalized,
+    as_tensor,
+    check_finite,
+    check_probabilities,
+    check_shape,
+)
+
+__all__ = ["DEFAULT_EPS", "trajectory_log_scores", "trajectory_scores", "fuse_logits", "fuse"]
+
+#: Clamp of P(C) before the log in eq. 3: a fully violated state contributes log(1e-6) ≈ -13.8.
+DEFAULT_EPS = 1e-6
+
+#: Floor on p_symbolic inside eq. 4, far below any eq. 3 output (≥ DEFAULT_EPS / K), so
+#: an exact 0 from elsewhere gives a large finite penalty instead of -inf / NaN.
+_FUSE_FLOOR = 1e-30
+
+
+def _back(t: torch.Tensor, was_numpy: bool) -> Any:
+    return t.detach().cpu().numpy() if was_numpy else t
+
+
+def trajectory_log_scores(point_probability: Any, eps: float = DEFAULT_EPS, valid: Any | None = None) -> Any:
+    """Normalised log symbolic scores ``log p_sym`` ``[B, K]`` from P(C) ``[B, K, T]``.
+
+    Args:
+        point_probability: P(C | x_t) per state, in [0, 1] (values up to 1e-6 outside are clipped).
+        eps: clamp ``P >= eps`` before the log (``0 < eps < 1``); sets how hard one
+            violating state pulls the geometric mean down.
+        valid: optional ``[B, K, T]`` (or ``[B, T]``) bool; the mean runs over valid
+            states only (each mode needs at least one).
+    """
+    if not 0.0 < eps < 1.0:
+        raise ValueError(f"Expected `eps` to be in (0, 1) but got {eps}")
+    p, was_numpy = as_tensor(point_probability, "point_probability")
+    check_shape(p, "point_probability", 3, "[B, K, T]")
+    check_finite(p, "point_probability")
+    if bool(((p < -1e-6) | (p > 1 + 1e-6)).any()):
+        lo, hi = float(p.min()), float(p.max())
+        raise ValueError(
+            f"Expected `point_probability` to be in [0, 1] but got values in [{lo:.6g}, {hi:.6g}]"
+        )
+    log_p = p.clamp(min=eps, max=1.0).log()
+    if valid is None:
+        mean_log = log_p.mean(dim=-1)
+    else:
+        v, _ = as_tensor(valid, "valid")
+        v = v.to(device=p.device, dtype=p.dtype)
+        if v.ndim == 2:
+            v = v.unsqueeze(1)
+        v = v.expand_as(p)
+        counts = v.sum(dim=-1)
+        if bool((counts == 0).any()):
+            raise ValueError("Expected `valid` to mark at least one state per mode but got a mode with none")
+        mean_log = (log_p * v).sum(dim=-1) / counts
+    log_scores = mean_log - torch.logsumexp(mean_log, dim=-1, keepdim=True)
+    return _back(log_scores, was_numpy)
+
+
+def trajectory_scores(point_probability: Any, eps: float = DEFAULT_EPS, valid: Any | None = None) -> Any:
+    """Symbolic mode probabilities ``p_sym`` ``[B, K]`` (eq. 3), rows summing to 1.
+
+    See :func:`trajectory_log_scores` for the arguments.
+    """
+    log_scores = trajectory_log_scores(point_probability, eps=eps, valid=valid)
+    return np.exp(log_scores) if isinstance(log_scores, np.ndarray) else log_scores.exp()
+
+
+def _weight(w: Any, batch: int, like: torch.Tensor) -> torch.Tensor:
+    """``w`` as a ``[B, 1]`` tensor (scalar or per-scenario ``[B]``)."""
+    wt = w if isinstance(w, torch.Tensor) else torch.as_tensor(np.asarray(w, dtype=np.float64))
+    wt = wt.to(device=like.device, dtype=like.dtype)
+    if wt.ndim == 0:
+        wt = wt.expand(batch)
+    if wt.ndim == 2 and wt.shape[-1] == 1:
+        wt = wt[:, 0]
+    if wt.ndim != 1 or wt.shape[0] != batch:
+        raise ValueError(
+            f"Expected `w` to be a scalar or of shape [B]=[{batch}] but got shape {tuple(wt.shape)}"
+        )
+    check_finite(wt, "w")
+    return wt.unsqueeze(-1)
+
+
+def fuse_logits(
+    p_neural: Any,
+    p_symbolic: Any,
+    w: Any,
+    *,
+    on_unnormalized: OnUnnormalized = "raise",
+) -> Any:
+    """Unnormalised log-pool ``log p_neural + w (log p_sym - log(1/K))`` ``[B, K]`` (eq. 4).
+
+    The centring term ``w·log K`` is the same for every mode of a row, so it cancels in
+    the normalisation of :func:`fuse`; it is kept here so these logits are the paper's.
+    Modes with ``p_neural = 0`` get ``-inf`` (the pool never revives a mode the backbone
+    ruled out); ``p_symbolic`` is floored at 1e-30 so a symbolic 0 is a large finite penalty.
+    """
+    pn, was_numpy = as_tensor(p_neural, "p_neural")
+    ps, _ = as_tensor(p_symbolic, "p_symbolic")
+    check_shape(pn, "p_neural", 2, "[B, K]")
+    if tuple(ps.shape) != tuple(pn.shape):
+        raise ValueError(
+            f"Expected `p_symbolic` to be of shape {tuple(pn.shape)} like `p_neural` but got {tuple(ps.shape)}"
+        )
+    ps = ps.to(device=pn.device, dtype=torch.promote_types(pn.dtype, ps.dtype))
+    pn = pn.to(ps.dtype)
+    pn = check_probabilities(pn, "p_neural", on_unnormalized=on_unnormalized)
+    ps = check_probabilities(ps, "p_symbolic", on_unnormalized=on_unnormalized)
+    batch, k = pn.shape
+    wt = _weight(w, batch, pn)
+    centred = ps.clamp(min=_FUSE_FLOOR).log() - math.log(1.0 / k)
+    # w * centred is finite everywhere; log(0) = -inf only enters through p_neural.
+    logits = pn.log() + wt * centred
+    return _back(logits, was_numpy)
+
+
+def fuse(
+    p_neural: Any,
+    p_symbolic: Any,
+    w: Any,
+    *,
+    on_unnormalized: OnUnnormalized = "raise",
+) -> Any:
+    """Fused mode probabilities ``[B, K]`` (eq. 4), rows summing to 1.
+
+    Args:
+        p_neural: backbone mode probabilities ``[B, K]``.
+        p_symbolic: TraCS scores ``[B, K]`` (e.g. from :func:`trajectory_scores`).
+        w: fusion weight, a scalar or one per scenario ``[B]`` (the trust gate gives 0/1).
+        on_unnormalized: rows not summing to 1: ``"raise"`` or ``"renormalize"`` (warns).
+
+    ``w = 0`` returns ``p_neural`` (up to rounding) and uniform ``p_symbolic`` returns it
+    for every ``w``. K is taken from the data.
+    """
+    logits = fuse_logits(p_neural, p_symbolic, w, on_unnormalized=on_unnormalized)
+    if isinstance(logits, np.ndarray):
+        t = torch.from_numpy(logits)
+        return torch.softmax(t, dim=-1).numpy()
+    return torch.softmax(logits, dim=-1)

@@ -1,0 +1,84 @@
+"""Violations measured in the simulated states (not just injected): what the data really shows.
+
+Measured from the lane/edge each agent occupies (SUMO FCD) and its speed:
+
+* ``speeding``: faster than 1.1 x the lane's limit for at least 1 s;
+* ``bus_lane``: a non-bus agent on a bus-only lane for at least 0.5 s;
+* ``cyclist_off_bike_lane``: a cyclist in a general lane of a street that has a bike lane, >= 0.5 s.
+
+``red_light`` and ``jaywalking`` need the signal state at the moment of crossing, which
+the FCD does not carry; they are reported as injected only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tracs_plugins.sim.netmodel import RoadNetwork
+from tracs_plugins.sim.simulate import Trajectories
+
+__all__ = ["LocationTable", "observed_violations", "MEASURED", "KIND_CODES"]
+
+KIND_CODES = {"VEHICLE": 0, "BUS": 1, "BIKE": 2, "sidewalk": 3, "crossing": 4, "walkingarea": 5}
+MEASURED: tuple[str, ...] = ("speeding", "bus_lane", "cyclist_off_bike_lane")
+SPEED_TOLERANCE = 1.1
+MIN_SPEEDING_S = 1.0
+MIN_LANE_S = 0.5
+
+
+@dataclass
+class LocationTable:
+    """Per FCD location (lane or pedestrian edge): kind code, speed limit, street has a bike lane."""
+
+    kind: np.ndarray  # [L] int (-1 unknown)
+    limit: np.ndarray  # [L] m/s (inf where none)
+    has_bike_lane: np.ndarray  # [L] bool
+
+    @classmethod
+    def build(cls, net: RoadNetwork, locations: np.ndarray) -> LocationTable:
+        kind = np.full(len(locations), -1, dtype=np.int64)
+        limit = np.full(len(locations), np.inf)
+        bike = np.zeros(len(locations), dtype=bool)
+        edge_bike = {eid: any(net.lanes[i].kind == "BIKE" for i in e.lanes) for eid, e in net.edges.items()}
+        by_function = {"normal": "sidewalk", "crossing": "crossing", "walkingarea": "walkingarea"}
+        for i, name in enumerate(locations.tolist()):  # one entry per distinct lane/edge, not per state
+            lane = net.lanes.get(name)
+            if lane is not None:
+                code = lane.kind or by_function.get(lane.function)
+                kind[i] = KIND_CODES[code] if code else -1
+                limit[i] = lane.speed
+                bike[i] = edge_bike.get(lane.edge, False) and lane.function == "normal"
+                continue
+            edge = net.edges.get(name)  # pedestrians report edges
+            if edge is not None and edge.function in by_function:
+                kind[i] = KIND_CODES[by_function[edge.function]]
+        return cls(kind, limit, bike)
+
+
+def observed_violations(
+    traj: Trajectories, table: LocationTable, agents: np.ndarray, agent_class: np.ndarray, steps: slice
+) -> dict[int, list[str]]:
+    """For each agent index in ``agents``, the measured violations within ``steps`` (only non-empty)."""
+    loc = traj.location[agents, steps]
+    present = loc >= 0
+    safe = np.where(present, loc, 0)
+    kind = np.where(present, table.kind[safe], -1)
+    limit = np.where(present, table.limit[safe], np.inf)
+    speed = np.nan_to_num(traj.speed[agents, steps], nan=0.0)
+    cls = agent_class[agents][:, None]
+    motor = (cls == "vehicle") | (cls == "motorcyclist") | (cls == "bus")
+    dt = traj.dt
+    flags = {
+        "speeding": (motor & (speed > SPEED_TOLERANCE * limit)).sum(axis=1) * dt >= MIN_SPEEDING_S,
+        "bus_lane": ((cls != "bus") & (kind == KIND_CODES["BUS"])).sum(axis=1) * dt >= MIN_LANE_S,
+        "cyclist_off_bike_lane": (
+            (cls == "cyclist") & (kind == KIND_CODES["VEHICLE"]) & table.has_bike_lane[safe] & present
+        ).sum(axis=1) * dt >= MIN_LANE_S,
+    }
+    out: dict[int, list[str]] = {}
+    for name in MEASURED:
+        for a in agents[flags[name]].tolist():
+            out.setdefault(int(a), []).append(name)
+    return out

@@ -1,0 +1,218 @@
+"""Vectorised geometry over all K*T*N sample points: distances, inside tests, segment hits.
+
+"Sample the points, not the map": the n-th sampled map translates a feature type by
+``d_n``, which is the same as querying ``x - d_n`` against the unmoved geometry. So every
+kernel takes M query *centres* and N offsets and answers for the M*N points ``c - d_n``.
+
+Exact pruning keeps the work near O(M*E + M*N*C) with C the few edges near each centre:
+for ``|d_n| <= R``, the distance of a sampled point to any edge differs from its centre's by
+at most R, so only edges within ``min + 2R`` of the centre can be the nearest one, and only
+edges within R of a centre segment can be hit by its translated copies.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import shapely
+
+__all__ = [
+    "point_segment_d2",
+    "center_edge_distance",
+    "nearest_distance",
+    "nearest_tangent",
+    "inside",
+    "segment_hits",
+    "segment_distance_within",
+]
+
+_CHUNK = 1 << 21  # elements of one [M, E] block, bounds temporary memory
+TIE_EPS = 1e-6  # metres: segments this close to the nearest one count as tied (a vertex)
+
+
+def point_segment_d2(px: np.ndarray, py: np.ndarray, seg: np.ndarray | tuple) -> np.ndarray:
+    """Squared distance of points ``(px, py)`` to segments ``seg = (ax, ay, bx, by)`` (broadcast)."""
+    ax, ay, bx, by = seg
+    ux, uy = bx - ax, by - ay
+    wx, wy = px - ax, py - ay
+    den = ux * ux + uy * uy
+    t = np.clip((wx * ux + wy * uy) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    dx, dy = wx - t * ux, wy - t * uy
+    return dx * dx + dy * dy
+
+
+def _split(edges: np.ndarray) -> tuple[np.ndarray, ...]:
+    return edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3]
+
+
+def center_edge_distance(centers: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``[M, E]`` distance of each centre to each edge (computed in memory-bounded blocks)."""
+    m, e = len(centers), len(edges)
+    out = np.empty((m, e))
+    step = max(1, _CHUNK // max(e, 1))
+    ax, ay, bx, by = (v[None, :] for v in _split(edges))
+    for i in range(0, m, step):
+        c = centers[i : i + step]
+        out[i : i + step] = point_segment_d2(c[:, 0:1], c[:, 1:2], (ax, ay, bx, by))
+    return np.sqrt(out, out=out)
+
+
+def _pairs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row-major (row, col) pairs of a mask with at least one per row, and each row's start."""
+    rows, cols = np.nonzero(mask)
+    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]]) if len(rows) else np.zeros(0, dtype=np.intp)
+    return rows, cols, starts
+
+
+def _candidates(centers: np.ndarray, edges: np.ndarray, radius: float, slack: float) -> tuple:
+    dc = center_edge_distance(centers, edges)
+    dmin = dc.min(axis=1, keepdims=True)
+    return _pairs(dc <= dmin + 2.0 * radius + slack)
+
+
+def _pair_d2(centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    px = centers[rows, 0:1] - offsets[None, :, 0]  # [P, N]
+    py = centers[rows, 1:2] - offsets[None, :, 1]
+    seg = tuple(v[cols, None] for v in _split(edges))
+    return point_segment_d2(px, py, seg)
+
+
+def nearest_distance(centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``[M, N]`` distance of ``centers[m] - offsets[n]`` to the nearest edge."""
+    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
+    rows, cols, starts = _candidates(centers, edges, radius, 1e-9)
+    d2 = _pair_d2(centers, offsets, edges, rows, cols)
+    return np.sqrt(np.minimum.reduceat(d2, starts, axis=0))
+
+
+def nearest_tangent(centers: np.ndarray, offsets: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """``[M, N, 2]`` unit direction of the nearest directed segment (zero if undefined).
+
+    Where several segments are nearest within ``TIE_EPS`` (the nearest point is a shared
+    vertex, or overlapping copies), their unit directions are summed and renormalised, so
+    the tangent at a polyline vertex is the bisector and opposite copies cancel to zero.
+    """
+    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
+    rows, cols, starts = _candidates(centers, segments, radius, 2 * TIE_EPS)
+    d2 = _pair_d2(centers, offsets, segments, rows, cols)
+    dmin = np.sqrt(np.minimum.reduceat(d2, starts, axis=0))  # [M, N]
+    tie = np.sqrt(d2) <= dmin[rows] + TIE_EPS  # [P, N]
+    vec = segments[:, 2:] - segments[:, :2]
+    unit = vec / np.linalg.norm(vec, axis=1, keepdims=True)
+    summed = np.add.reduceat(tie[..., None] * unit[cols, None, :], starts, axis=0)  # [M, N, 2]
+    norm = np.linalg.norm(summed, axis=-1, keepdims=True)
+    return np.where(norm > 1e-9, summed / np.where(norm > 1e-9, norm, 1.0), 0.0)
+
+
+def inside(prepared: Any, centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``[M, N]`` bool: ``centers[m] - offsets[n]`` lies in the (prepared) polygonal geometry.
+
+    Only centres closer than the largest offset to the boundary are tested per sample;
+    all other samples share their centre's answer.
+    """
+    m, n = len(centers), len(offsets)
+    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if n else 0.0
+    inc = shapely.contains_xy(prepared, centers[:, 0], centers[:, 1])
+    out = np.repeat(inc[:, None], n, axis=1)
+    if radius > 0:
+        near = center_edge_distance(centers, edges).min(axis=1) <= radius
+        if near.any():
+            pts = centers[near][:, None, :] - offsets[None]
+            out[near] = shapely.contains_xy(prepared, pts[..., 0].ravel(), pts[..., 1].ravel()).reshape(-1, n)
+    return out
+
+
+def _segment_segment_distance(a: np.ndarray, b: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``[M, E]`` distance between segments ``a[m]->b[m]`` and each edge."""
+    ax, ay = a[:, 0:1], a[:, 1:2]
+    bx, by = b[:, 0:1], b[:, 1:2]
+    cx, cy, dx, dy = (v[None, :] for v in _split(edges))
+    d2 = np.minimum.reduce(
+        [
+            point_segment_d2(ax, ay, (cx, cy, dx, dy)),
+            point_segment_d2(bx, by, (cx, cy, dx, dy)),
+            point_segment_d2(cx, cy, (ax, ay, bx, by)),
+            point_segment_d2(dx, dy, (ax, ay, bx, by)),
+        ]
+    )
+    touch, _ = _orient_hits(ax, ay, bx, by, cx, cy, dx, dy)
+    return np.where(touch, 0.0, np.sqrt(d2))
+
+
+def _orient_hits(ax, ay, bx, by, cx, cy, dx, dy) -> tuple[np.ndarray, np.ndarray]:
+    """(touch, proper) intersection of segments ab and cd by orientation signs."""
+    o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    o2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    o3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    o4 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    proper = (o1 * o2 < 0) & (o3 * o4 < 0)
+    touch = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    collinear = (o1 == 0) & (o2 == 0)
+    if np.any(collinear):  # collinear: overlap iff the projections overlap
+        overlap = (np.minimum(ax, bx) <= np.maximum(cx, dx)) & (np.minimum(cx, dx) <= np.maximum(ax, bx))
+        overlap &= (np.minimum(ay, by) <= np.maximum(cy, dy)) & (np.minimum(cy, dy) <= np.maximum(ay, by))
+        touch = np.where(collinear, overlap, touch)
+    return touch, proper
+
+
+def _segment_pairs(a, b, offsets, edges, reach) -> tuple:
+    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
+    dc = _segment_segment_distance(a, b, edges)
+    mask = dc <= radius + reach + 1e-9
+    rows, cols = np.nonzero(mask)
+    return rows, cols
+
+
+def segment_hits(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[M, N]`` (touch, proper): translated segment ``(a-d_n, b-d_n)`` meets / properly crosses some edge."""
+    m, n = len(a), len(offsets)
+    touch = np.zeros((m, n), dtype=bool)
+    proper = np.zeros((m, n), dtype=bool)
+    if m == 0 or len(edges) == 0:
+        return touch, proper
+    rows, cols = _segment_pairs(a, b, offsets, edges, 0.0)
+    if not len(rows):
+        return touch, proper
+    ax = a[rows, 0:1] - offsets[None, :, 0]
+    ay = a[rows, 1:2] - offsets[None, :, 1]
+    bx = b[rows, 0:1] - offsets[None, :, 0]
+    by = b[rows, 1:2] - offsets[None, :, 1]
+    cx, cy, dx, dy = (v[cols, None] for v in _split(edges))
+    t, p = _orient_hits(ax, ay, bx, by, cx, cy, dx, dy)
+    _any_into(touch, rows, t)
+    _any_into(proper, rows, p)
+    return touch, proper
+
+
+def segment_distance_within(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray, tol: float) -> np.ndarray:
+    """``[M, N]`` bool: translated segment ``(a-d_n, b-d_n)`` comes within ``tol`` of some edge."""
+    m, n = len(a), len(offsets)
+    out = np.zeros((m, n), dtype=bool)
+    if m == 0 or len(edges) == 0:
+        return out
+    rows, cols = _segment_pairs(a, b, offsets, edges, tol)
+    if not len(rows):
+        return out
+    ax = a[rows, 0:1] - offsets[None, :, 0]
+    ay = a[rows, 1:2] - offsets[None, :, 1]
+    bx = b[rows, 0:1] - offsets[None, :, 0]
+    by = b[rows, 1:2] - offsets[None, :, 1]
+    cx, cy, dx, dy = (v[cols, None] for v in _split(edges))
+    d2 = np.minimum.reduce(
+        [
+            point_segment_d2(ax, ay, (cx, cy, dx, dy)),
+            point_segment_d2(bx, by, (cx, cy, dx, dy)),
+            point_segment_d2(cx, cy, (ax, ay, bx, by)),
+            point_segment_d2(dx, dy, (ax, ay, bx, by)),
+        ]
+    )
+    t, _ = _orient_hits(ax, ay, bx, by, cx, cy, dx, dy)
+    _any_into(out, rows, t | (d2 <= tol * tol))
+    return out
+
+
+def _any_into(out: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+    """``out[r] |= any(values[rows == r])`` for row-sorted ``rows`` (one reduceat, no Python loop)."""
+    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    out[rows[starts]] |= np.logical_or.reduceat(values, starts, axis=0)

@@ -1,0 +1,223 @@
+"""The Transitional StaR Map: atom values for every state of every candidate trajectory.
+
+Example:
+    >>> from tracs_plugins.starmap import StarMap, StarMapConfig
+    >>> smap = StarMap(StarMapConfig(num_samples=32, seed=0))
+    >>> # values = smap.sources(scene, trajectories[K, T, 2], ["over(bike_lane)", "speed"])
+    >>> # values["over(bike_lane)"].shape == (K, T)
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from tracs_plugins.sources import Normal
+from tracs_plugins.vocabulary import (
+    AGENT_CLASSES,
+    AGENT_FEATURES,
+    CONTEXT_ATOMS,
+    FEATURE_TYPES,
+    KINEMATICS,
+    RELATIONS,
+    SourceKind,
+    lookup,
+)
+
+from .config import StarMapConfig
+from .errors import StarMapError
+from .features import SceneFeatures
+from .kinematics import kinematics
+from .relations import AgentProbe, MapProbe, _States, absent_value
+
+__all__ = ["StarMap"]
+
+log = logging.getLogger(__name__)
+
+
+def _to_numpy(x: Any) -> tuple[np.ndarray, Any]:
+    """A float64 numpy copy and the torch tensor it came from (or None)."""
+    if hasattr(x, "detach"):
+        return x.detach().cpu().double().numpy(), x
+    return np.asarray(x, dtype=np.float64), None
+
+
+class StarMap:
+    """Computes vocabulary atoms (relations, kinematics, context) for candidate states.
+
+    Args:
+        config: sampling and relation settings; defaults to :class:`StarMapConfig`.
+    """
+
+    def __init__(self, config: StarMapConfig | None = None) -> None:
+        self.config = config or StarMapConfig()
+
+    # --- samples --------------------------------------------------------------------------
+    def map_offsets(self, feature: str) -> np.ndarray:
+        """``[N, 2]`` translations of feature type ``feature`` in the N sampled maps (seeded)."""
+        idx = FEATURE_TYPES.index(feature)
+        rng = np.random.default_rng([int(self.config.seed), idx])
+        return rng.standard_normal((self.config.num_samples, 2)) * float(self.config.placement_std[feature])
+
+    def agent_draws(self, cls: str, count: int) -> np.ndarray:
+        """``[N, A, 2]`` standard-normal draws of the A agents of class ``cls`` (scaled by their std)."""
+        rng = np.random.default_rng([int(self.config.seed), FEATURE_TYPES.index(cls)])
+        return rng.standard_normal((self.config.num_samples, count, 2))
+
+    # --- features -------------------------------------------------------------------------
+    def features(self, scene: Any, other_agents: Any = None, batch_index: int = 0) -> SceneFeatures:
+        """Scene features under this map's config (static parts cached on the scene)."""
+        return SceneFeatures.from_scene(scene, self.config, other_agents=other_agents, batch_index=batch_index)
+
+    # --- atoms ----------------------------------------------------------------------------
+    def sources(
+        self,
+        scene_or_features: Any,
+        trajectories: Any,
+        atoms: Iterable[str] | Mapping[str, SourceKind],
+        history: Any = None,
+    ) -> dict[str, Any]:
+        """Atom values for ``trajectories [K, T, 2]`` (global frame, metres) of one scene.
+
+        Args:
+            scene_or_features: a Scene or its :class:`SceneFeatures`.
+            trajectories: ``[K, T, 2]`` numpy array or torch tensor.
+            atoms: atom keys, or ``CompiledProgram.required_atoms`` (key -> SourceKind; the
+                kind decides the returned form).
+            history: ``[H, 2]`` focal history; defaults to the scene's.
+
+        Returns:
+            atom key -> ``[K, T]`` array (Probability/Boolean/Number) or ``Normal`` of two
+            ``[K, T]`` arrays (Density), torch tensors on the input's device if it was torch.
+        """
+        feats = scene_or_features if isinstance(scene_or_features, SceneFeatures) else self.features(scene_or_features)
+        traj, torch_ref = _to_numpy(trajectories)
+        if traj.ndim != 3 or traj.shape[-1] != 2 or traj.shape[0] < 1 or traj.shape[1] < 1:
+            raise StarMapError(f"Expected `trajectories` of shape [K, T, 2] but got {tuple(traj.shape)}")
+        bad = np.argwhere(~np.isfinite(traj).all(axis=-1))
+        if len(bad):
+            k, t = bad[0]
+            raise StarMapError(
+                f"scene {feats.scenario_id}: trajectories contain {len(bad)} non-finite state(s), first at "
+                f"mode k={k}, step t={t}; drop or repair NaN/inf predictions before scoring"
+            )
+        hist = feats.history if history is None else _to_numpy(history)[0]
+        if hist is not None and (hist.ndim != 2 or hist.shape[-1] != 2):
+            raise StarMapError(f"Expected `history` of shape [H, 2] but got {tuple(hist.shape)}")
+        wanted = self._parse_atoms(atoms)
+        out = self._compute(feats, traj, hist, wanted)
+        return _convert(out, torch_ref)
+
+    def sources_batch(
+        self,
+        scenes: Sequence[Any],
+        trajectories: Any,
+        atoms: Iterable[str] | Mapping[str, SourceKind],
+        other_agents: Any = None,
+    ) -> dict[str, Any]:
+        """``[B, K, T]`` atom values for a batch: one :meth:`sources` call per scene, stacked."""
+        traj, torch_ref = _to_numpy(trajectories)
+        if traj.ndim != 4 or len(scenes) != traj.shape[0]:
+            raise StarMapError(
+                f"Expected `trajectories` [B, K, T, 2] with B = len(scenes) = {len(scenes)} but got {tuple(traj.shape)}"
+            )
+        per_scene = []
+        for b, scene in enumerate(scenes):
+            feats = self.features(scene, other_agents=other_agents, batch_index=b)
+            per_scene.append(self.sources(feats, traj[b], atoms))
+        out: dict[str, Any] = {}
+        for key, first in per_scene[0].items():
+            if isinstance(first, Normal):
+                out[key] = Normal(np.stack([v[key].mean for v in per_scene]), np.stack([v[key].std for v in per_scene]))
+            else:
+                out[key] = np.stack([v[key] for v in per_scene])
+        return _convert(out, torch_ref)
+
+    # --- internals ------------------------------------------------------------------------
+    def _parse_atoms(self, atoms: Iterable[str] | Mapping[str, SourceKind]) -> dict[str, SourceKind]:
+        kinds = dict(atoms) if isinstance(atoms, Mapping) else {a: None for a in atoms}
+        parsed: dict[str, SourceKind] = {}
+        for key, kind in kinds.items():
+            voc = lookup(str(key))
+            if voc is None:
+                raise StarMapError(
+                    f"atom `{key}` is not a StaR Map vocabulary atom; expected a relation(feature) over "
+                    f"{list(RELATIONS)} x {list(FEATURE_TYPES)}, one of {list(KINEMATICS)} or {list(CONTEXT_ATOMS)}"
+                )
+            kind = SourceKind(kind) if kind is not None else voc.kind
+            if voc.kind.is_numeric != kind.is_numeric:
+                raise StarMapError(
+                    f"atom `{key}` is a {voc.kind.value} atom but was requested as {kind.value}; "
+                    f"declare it as `source(..., {voc.kind.value})`"
+                )
+            parsed[str(key)] = kind
+        return parsed
+
+    def _compute(
+        self, feats: SceneFeatures, traj: np.ndarray, hist: np.ndarray | None, wanted: dict[str, SourceKind]
+    ) -> dict[str, Any]:
+        cfg = self.config
+        k, t = traj.shape[:2]
+        kin = kinematics(traj, hist, cfg.dt, cfg.heading_min_speed)
+        states = _States(traj.reshape(-1, 2), kin.velocity.reshape(-1, 2), kin.moving.reshape(-1), cfg)
+        probes: dict[str, Any] = {}
+        out: dict[str, Any] = {}
+        for key, kind in wanted.items():
+            voc = lookup(key)
+            assert voc is not None
+            if voc.name in KINEMATICS:
+                value = getattr(kin, voc.name)
+                out[key] = Normal(value, np.zeros_like(value)) if kind == SourceKind.DENSITY else value
+                continue
+            if voc.name in CONTEXT_ATOMS:
+                out[key] = np.full((k, t), 1.0 if feats.focal_class == CONTEXT_ATOMS[voc.name] else 0.0)
+                continue
+            feature, relation = str(voc.argument), voc.name
+            probe = probes.get(feature)
+            if probe is None:
+                probe = self._probe(feats, feature, states, (k, t))
+                probes[feature] = probe
+            if probe is None:
+                samples = np.full((k * t, 1), absent_value(relation, cfg))
+            else:
+                samples = probe.relation(relation)
+            out[key] = self._moments(samples, kind, (k, t))
+        return out
+
+    def _probe(self, feats: SceneFeatures, feature: str, states: _States, shape: tuple[int, int]) -> Any:
+        if feature in AGENT_FEATURES:
+            agents = feats.agents.at_steps(feature, shape[1], self.config)
+            if agents.count == 0:
+                return None
+            return AgentProbe(agents, states, shape, self.agent_draws(feature, agents.count), self.config)
+        mf = feats.map_features[feature]
+        if not mf.present:
+            return None
+        return MapProbe(mf, states, self.map_offsets(feature), self.config)
+
+    def _moments(self, samples: np.ndarray, kind: SourceKind, shape: tuple[int, int]) -> Any:
+        mean = samples.mean(axis=1).reshape(shape)
+        if kind == SourceKind.DENSITY:
+            n = samples.shape[1]
+            ddof = self.config.std_ddof if n > self.config.std_ddof else 0
+            return Normal(mean, samples.std(axis=1, ddof=ddof).reshape(shape))
+        return mean
+
+
+def _convert(values: dict[str, Any], torch_ref: Any) -> dict[str, Any]:
+    if torch_ref is None:
+        return values
+    import torch
+
+    dtype = torch_ref.dtype if torch_ref.is_floating_point() else torch.float32
+
+    def t(a: np.ndarray) -> Any:
+        return torch.as_tensor(a, dtype=dtype, device=torch_ref.device)
+
+    return {k: Normal(t(v.mean), t(v.std)) if isinstance(v, Normal) else t(v) for k, v in values.items()}
+
+
+_ = AGENT_CLASSES  # re-exported vocabulary names are the single source of truth

@@ -1,0 +1,91 @@
+"""``tracs trust fit`` and ``tracs trust evaluate``.
+
+Examples::
+
+    tracs trust fit --val-cache cache/val --test-cache cache/test --data-root data \\
+        --rules configs/rules/all.resin --out runs/trust [--seed 0] [--config configs/trust/default.yaml]
+    tracs trust evaluate --checkpoint runs/trust/trust_head.ckpt --cache cache/test \\
+        --data-root data --rules configs/rules/all.resin --out runs/trust_eval
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tracs trust", description="Fit and evaluate the TraCS trust gate.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    fit = sub.add_parser("fit", help="fit the trust head on val, choose theta, report on test")
+    fit.add_argument("--val-cache", required=True, type=Path, help="prediction cache of the val split")
+    fit.add_argument("--test-cache", required=True, type=Path, help="prediction cache of the test split")
+    fit.add_argument("--out", required=True, type=Path, help="output folder (checkpoint, results, plots)")
+    fit.add_argument("--data-root", type=Path, help="AV2-layout data root: <root>/<split>/<scenario_id>/")
+    fit.add_argument("--rules", nargs="+", type=Path, help="Resin rule file(s), e.g. configs/rules/all.resin")
+    fit.add_argument("--val-split", default=None, help="split folder of the val scenes (default: manifest, else 'val')")
+    fit.add_argument("--test-split", default=None, help="split folder of the test scenes (default: manifest, else 'test')")
+    fit.add_argument("--symbolic-val", type=Path, help="precomputed TraCS scores of the val cache (.pt)")
+    fit.add_argument("--symbolic-test", type=Path, help="precomputed TraCS scores of the test cache (.pt)")
+    fit.add_argument("--config", type=Path, help="YAML of trust settings (configs/trust/default.yaml)")
+    fit.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
+    fit.add_argument("--max-epochs", type=int, default=None, help="overrides the config's max_epochs")
+    fit.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline by default)")
+
+    ev = sub.add_parser("evaluate", help="apply a fitted gate (saved theta) to a prediction cache")
+    ev.add_argument("--checkpoint", required=True, type=Path, help="trust_head.ckpt written by `tracs trust fit`")
+    ev.add_argument("--cache", required=True, type=Path, help="prediction cache to evaluate")
+    ev.add_argument("--out", required=True, type=Path)
+    ev.add_argument("--data-root", type=Path)
+    ev.add_argument("--rules", nargs="+", type=Path)
+    ev.add_argument("--split", default=None)
+    ev.add_argument("--symbolic", type=Path, help="precomputed TraCS scores of the cache (.pt)")
+    ev.add_argument("--config", type=Path)
+    return parser
+
+
+def _config(path: Path | None, **overrides):  # noqa: ANN202
+    from tracs_plugins.trust.config import TrustConfig
+
+    if path is not None:
+        return TrustConfig.from_yaml(path, **overrides)
+    return TrustConfig.from_dict({k: v for k, v in overrides.items() if v is not None})
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    os.environ.setdefault("WANDB_MODE", "offline")
+    from tracs_plugins.cache import CacheError
+    from tracs_plugins.trust.features import TrustInputError
+
+    try:
+        if args.command == "fit":
+            from tracs_plugins.trust.pipeline import run_fit
+
+            config = _config(args.config, seed=args.seed, max_epochs=args.max_epochs, wandb=args.wandb or None)
+            summary = run_fit(
+                args.val_cache, args.test_cache, args.out, args.data_root, args.rules, config,
+                args.val_split, args.test_split, args.symbolic_val, args.symbolic_test,
+            )
+            print(json.dumps({k: summary[k] for k in ("checkpoint", "theta", "best_epoch", "n_test", "test")},
+                             indent=2))
+            print(f"results: {args.out / 'test_results.md'}")
+        else:
+            from tracs_plugins.trust.pipeline import run_evaluate
+
+            evaluation = run_evaluate(args.checkpoint, args.cache, args.out, args.data_root, args.rules,
+                                      args.split, args.symbolic, _config(args.config))
+            print(json.dumps({"theta": evaluation.theta, "metrics": evaluation.metrics}, indent=2))
+            print(f"results: {args.out / 'eval_results.md'}")
+    except (TrustInputError, CacheError, ValueError, FileNotFoundError) as exc:
+        print(f"tracs trust {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    return 0

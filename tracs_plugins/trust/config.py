@@ -1,0 +1,110 @@
+"""Settings of a trust-head fit; the defaults are the paper's appendix B values."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+__all__ = ["TrustConfig", "DEFAULT_THRESHOLDS", "POLICIES", "SELECT_BY"]
+
+#: theta in {0.00, 0.05, ..., 0.95} (appendix B.6).
+DEFAULT_THRESHOLDS: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(20))
+#: Gate policies: binary w = 1[w_hat >= theta]; continuous w = w_hat * 1[w_hat >= theta].
+POLICIES: tuple[str, ...] = ("binary", "continuous")
+#: Which bMinADE1 the threshold minimises on the internal fold (paper: overall).
+SELECT_BY: tuple[str, ...] = ("overall", "balanced")
+
+
+@dataclass
+class TrustConfig:
+    """Everything that changes a trust-head fit. Load overrides with :meth:`from_yaml`.
+
+    Attributes:
+        seed: seeds the 90/10 split, initialisation, dropout and batch order.
+        val_fraction: share of the val split held out as the internal validation fold
+            (``floor(n * val_fraction)`` scenarios; 24,988 -> 2,498 as in the paper).
+        grid_size: points of the w* grid over [0, 1].
+        lr, weight_decay, batch_size, max_epochs: Adam and loop settings.
+        plateau_factor, plateau_patience, min_lr: ReduceLROnPlateau on val loss.
+        early_stop_patience, early_stop_min_delta: EarlyStopping on val loss.
+        embedding_dim, hidden, embedding_dropout, trunk_dropout: network shape.
+        thresholds: the theta sweep.
+        select_by: bMinADE1 variant theta minimises ("overall" or "balanced").
+        policy: the policy the saved gate applies by default ("binary", as the paper).
+        accelerator: Lightning accelerator for the fit ("cpu" keeps runs bit-identical).
+        wandb: also log to Weights & Biases (offline unless WANDB_MODE says otherwise).
+        wandb_project: W&B project name.
+        num_workers: DataLoader workers (features are in memory; 0 is fastest).
+        scoring_batch_size: scenes per TraCS scorer call when computing symbolic scores.
+    """
+
+    seed: int = 0
+    val_fraction: float = 0.1
+    grid_size: int = 1000
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    batch_size: int = 256
+    max_epochs: int = 500
+    plateau_factor: float = 0.5
+    plateau_patience: int = 15
+    min_lr: float = 1e-6
+    early_stop_patience: int = 30
+    early_stop_min_delta: float = 1e-5
+    embedding_dim: int = 32
+    hidden: tuple[int, ...] = (128, 64)
+    embedding_dropout: float = 0.5
+    trunk_dropout: tuple[float, ...] = (0.3, 0.2)
+    thresholds: tuple[float, ...] = field(default_factory=lambda: DEFAULT_THRESHOLDS)
+    select_by: str = "overall"
+    policy: str = "binary"
+    accelerator: str = "cpu"
+    wandb: bool = False
+    wandb_project: str = "tracs-trust"
+    num_workers: int = 0
+    scoring_batch_size: int = 32
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        self.trunk_dropout = tuple(float(p) for p in self.trunk_dropout)
+        self.thresholds = tuple(float(t) for t in self.thresholds)
+        if self.select_by not in SELECT_BY:
+            raise ValueError(f"Expected `select_by` to be one of {list(SELECT_BY)} but got {self.select_by!r}")
+        if self.policy not in POLICIES:
+            raise ValueError(f"Expected `policy` to be one of {list(POLICIES)} but got {self.policy!r}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"Expected `val_fraction` in (0, 1) but got {self.val_fraction}")
+        if not self.thresholds or any(not 0.0 <= t <= 1.0 for t in self.thresholds):
+            raise ValueError(f"Expected `thresholds` to be a non-empty list in [0, 1] but got {list(self.thresholds)}")
+        for name in ("batch_size", "max_epochs", "grid_size", "scoring_batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"Expected `{name}` >= 1 but got {getattr(self, name)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        for key in ("hidden", "trunk_dropout", "thresholds"):
+            d[key] = list(d[key])
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "config") -> TrustConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown trust settings {unknown}; known: {sorted(known)}")
+        return cls(**data)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, **overrides: Any) -> TrustConfig:
+        """Settings from a YAML mapping (``configs/trust/*.yaml``), then ``overrides``."""
+        import yaml
+
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"{path}: cannot read the trust config ({exc})") from exc
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: expected a mapping of trust settings, got {type(data).__name__}")
+        data.update({k: v for k, v in overrides.items() if v is not None})
+        return cls.from_dict(data, source=str(path))

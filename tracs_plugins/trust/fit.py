@@ -1,0 +1,230 @@
+"""Fitting the trust gate on the val split (appendix B): features, w*, 90/10 folds, Trainer.fit, theta.
+
+:func:`fit_trust` runs the whole procedure on in-memory :class:`TrustInputs` and
+writes, under ``out_dir``:
+
+- ``trust_head.ckpt``: best-epoch weights + the chosen theta (see :mod:`.gate`);
+- ``logs/fit/metrics.csv``: per-epoch train/val loss and learning rate (CSV logger);
+- ``sweep_internal.csv``: the theta sweep on the internal validation fold.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import os
+import shutil
+import tempfile
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.trust.config import TrustConfig
+from tracs_plugins.trust.features import TrustInputError, trust_feature_names
+from tracs_plugins.trust.gate import TrustGate, save_gate_checkpoint
+from tracs_plugins.trust.inputs import TrustInputs
+from tracs_plugins.trust.sweep import SweepResult, threshold_sweep
+from tracs_plugins.trust.targets import optimal_weights
+
+__all__ = ["TrustFit", "fit_trust", "read_learning_curves", "write_csv", "write_sweep_csv"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrustFit:
+    """Result of :func:`fit_trust`.
+
+    Attributes:
+        checkpoint: path of ``trust_head.ckpt``.
+        gate: the loaded gate (best weights, chosen theta).
+        sweep: the internal-fold sweep.
+        best_epoch: epoch whose weights were restored (0-based).
+        best_val_loss: its validation BCE.
+        epochs_run: epochs trained before early stopping or the cap.
+        curves: per-epoch ``epoch, train_loss, val_loss, lr`` rows.
+        train_index, val_index: rows of the inputs in each fold.
+        targets: ``w*`` of every input row.
+    """
+
+    checkpoint: Path
+    gate: TrustGate
+    sweep: SweepResult
+    best_epoch: int
+    best_val_loss: float
+    epochs_run: int
+    curves: list[dict[str, float]]
+    train_index: torch.Tensor
+    val_index: torch.Tensor
+    targets: torch.Tensor
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def read_learning_curves(metrics_csv: str | Path) -> list[dict[str, float]]:
+    """Per-epoch rows (``epoch``, ``train_loss``, ``val_loss``, ``lr``) merged from Lightning's CSV log."""
+    by_epoch: dict[int, dict[str, float]] = {}
+    pending: dict[str, float] = {}  # LearningRateMonitor rows carry a step but no epoch
+    with open(metrics_csv, newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            values = {
+                ("lr" if key.startswith("lr-") else key): float(value)
+                for key, value in row.items()
+                if value not in (None, "") and key not in ("epoch", "step")
+            }
+            if not row.get("epoch"):
+                pending.update(values)
+                continue
+            e = int(float(row["epoch"]))
+            entry = by_epoch.setdefault(e, {"epoch": float(e)})
+            entry.update(pending)
+            pending = {}
+            entry.update(values)
+    return [by_epoch[e] for e in sorted(by_epoch)]
+
+
+def write_csv(path: str | Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
+    """Atomically write ``rows`` (floats with 6 decimals) under a header of ``columns``."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(columns)
+    for r in rows:
+        writer.writerow([f"{r[c]:.6f}" if isinstance(r[c], float) else r[c] for c in columns])
+    atomic_write_text(path, buffer.getvalue())
+
+
+def write_sweep_csv(sweep: SweepResult, path: str | Path) -> None:
+    cols = ["policy", "theta", "overall", "balanced", "delta_overall", "delta_balanced", "gated_fraction"]
+    write_csv(path, cols, sweep.rows)
+
+
+def _loggers(config: TrustConfig, out_dir: Path) -> list[Any]:
+    from lightning.pytorch.loggers import CSVLogger
+
+    loggers: list[Any] = [CSVLogger(save_dir=str(out_dir), name="logs", version="fit")]
+    if config.wandb:
+        from lightning.pytorch.loggers import WandbLogger
+
+        offline = os.environ.get("WANDB_MODE", "offline") != "online"
+        loggers.append(WandbLogger(project=config.wandb_project, save_dir=str(out_dir), offline=offline))
+    return loggers
+
+
+def _train(config: TrustConfig, inputs: TrustInputs, features: torch.Tensor, targets: torch.Tensor,
+           train_idx: torch.Tensor, val_idx: torch.Tensor, out_dir: Path, ckpt_dir: Path) -> tuple[Any, Any]:
+    import lightning.pytorch as pl
+    from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
+
+    from tracs_plugins.trust.module import TrustDataModule, TrustHeadModule, TrustTensors
+
+    data = TrustTensors(features, inputs.latents, targets)
+    datamodule = TrustDataModule(
+        data.subset(train_idx), data.subset(val_idx), config.batch_size, config.seed, config.num_workers
+    )
+    pl.seed_everything(config.seed, workers=True, verbose=False)
+    module = TrustHeadModule(
+        num_features=features.shape[1],
+        latent_dim=inputs.latent_dim,
+        embedding_dim=config.embedding_dim,
+        hidden=config.hidden,
+        embedding_dropout=config.embedding_dropout,
+        trunk_dropout=config.trunk_dropout,
+        lr=config.lr,
+        weight_decay=config.weight_decay,
+        plateau_factor=config.plateau_factor,
+        plateau_patience=config.plateau_patience,
+        min_lr=config.min_lr,
+    )
+    checkpoint = ModelCheckpoint(dirpath=str(ckpt_dir), monitor="val_loss", mode="min", save_top_k=1,
+                                 filename="best-{epoch}")
+    callbacks = [
+        EarlyStopping(monitor="val_loss", mode="min", patience=config.early_stop_patience,
+                      min_delta=config.early_stop_min_delta),
+        checkpoint,
+        LearningRateMonitor(logging_interval="epoch"),
+    ]
+    trainer = pl.Trainer(
+        max_epochs=config.max_epochs,
+        accelerator=config.accelerator,
+        devices=1,
+        deterministic=True,
+        logger=_loggers(config, out_dir),
+        callbacks=callbacks,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        log_every_n_steps=1,
+        default_root_dir=str(out_dir),
+    )
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*does not have many workers.*")
+        warnings.filterwarnings("ignore", message=".*number of training batches.*")
+        trainer.fit(module, datamodule=datamodule)
+    return trainer, checkpoint
+
+
+def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: str | Path = "trust_out") -> TrustFit:
+    """Fit the trust head on a val split and choose theta on its internal fold.
+
+    Raises:
+        TrustInputError: too few scenarios for the split, or unusable inputs.
+    """
+    from tracs_plugins.trust.module import split_folds
+
+    config = config or TrustConfig()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    train_idx, val_idx = split_folds(len(inputs), config.val_fraction, config.seed)
+    features = inputs.features().float()
+    names = trust_feature_names(inputs.p_backbone.shape[1])
+    targets = optimal_weights(
+        inputs.p_backbone, inputs.p_tracs, inputs.trajectories, inputs.gt, inputs.gt_valid, config.grid_size
+    )
+    log.info("w*: %.1f%% at 0, %.1f%% at 1 (n=%d)", 100 * float((targets == 0).float().mean()),
+             100 * float((targets == 1).float().mean()), len(targets))
+    ckpt_dir = Path(tempfile.mkdtemp(prefix=".lightning_", dir=out_dir))
+    try:
+        trainer, checkpoint = _train(config, inputs, features, targets, train_idx, val_idx, out_dir, ckpt_dir)
+        best_path = checkpoint.best_model_path
+        if not best_path:
+            raise TrustInputError("training produced no checkpoint (no validation epoch ran); check max_epochs")
+        best = torch.load(best_path, map_location="cpu", weights_only=False)
+        best_epoch = int(best["epoch"])
+        best_val = float(checkpoint.best_model_score)
+        epochs_run = int(trainer.current_epoch)
+        gate_info: dict[str, Any] = {
+            "theta": 0.0,
+            "policy": config.policy,
+            "select_by": config.select_by,
+            "feature_names": list(names),
+            "latent_dim": inputs.latent_dim,
+            "seed": config.seed,
+            "config": config.to_dict(),
+            "best_epoch": best_epoch,
+            "best_val_loss": best_val,
+            "n_train": len(train_idx),
+            "n_val": len(val_idx),
+        }
+        ckpt_path = save_gate_checkpoint(best_path, out_dir / "trust_head.ckpt", gate_info)
+    finally:
+        shutil.rmtree(ckpt_dir, ignore_errors=True)
+
+    gate = TrustGate.from_checkpoint(ckpt_path)
+    fold = inputs.subset(val_idx)
+    w_hat = gate.predict(features[val_idx], fold.latents)
+    sweep = threshold_sweep(
+        fold.p_backbone, fold.p_tracs, fold.trajectories, fold.gt, fold.agent_class, w_hat,
+        config.thresholds, config.policy, config.select_by, fold.gt_valid,
+    )
+    gate_info["theta"] = sweep.theta
+    gate_info["sweep"] = sweep.to_dict()
+    save_gate_checkpoint(ckpt_path, ckpt_path, gate_info)
+    gate = TrustGate.from_checkpoint(ckpt_path)
+    write_sweep_csv(sweep, out_dir / "sweep_internal.csv")
+    curves = read_learning_curves(out_dir / "logs" / "fit" / "metrics.csv")
+    log.info("trust head: best epoch %d (val BCE %.5f), theta = %.2f", best_epoch, best_val, sweep.theta)
+    return TrustFit(ckpt_path, gate, sweep, best_epoch, best_val, epochs_run, curves, train_idx, val_idx, targets)

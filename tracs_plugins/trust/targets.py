@@ -1,0 +1,93 @@
+"""Supervision targets w* (paper appendix B.4): the fusion weight minimising expected ADE.
+
+For each scenario, ``w* = argmin_{w in grid} sum_k p_fused_k(w) ADE_k`` on a uniform
+grid of 1000 values over [0, 1]. The fused distributions of all grid points are
+computed at once, ``[B, G, K]``, in scenario chunks that bound memory; the fusion is
+the project's eq. 4 (:func:`tracs_plugins.scoring.fuse`), so targets and the gate
+use exactly the same pool. Ties (e.g. uninformative TraCS scores, where every w gives
+the same expected ADE) resolve to the smallest w, i.e. towards not fusing.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from tracs_plugins.trust.features import TrustInputError
+
+__all__ = ["DEFAULT_GRID_SIZE", "weight_grid", "candidate_ade", "expected_ade", "optimal_weights"]
+
+#: The paper's grid size.
+DEFAULT_GRID_SIZE = 1000
+
+
+def weight_grid(grid_size: int = DEFAULT_GRID_SIZE, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """``grid_size`` uniformly spaced weights over [0, 1], both ends included."""
+    if grid_size < 2:
+        raise TrustInputError(f"Expected `grid_size` >= 2 but got {grid_size}")
+    return torch.linspace(0.0, 1.0, grid_size, dtype=dtype)
+
+
+def candidate_ade(trajectories: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+    """``[B, K]`` average displacement error of every candidate over the valid future steps."""
+    if trajectories.ndim != 4 or gt.ndim != 3 or trajectories.shape[2:] != gt.shape[1:]:
+        raise TrustInputError(
+            f"Expected `trajectories` [B, K, T, 2] and `gt` [B, T, 2] with the same T but got "
+            f"{tuple(trajectories.shape)} and {tuple(gt.shape)}"
+        )
+    dtype = torch.promote_types(trajectories.dtype, torch.float32)
+    err = torch.linalg.vector_norm(trajectories.to(dtype) - gt.to(dtype).unsqueeze(1), dim=-1)  # [B, K, T]
+    if valid is None:
+        return err.mean(-1)
+    valid = valid.to(err.device).bool()
+    count = valid.sum(-1)
+    if (count == 0).any():
+        rows = (count == 0).nonzero().flatten()[:5].tolist()
+        raise TrustInputError(f"ground truth has no valid future step in rows {rows}; drop those scenarios")
+    return (err * valid.unsqueeze(1)).sum(-1) / count.unsqueeze(1).to(err.dtype)
+
+
+def expected_ade(
+    p_backbone: torch.Tensor, p_tracs: torch.Tensor, ade: torch.Tensor, weights: torch.Tensor
+) -> torch.Tensor:
+    """``[B, G]`` expected ADE under the fused distribution for each of ``G`` weights."""
+    from tracs_plugins.scoring import fuse
+
+    b, k = p_backbone.shape
+    g = weights.shape[0]
+    nn = p_backbone.unsqueeze(1).expand(b, g, k).reshape(b * g, k)
+    sym = p_tracs.unsqueeze(1).expand(b, g, k).reshape(b * g, k)
+    w = weights.to(p_backbone).unsqueeze(0).expand(b, g).reshape(b * g)
+    fused = fuse(nn, sym, w).reshape(b, g, k)
+    return (fused * ade.unsqueeze(1)).sum(-1)
+
+
+def optimal_weights(
+    p_backbone: torch.Tensor,
+    p_tracs: torch.Tensor,
+    trajectories: torch.Tensor,
+    gt: torch.Tensor,
+    valid: torch.Tensor | None = None,
+    grid_size: int = DEFAULT_GRID_SIZE,
+    chunk_size: int = 512,
+) -> torch.Tensor:
+    """Per-scenario targets ``w*[B]`` in [0, 1] (float32) from a ``grid_size`` grid.
+
+    Computed in float64 so that near-ties between grid points are decided by the
+    objective, not by rounding. ``chunk_size`` scenarios are processed at a time
+    (``chunk_size * grid_size * K`` doubles of memory).
+    """
+    if p_backbone.shape != p_tracs.shape or p_backbone.shape != trajectories.shape[:2]:
+        raise TrustInputError(
+            f"Expected `p_backbone`, `p_tracs` [B, K] matching `trajectories` {tuple(trajectories.shape[:2])} "
+            f"but got {tuple(p_backbone.shape)} and {tuple(p_tracs.shape)}"
+        )
+    ade = candidate_ade(trajectories.double(), gt.double(), valid)
+    grid = weight_grid(grid_size, torch.float64).to(ade.device)
+    pb = p_backbone.double().to(ade.device)
+    pt = p_tracs.double().to(ade.device)
+    out = torch.empty(pb.shape[0], dtype=torch.float64, device=ade.device)
+    for start in range(0, pb.shape[0], chunk_size):
+        sl = slice(start, start + chunk_size)
+        cost = expected_ade(pb[sl], pt[sl], ade[sl], grid)
+        out[sl] = grid[cost.argmin(-1)]  # argmin returns the first minimum: ties -> smallest w
+    return out.float()
