@@ -4,7 +4,7 @@ Baseline (same run): av2's per-mode functions called per scenario in a Python lo
 with the same top-k / best-mode selection, on a subset, extrapolated per scenario.
 The last line is the speed-up of ``forecast_metrics`` (k = 1 and 6) over that loop.
 
-    .venv/bin/python tools/bench_scoring.py [--scenarios 24984] [--baseline 2000]
+    .venv/bin/python tools/bench_scoring.py [--scenarios 24984] [--baseline 2000] [--threads 1]
 """
 
 from __future__ import annotations
@@ -47,8 +47,9 @@ def main() -> None:
     parser.add_argument("--baseline", type=int, default=2_000, help="scenarios for the av2 loop")
     parser.add_argument("--modes", type=int, default=6)
     parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1: fair vs the numpy loop)")
     args = parser.parse_args()
-    torch.set_num_threads(max(1, torch.get_num_threads()))
+    torch.set_num_threads(args.threads)
     g = torch.Generator().manual_seed(0)
     b, k, t = args.scenarios, args.modes, args.steps
     traj = torch.randn(b, k, t, 2, generator=g).cumsum(2)

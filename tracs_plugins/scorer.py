@@ -116,7 +116,8 @@ class TraCSScorer:
         if not 0.0 < eps < 1.0:
             raise ValueError(f"Expected `eps` to be in (0, 1) but got {eps}")
         self.program = _load_program(rules)
-        if target is not None and target not in list(self.program.targets):
+        known = [*self.program.targets, *getattr(self.program, "topics", {}).values()]
+        if target is not None and target not in known:
             raise ValueError(
                 f"Expected `target` to be one of {list(self.program.targets)} but got {target!r}"
             )

@@ -67,13 +67,14 @@ def trajectory_log_scores(point_probability: Any, eps: float = DEFAULT_EPS, vali
         raise ValueError(f"Expected `eps` to be in (0, 1) but got {eps}")
     p, was_numpy = as_tensor(point_probability, "point_probability")
     check_shape(p, "point_probability", 3, "[B, K, T]")
-    check_finite(p, "point_probability")
-    if bool(((p < -1e-6) | (p > 1 + 1e-6)).any()):
-        lo, hi = float(p.min()), float(p.max())
+    lo, hi = (float(v) for v in torch.aminmax(p.detach())) if p.numel() else (0.0, 0.0)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        check_finite(p, "point_probability")
+    if lo < -1e-6 or hi > 1 + 1e-6:
         raise ValueError(
             f"Expected `point_probability` to be in [0, 1] but got values in [{lo:.6g}, {hi:.6g}]"
         )
-    log_p = p.clamp(min=eps, max=1.0).log()
+    log_p = p.clamp(min=eps, max=1.0).log_()  # clamp copies, so the in-place log is safe
     if valid is None:
         mean_log = log_p.mean(dim=-1)
     else:

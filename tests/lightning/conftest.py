@@ -9,10 +9,14 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
 
 from synthetic_av2 import write_dataset  # noqa: E402  (tests/lightning is on sys.path)
 
 os.environ.setdefault("WANDB_MODE", "offline")
+# The CI machine is shared: with two intra-op threads competing with other processes,
+# torch's OpenMP spin-waits make a training step ~30x slower than with one thread.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

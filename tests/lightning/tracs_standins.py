@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import lightning.pytorch as pl
+import numpy as np
 import torch
 
 from tracs_plugins.contracts import Forecast, GroundTruth
-from tracs_plugins.lightning.features import to_global
 
 SPEED_FACTORS = (0.0, 0.5, 0.8, 1.0, 1.2, 1.6)
 
@@ -31,15 +31,13 @@ class ToyForecaster(pl.LightningModule):
         self.dummy = torch.nn.Parameter(torch.zeros(1))  # Lightning wants a parameter for the strategy
 
     def forecast(self, batch: dict[str, Any]) -> tuple[Forecast, GroundTruth]:
-        hist = batch["history"].double()  # [B, H, 2] agent frame
+        hist = batch["history"].double()  # [B, H, 2] global frame (AV2DataModule keeps history/future global)
         future = batch["future"].double()
         b, t = future.shape[0], future.shape[1]
         v = hist[:, -1] - hist[:, -2]  # [B, 2] per step
         steps = torch.arange(1, t + 1, dtype=torch.float64)
         factors = torch.tensor(SPEED_FACTORS, dtype=torch.float64)
-        local = hist[:, -1, None, None, :] + factors[None, :, None, None] * steps[None, None, :, None] * v[:, None, None, :]
-        origin, rotation = batch["origin"].double(), batch["rotation"].double()
-        traj = to_global(local, origin, rotation)
+        traj = hist[:, -1, None, None, :] + factors[None, :, None, None] * steps[None, None, :, None] * v[:, None, None, :]
         seeds = [zlib.crc32(s.encode()) for s in batch["scenario_id"]]
         logits = torch.stack([torch.randn(len(SPEED_FACTORS), generator=torch.Generator().manual_seed(s)) for s in seeds])
         probs = torch.softmax(logits.double(), dim=-1)
@@ -53,7 +51,7 @@ class ToyForecaster(pl.LightningModule):
             focal_embedding=emb[:, : self.latent_dim].float(),
             scene_embedding=emb[:, : self.latent_dim].float(),
         )
-        truth = GroundTruth(to_global(future, origin, rotation).float(), batch["future_valid"].bool())
+        truth = GroundTruth(future.float(), batch["future_valid"].bool())
         return forecast, truth
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, Any]:
@@ -74,7 +72,7 @@ class StandinScorer:
     scorer is not importable)."""
 
     def score(self, scenes: list[Any], forecast: Forecast, w: Any = None) -> StandinScores:
-        last = torch.tensor([s.focal_history[-1] for s in scenes], dtype=torch.float64)
+        last = torch.from_numpy(np.stack([s.focal_history[-1] for s in scenes]).astype(np.float64))
         d = torch.linalg.vector_norm(forecast.trajectories.double() - last[:, None, None, :], dim=-1)
         p = torch.sigmoid((25.0 - d) / 5.0)
         from tracs_plugins.scoring import trajectory_scores

@@ -147,3 +147,18 @@ def test_ddp_sum_reduction_equals_single_process() -> None:
     want = brute_force(traj, prob, gt, cls)
     for key, value in want.items():
         np.testing.assert_allclose(got[key], value, rtol=1e-10, err_msg=key)
+
+
+def test_reweighting_cannot_move_k6_geometric_metrics() -> None:
+    """Fusion only changes probabilities: with k = K the best mode is picked by FDE alone."""
+    from tracs_plugins.scoring import fuse
+
+    traj, prob, gt, _ = random_batch(64, 7)
+    other = torch.softmax(torch.randn(64, 6, generator=torch.Generator().manual_seed(8), dtype=torch.float64), -1)
+    fused = fuse(prob, other, 1.0)
+    base, tracs = forecast_metrics(traj, prob, gt, 6), forecast_metrics(traj, fused, gt, 6)
+    for name in ("minADE", "minFDE", "MR"):
+        torch.testing.assert_close(base[name], tracs[name], rtol=0, atol=0)
+    assert not torch.equal(base["brier_minADE"], tracs["brier_minADE"])
+    base1, tracs1 = forecast_metrics(traj, prob, gt, 1), forecast_metrics(traj, fused, gt, 1)
+    assert not torch.equal(base1["minADE"], tracs1["minADE"])

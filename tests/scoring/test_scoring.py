@@ -127,3 +127,8 @@ def test_fuse_bad_inputs() -> None:
         np.testing.assert_allclose(fuse(pn * 2, ps, 1.0, on_unnormalized="renormalize"), fuse(pn, ps, 1.0))
     with pytest.raises(ValueError, match=r"Expected `p_neural` to be of shape \[B, K\]"):
         fuse(pn[0], ps[0], 1.0)
+
+
+def test_scores_gradient_flows_to_point_probabilities() -> None:
+    p = torch.rand(2, 3, 4, dtype=torch.float64).clamp(0.05, 0.95).requires_grad_()
+    assert torch.autograd.gradcheck(lambda x: trajectory_scores(x), (p,))

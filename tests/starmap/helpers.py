@@ -8,7 +8,9 @@ from typing import Any
 import numpy as np
 
 
-def probe_trajectories(starts: np.ndarray, seed: int, steps: int = 10, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+def probe_trajectories(
+    starts: np.ndarray, seed: int, steps: int = 10, dt: float = 0.1
+) -> tuple[np.ndarray, np.ndarray]:
     """``[K, T, 2]`` gently turning trajectories from ``starts [K, 2]`` and their ``[K, 2, 2]`` histories.
 
     Speeds span 0 (standing) to ~15 m/s so every relation, including the zero-velocity

@@ -35,7 +35,9 @@ def reference_velocity(traj: np.ndarray, history: np.ndarray, dt: float) -> np.n
     return vel
 
 
-def reference_kinematics(traj: np.ndarray, history: np.ndarray, dt: float, min_speed: float) -> dict[str, np.ndarray]:
+def reference_kinematics(
+    traj: np.ndarray, history: np.ndarray, dt: float, min_speed: float
+) -> dict[str, np.ndarray]:
     """Speed (km/h), acceleration ((km/h)/s), |yaw rate| (rad/s) by explicit loops."""
     k, t = traj.shape[:2]
     out = {n: np.zeros((k, t)) for n in ("speed", "acceleration", "yaw_rate")}
@@ -67,11 +69,20 @@ class ReferenceMap:
         dx, dy = float(offset[0]), float(offset[1])
         self.geometry = translate(feature.geometry, dx, dy)
         self.components = [translate(c, dx, dy) for c in feature.components]
-        dirs = feature.directions
-        self.dir_lines = np.array(
-            [LineString([(s[0] + dx, s[1] + dy), (s[2] + dx, s[3] + dy)]) for s in dirs], dtype=object
-        )
-        self.dir_units = (dirs[:, 2:] - dirs[:, :2]) / np.linalg.norm(dirs[:, 2:] - dirs[:, :2], axis=1, keepdims=True) if len(dirs) else np.zeros((0, 2))
+        self._dirs = feature.directions
+        self._offset = (dx, dy)
+        self._dir_lines: Any = None
+
+    def _directions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The translated central-line segments (built on first use: only follows/opposes need them)."""
+        dirs = self._dirs
+        if self._dir_lines is None:
+            dx, dy = self._offset
+            self._dir_lines = np.array(
+                [LineString([(s[0] + dx, s[1] + dy), (s[2] + dx, s[3] + dy)]) for s in dirs], dtype=object
+            )
+        units = (dirs[:, 2:] - dirs[:, :2]) / np.linalg.norm(dirs[:, 2:] - dirs[:, :2], axis=1, keepdims=True)
+        return self._dir_lines, units
 
     def over(self, p: np.ndarray, tol: float) -> bool:
         if self.kind == AREA:
@@ -94,11 +105,12 @@ class ReferenceMap:
         return any(bool(seg.crosses(c)) for c in self.components)
 
     def cos(self, p: np.ndarray, heading: np.ndarray) -> float:
-        if len(self.dir_lines) == 0:
+        if len(self._dirs) == 0:
             return 0.0
-        d = shapely.distance(self.dir_lines, Point(p))
+        lines, units = self._directions()
+        d = shapely.distance(lines, Point(p))
         tied = d <= d.min() + TIE_EPS
-        t = self.dir_units[tied].sum(axis=0)
+        t = units[tied].sum(axis=0)
         n = math.hypot(*t)
         return float(np.dot(t / n, heading)) if n > 1e-9 else 0.0
 
@@ -143,7 +155,9 @@ def reference_relation_samples(
                 ]
                 vels = [agents.velocities[a, j] for a in range(agents.count) if agents.valid[a, j]]
                 for i in range(k):
-                    out[i, j, n] = _agent_relation(relation, centers, vels, traj[i, j], vel[i, j], agents.radius, cfg)
+                    out[i, j, n] = _agent_relation(
+                        relation, centers, vels, traj[i, j], vel[i, j], agents.radius, cfg
+                    )
         return out
     mf = features.map_features[feature]
     if not mf.present:
@@ -191,7 +205,9 @@ def _map_relation(relation: str, m: ReferenceMap, x: np.ndarray, v: np.ndarray, 
     raise KeyError(relation)
 
 
-def _agent_relation(relation: str, centers: list, vels: list, x: np.ndarray, v: np.ndarray, r: float, cfg: Any) -> float:
+def _agent_relation(
+    relation: str, centers: list, vels: list, x: np.ndarray, v: np.ndarray, r: float, cfg: Any
+) -> float:
     x2 = x + cfg.dt * v
     if not centers:
         return cfg.absent_distance if relation == "distance" else 0.0

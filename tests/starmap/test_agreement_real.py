@@ -27,7 +27,15 @@ def setup(real_scene):
     feats = smap.features(real_scene)
     rng = np.random.default_rng(0)
     starts = [real_scene.focal_history[-1]]
-    for name in ("drivable_area", "bike_lane", "intersection", "crossing", "solid_line", "dashed_line", "focal_lane"):
+    for name in (
+        "drivable_area",
+        "bike_lane",
+        "intersection",
+        "crossing",
+        "solid_line",
+        "dashed_line",
+        "focal_lane",
+    ):
         edges = feats.map_features[name].edges
         pick = edges[rng.integers(len(edges), size=2)]
         starts += list(pick[:, :2] + rng.normal(0, 0.7, (2, 2)))
@@ -41,14 +49,20 @@ def setup(real_scene):
 def _check_feature(setup, feature: str) -> None:
     smap, feats, traj, hist = setup
     for k in range(len(traj)):
-        fast = smap.sources(feats, traj[k : k + 1], [atom_key(r, feature) for r in RELATIONS], history=hist[k])
+        fast = smap.sources(
+            feats, traj[k : k + 1], [atom_key(r, feature) for r in RELATIONS], history=hist[k]
+        )
         for relation in RELATIONS:
             key = atom_key(relation, feature)
             ref = reference_relation_samples(smap, feats, key, traj[k : k + 1], hist[k])
             if relation == "distance":
                 assert isinstance(fast[key], Normal)
-                np.testing.assert_allclose(fast[key].mean, ref.mean(-1), atol=1e-7, err_msg=f"{key} mean, mode {k}")
-                np.testing.assert_allclose(fast[key].std, ref.std(-1), atol=1e-6, err_msg=f"{key} std, mode {k}")
+                np.testing.assert_allclose(
+                    fast[key].mean, ref.mean(-1), atol=1e-7, err_msg=f"{key} mean, mode {k}"
+                )
+                np.testing.assert_allclose(
+                    fast[key].std, ref.std(-1), atol=1e-6, err_msg=f"{key} std, mode {k}"
+                )
             else:
                 np.testing.assert_allclose(fast[key], ref.mean(-1), atol=1e-7, err_msg=f"{key}, mode {k}")
 
@@ -65,7 +79,10 @@ def test_probe_states_exercise_fractional_and_positive_cases(setup) -> None:
     fractional = 0
     for k in range(len(traj)):
         values = smap.sources(
-            feats, traj[k : k + 1], [atom_key(r, f) for r in RELATIONS if r != "distance" for f in FEATURE_TYPES], history=hist[k]
+            feats,
+            traj[k : k + 1],
+            [atom_key(r, f) for r in RELATIONS if r != "distance" for f in FEATURE_TYPES],
+            history=hist[k],
         )
         for key, v in values.items():
             if np.any(v > 0):

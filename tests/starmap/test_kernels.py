@@ -11,7 +11,6 @@ from tracs_plugins.starmap import kernels
 from tracs_plugins.starmap.geometry import boundary_edges, segments_of_lines
 
 
-
 def _random_case(seed: int, n_edges: int, n_centers: int, n_offsets: int, scale: float):
     rng = np.random.default_rng(seed)
     line = np.cumsum(rng.normal(0, 3, (n_edges + 1, 2)), axis=0)
@@ -82,7 +81,9 @@ def test_nearest_tangent_matches_brute_force(seed: int, scale: float) -> None:
 
 def test_tangent_at_a_vertex_is_the_bisector() -> None:
     edges = segments_of_lines([np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])])
-    got = kernels.nearest_tangent(np.array([[12.0, -2.0]]), np.zeros((1, 2)), edges)  # nearest point: the corner
+    got = kernels.nearest_tangent(
+        np.array([[12.0, -2.0]]), np.zeros((1, 2)), edges
+    )  # nearest point: the corner
     np.testing.assert_allclose(got[0, 0], [np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
 
 

@@ -19,7 +19,9 @@ SQUARE = shapely.box(0.0, 0.0, 10.0, 10.0)
 LANE_CENTER = np.array([[0.0, 5.0], [5.0, 5.0], [10.0, 5.0]])
 
 
-def synthetic_features(std: float = 0.0, agents: dict | None = None, focal_class: str = "vehicle") -> SceneFeatures:
+def synthetic_features(
+    std: float = 0.0, agents: dict | None = None, focal_class: str = "vehicle"
+) -> SceneFeatures:
     """A 10 m square bike lane whose centerline runs +x at y=5; a solid line along y=0."""
     feats = {}
     for name in MAP_FEATURES:
@@ -34,8 +36,13 @@ def synthetic_features(std: float = 0.0, agents: dict | None = None, focal_class
         else:
             feats[name] = MapFeature.area(name, [], [], std)  # absent
     agents = agents or {}
-    pos = {c: np.asarray(agents.get(c, (np.zeros((0, 2)), None))[0], float).reshape(-1, 2) for c in AGENT_CLASSES}
-    vel = {c: np.asarray(agents[c][1], float).reshape(-1, 2) if c in agents else np.zeros((0, 2)) for c in AGENT_CLASSES}
+    pos = {
+        c: np.asarray(agents.get(c, (np.zeros((0, 2)), None))[0], float).reshape(-1, 2) for c in AGENT_CLASSES
+    }
+    vel = {
+        c: np.asarray(agents[c][1], float).reshape(-1, 2) if c in agents else np.zeros((0, 2))
+        for c in AGENT_CLASSES
+    }
     lag = {c: np.zeros(len(pos[c])) for c in AGENT_CLASSES}
     return SceneFeatures("synthetic", feats, AgentStates(pos, vel, lag), focal_class, np.zeros((2, 2)))
 
@@ -57,13 +64,31 @@ def values(feats, traj, hist, keys, config=None):
 def test_point_relations_inside_and_outside() -> None:
     feats = synthetic_features()
     traj, hist = straight([4.0, 5.0], [10.0, 0.0])  # inside, moving +x along the centerline
-    v = values(feats, traj, hist, ["over(bike_lane)", "distance(bike_lane)", "follows(bike_lane)", "opposes(bike_lane)"])
+    v = values(
+        feats,
+        traj,
+        hist,
+        ["over(bike_lane)", "distance(bike_lane)", "follows(bike_lane)", "opposes(bike_lane)"],
+    )
     np.testing.assert_allclose(v["over(bike_lane)"], 1.0)
     np.testing.assert_allclose(v["distance(bike_lane)"].mean, 0.0)
     np.testing.assert_allclose(v["follows(bike_lane)"], 1.0)
     np.testing.assert_allclose(v["opposes(bike_lane)"], 0.0)
-    traj, hist = straight([15.0, 5.0], [-10.0, 0.0])  # 5 m right of the lane, driving towards it against its direction
-    v = values(feats, traj, hist, ["over(bike_lane)", "distance(bike_lane)", "approaches(bike_lane)", "opposes(bike_lane)", "faces(bike_lane)"])
+    traj, hist = straight(
+        [15.0, 5.0], [-10.0, 0.0]
+    )  # 5 m right of the lane, driving towards it against its direction
+    v = values(
+        feats,
+        traj,
+        hist,
+        [
+            "over(bike_lane)",
+            "distance(bike_lane)",
+            "approaches(bike_lane)",
+            "opposes(bike_lane)",
+            "faces(bike_lane)",
+        ],
+    )
     np.testing.assert_allclose(v["over(bike_lane)"], 0.0)
     np.testing.assert_allclose(v["distance(bike_lane)"].mean[0], [5.0, 4.0, 3.0], atol=1e-12)
     np.testing.assert_allclose(v["approaches(bike_lane)"], 1.0)
@@ -74,7 +99,12 @@ def test_point_relations_inside_and_outside() -> None:
 def test_transitions_enter_exit_cross() -> None:
     feats = synthetic_features()
     traj, hist = straight([-0.4, 5.0], [10.0, 0.0], steps=2)  # state 0 at x=-0.4 -> x'=0.6 enters
-    v = values(feats, traj, hist, ["enters(bike_lane)", "exits(bike_lane)", "crosses(bike_lane)", "intersects(bike_lane)"])
+    v = values(
+        feats,
+        traj,
+        hist,
+        ["enters(bike_lane)", "exits(bike_lane)", "crosses(bike_lane)", "intersects(bike_lane)"],
+    )
     # states: x=-0.4 (x'=0.6) then x=0.6 (x'=1.6)
     assert v["enters(bike_lane)"][0].tolist() == [1.0, 0.0]
     assert v["exits(bike_lane)"][0].tolist() == [0.0, 0.0]
@@ -84,7 +114,12 @@ def test_transitions_enter_exit_cross() -> None:
     traj, hist = straight([5.0, 0.5], [0.0, -10.0], steps=1)
     assert values(feats, traj, hist, ["crosses(solid_line)"])["crosses(solid_line)"].item() == 1.0
     traj, hist = straight([5.0, 0.05], [10.0, 0.0], steps=1)
-    v = values(feats, traj, hist, ["crosses(solid_line)", "intersects(solid_line)", "over(solid_line)", "follows(solid_line)"])
+    v = values(
+        feats,
+        traj,
+        hist,
+        ["crosses(solid_line)", "intersects(solid_line)", "over(solid_line)", "follows(solid_line)"],
+    )
     assert v["crosses(solid_line)"].item() == 0.0
     assert v["intersects(solid_line)"].item() == 1.0 and v["over(solid_line)"].item() == 1.0
     assert v["follows(solid_line)"].item() == pytest.approx(1.0)
@@ -97,8 +132,25 @@ def test_follows_is_clamped_cosine_and_zero_when_standing() -> None:
     np.testing.assert_allclose(v["follows(bike_lane_centerline)"], np.cos(np.pi / 4), atol=1e-12)
     np.testing.assert_allclose(v["opposes(bike_lane_centerline)"], 0.0)
     traj, hist = straight([3.0, 4.0], [0.0, 0.0])
-    v = values(feats, traj, hist, ["follows(bike_lane_centerline)", "opposes(bike_lane_centerline)", "faces(bike_lane)", "yaw_rate", "speed"])
-    for key in ("follows(bike_lane_centerline)", "opposes(bike_lane_centerline)", "faces(bike_lane)", "yaw_rate", "speed"):
+    v = values(
+        feats,
+        traj,
+        hist,
+        [
+            "follows(bike_lane_centerline)",
+            "opposes(bike_lane_centerline)",
+            "faces(bike_lane)",
+            "yaw_rate",
+            "speed",
+        ],
+    )
+    for key in (
+        "follows(bike_lane_centerline)",
+        "opposes(bike_lane_centerline)",
+        "faces(bike_lane)",
+        "yaw_rate",
+        "speed",
+    ):
         np.testing.assert_allclose(v[key], 0.0, err_msg=key)
 
 
@@ -138,7 +190,12 @@ def test_agents_are_discs_moving_at_constant_velocity() -> None:
     feats = synthetic_features(agents={"vehicle": ([[6.0, 5.0]], [[5.0, 0.0]])})
     cfg = StarMapConfig(num_samples=3, agent_std=0.0, agent_std_growth=0.0)
     traj, hist = straight([0.0, 5.0], [10.0, 0.0], steps=4)
-    v = StarMap(cfg).sources(feats, traj, ["distance(vehicle)", "approaches(vehicle)", "follows(vehicle)", "faces(vehicle)", "over(vehicle)"], history=hist)
+    v = StarMap(cfg).sources(
+        feats,
+        traj,
+        ["distance(vehicle)", "approaches(vehicle)", "follows(vehicle)", "faces(vehicle)", "over(vehicle)"],
+        history=hist,
+    )
     r = cfg.agent_radius["vehicle"]
     expected = [(6.0 + 5.0 * 0.1 * (t + 1)) - 1.0 * t - r for t in range(4)]  # state t is future step t+1
     np.testing.assert_allclose(v["distance(vehicle)"].mean[0], expected, atol=1e-12)
@@ -162,7 +219,9 @@ def test_agent_uncertainty_grows_with_horizon() -> None:
 
 @pytest.mark.parametrize("std", [0.0, 0.5])
 def test_synthetic_agreement_with_reference(std: float) -> None:
-    feats = synthetic_features(std=std, agents={"pedestrian": ([[5.0, 6.0], [12.0, 1.0]], [[1.0, 0.0], [0.0, -1.0]])})
+    feats = synthetic_features(
+        std=std, agents={"pedestrian": ([[5.0, 6.0], [12.0, 1.0]], [[1.0, 0.0], [0.0, -1.0]])}
+    )
     cfg = StarMapConfig(num_samples=5, seed=2, placement_std={f: std for f in MAP_FEATURES})
     smap = StarMap(cfg)
     starts = np.array([[1.0, 5.0], [9.8, 9.9], [10.2, 5.0], [5.0, 0.1], [-1.0, -1.0], [5.0, 5.5]])

@@ -80,7 +80,7 @@ class PredictionCacheWriter(BasePredictionWriter):
         if dm is not None and hasattr(dm, "predict_split"):
             ids = dm.scenario_ids(dm.predict_split)
             identity.update(split=dm.predict_split, batch_size=dm.batch_size, num_scenarios=len(ids),
-                            scenario_ids_digest=_ids_digest(ids), data_root=str(dm.root))
+                            scenario_ids_digest=_ids_digest(ids), data_root=str(Path(dm.root).resolve()))
         return identity
 
     @override

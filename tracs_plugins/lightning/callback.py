@@ -213,11 +213,11 @@ class TraCSCallback(Callback):
         split = self._batch_split(batch_info if batch_info is not None else batch)
         forecast = forecast.to("cpu")
         truth = None if truth is None else GroundTruth(truth.positions.detach().cpu(), truth.valid.detach().cpu())
-        if self.scoring_workers == 0 and self.data_root is None and hasattr(trainer.datamodule, "scene"):
+        dirs = self._scenario_dirs(trainer, forecast.scenario_id, split)
+        if dirs is None:  # a datamodule that only hands out scenes (inline scoring only)
             dm = trainer.datamodule
             future = self._pool.submit(forecast, scene_loader=lambda sid: dm.scene(sid, split))
         else:
-            dirs = [self._scenario_dir(trainer, sid, split) for sid in forecast.scenario_id]
             future = self._pool.submit(forecast, scenario_dirs=dirs)
         self._pending.append((future, forecast, truth))
         self._drain(wait_until=self.max_pending)
@@ -287,14 +287,17 @@ class TraCSCallback(Callback):
             split = split[0]
         return str(split) if split else self.split
 
-    def _scenario_dir(self, trainer: pl.Trainer, scenario_id: str, split: str) -> Path:
+    def _scenario_dirs(self, trainer: pl.Trainer, scenario_ids: Sequence[str], split: str) -> list[Path] | None:
+        """Scenario folders of a batch (scenes are loaded where the scoring runs)."""
         if self.data_root is not None:
-            return Path(self.data_root) / split / scenario_id
+            return [Path(self.data_root) / split / sid for sid in scenario_ids]
         dm = getattr(trainer, "datamodule", None)
         if dm is not None and hasattr(dm, "scenario_dir"):
-            return Path(dm.scenario_dir(scenario_id, split))
+            return [Path(dm.scenario_dir(sid, split)) for sid in scenario_ids]
         if dm is not None and hasattr(dm, "root"):
-            return Path(dm.root) / split / scenario_id
+            return [Path(dm.root) / split / sid for sid in scenario_ids]
+        if dm is not None and hasattr(dm, "scene") and self.scoring_workers == 0:
+            return None
         raise ValueError(
             "TraCSCallback needs the scenario folders: pass `data_root` or use a datamodule with "
             "`scenario_dir(scenario_id, split)` (AV2DataModule)"

@@ -55,7 +55,13 @@ def check_shape(t: torch.Tensor, name: str, ndim: int, layout: str) -> None:
 
 
 def check_finite(t: torch.Tensor, name: str) -> None:
-    """Raise if ``t`` holds NaN or infinite values, naming the batch rows."""
+    """Raise if ``t`` holds NaN or infinite values, naming the batch rows.
+
+    Fast path: the sum of finite values is finite unless it overflows, and any NaN or
+    inf makes it non-finite; only then is the element-wise check (with rows) run.
+    """
+    if t.numel() == 0 or bool(torch.isfinite(t.sum())):
+        return
     bad = ~torch.isfinite(t)
     if bool(bad.any()):
         raise ValueError(

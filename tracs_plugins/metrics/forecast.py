@@ -136,12 +136,10 @@ class ForecastMetrics(Metric):
             )
         if trajectories.shape[0] == 0:
             return
-        per_k = []
         traj, prob, gt_t, valid = _check_inputs(
             trajectories, probabilities, gt, max(self.ks), gt_valid, self.on_unnormalized
         )
-        for k in self.ks:
-            per_k.append(_forecast_update(traj, prob, gt_t, valid, k, self.miss_threshold)[0])
+        per_k = _forecast_update(traj, prob, gt_t, valid, self.ks, self.miss_threshold)[0]
         values = torch.cat(per_k, dim=-1).to(device=self.sums.device, dtype=torch.float64)
         sums, counts, overall_sums, overall_count = _group_sums(values, cls, len(self.classes))
         self.sums += sums

@@ -68,8 +68,9 @@ def _check_inputs(
     k: int,
     gt_valid: Any | None,
     on_unnormalized: OnUnnormalized,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Validated ``traj [B,K,T,2]``, ``prob [B,K]``, ``gt [B,T,2]`` (0 where invalid), ``valid [B,T]``."""
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """Validated ``traj [B,K,T,2]``, ``prob [B,K]``, ``gt [B,T,2]`` (0 where invalid), ``valid [B,T]``
+    (None when every step is valid: the fast path)."""
     traj, _ = as_tensor(trajectories, "trajectories")
     prob, _ = as_tensor(probabilities, "probabilities")
     gt_t, _ = as_tensor(gt, "gt")
@@ -96,9 +97,8 @@ def _check_inputs(
     device = traj.device
     prob = prob.to(device=device, dtype=dtype)
     gt_t = gt_t.to(device=device, dtype=dtype)
-    if gt_valid is None:
-        valid = torch.ones(b, t, dtype=torch.bool, device=device)
-    else:
+    valid = None
+    if gt_valid is not None:
         valid = torch.as_tensor(gt_valid, device=device).bool()
         if tuple(valid.shape) != (b, t):
             raise ValueError(
@@ -111,47 +111,62 @@ def _check_inputs(
                 f"Expected `gt_valid` to mark at least one future step per scenario but got none in rows {rows}; "
                 "drop those scenarios (e.g. with the metric's `mask`)"
             )
+        if bool(valid.all()):
+            valid = None
+        else:
+            gt_t = torch.where(valid.unsqueeze(-1), gt_t, torch.zeros((), dtype=dtype, device=device))
     check_finite(traj, "trajectories")
-    gt_t = torch.where(valid.unsqueeze(-1), gt_t, torch.zeros((), dtype=dtype, device=device))
     check_finite(gt_t, "gt")
     prob = check_probabilities(prob, "probabilities", on_unnormalized=on_unnormalized)
     return traj, prob, gt_t, valid
 
 
-def _candidate_errors(
-    traj: torch.Tensor, prob: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor, k: int
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Indices ``[B,k]`` of the k most probable modes, their probabilities, ADEs and FDEs."""
-    order = torch.sort(prob, dim=-1, descending=True, stable=True).indices[:, :k]
-    cand_prob = prob.gather(-1, order)
-    b, _, t, _ = traj.shape
-    cand = traj.gather(1, order[:, :, None, None].expand(b, k, t, 2))
-    err = torch.linalg.vector_norm(cand - gt.unsqueeze(1), dim=-1)  # [B, k, T]
+def _mode_errors(
+    traj: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """ADE and FDE ``[B, K]`` of every mode (computed once, shared by all k).
+
+    The distance is ``sqrt(dx^2 + dy^2)``, the same arithmetic as av2's ``np.linalg.norm``.
+    """
+    dx = traj[..., 0] - gt[:, None, :, 0]
+    dy = traj[..., 1] - gt[:, None, :, 1]
+    err = dx.square_().add_(dy.square_()).sqrt_()  # [B, K, T], in place: fewer temporaries
+    if valid is None:
+        return err.mean(dim=-1), err[..., -1]
     v = valid.unsqueeze(1).to(err.dtype)
     ade = (err * v).sum(dim=-1) / v.sum(dim=-1)
-    steps = torch.arange(t, device=traj.device)
+    steps = torch.arange(err.shape[-1], device=err.device)
     last = torch.where(valid, steps, torch.full_like(steps, -1)).amax(dim=-1)  # last valid step [B]
-    fde = err.gather(-1, last[:, None, None].expand(b, k, 1)).squeeze(-1)
-    return order, cand_prob, ade, fde
+    fde = err.gather(-1, last[:, None, None].expand(err.shape[0], err.shape[1], 1)).squeeze(-1)
+    return ade, fde
+
+
+def _select(
+    ade: torch.Tensor, fde: torch.Tensor, prob: torch.Tensor, k: int, miss_threshold: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-scenario values ``[B, len(METRIC_NAMES)]`` at ``k`` and best-mode indices ``[B]`` (into K)."""
+    order = torch.sort(prob, dim=-1, descending=True, stable=True).indices[:, :k]  # k most probable
+    best = order.gather(-1, fde.gather(-1, order).argmin(dim=-1, keepdim=True))  # first min in that order
+    min_ade = ade.gather(-1, best).squeeze(-1)
+    min_fde = fde.gather(-1, best).squeeze(-1)
+    brier = (1.0 - prob.gather(-1, best).squeeze(-1)).square()
+    missed = (min_fde > miss_threshold).to(min_fde.dtype)
+    values = torch.stack([min_ade, min_fde, missed, min_ade + brier, min_fde + brier], dim=-1)
+    return values, best.squeeze(-1)
 
 
 def _forecast_update(
     traj: torch.Tensor,
     prob: torch.Tensor,
     gt: torch.Tensor,
-    valid: torch.Tensor,
-    k: int,
+    valid: torch.Tensor | None,
+    ks: Sequence[int],
     miss_threshold: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-scenario values ``[B, len(METRIC_NAMES)]`` and best-mode indices ``[B]`` (into K)."""
-    order, cand_prob, ade, fde = _candidate_errors(traj, prob, gt, valid, k)
-    best = fde.argmin(dim=-1, keepdim=True)  # first minimum in probability order
-    min_ade = ade.gather(-1, best).squeeze(-1)
-    min_fde = fde.gather(-1, best).squeeze(-1)
-    brier = (1.0 - cand_prob.gather(-1, best).squeeze(-1)).square()
-    missed = (min_fde > miss_threshold).to(min_fde.dtype)
-    values = torch.stack([min_ade, min_fde, missed, min_ade + brier, min_fde + brier], dim=-1)
-    return values, order.gather(-1, best).squeeze(-1)
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Per-scenario values ``[B, len(METRIC_NAMES)]`` and best-mode indices ``[B]`` for each k."""
+    ade, fde = _mode_errors(traj, gt, valid)
+    out = [_select(ade, fde, prob, k, miss_threshold) for k in ks]
+    return [v for v, _ in out], [i for _, i in out]
 
 
 def best_mode(
@@ -165,7 +180,7 @@ def best_mode(
 ) -> torch.Tensor:
     """Index into K ``[B]`` of the mode the metrics at ``k`` evaluate (see module docstring)."""
     traj, prob, gt_t, valid = _check_inputs(trajectories, probabilities, gt, k, gt_valid, on_unnormalized)
-    return _forecast_update(traj, prob, gt_t, valid, k, MISS_THRESHOLD_M)[1]
+    return _forecast_update(traj, prob, gt_t, valid, (k,), MISS_THRESHOLD_M)[1][0]
 
 
 def forecast_metrics(
@@ -198,7 +213,7 @@ def forecast_metrics(
         [0.0, 0.5625, 0.0]
     """
     traj, prob, gt_t, valid = _check_inputs(trajectories, probabilities, gt, k, gt_valid, on_unnormalized)
-    values, _ = _forecast_update(traj, prob, gt_t, valid, k, miss_threshold)
+    values = _forecast_update(traj, prob, gt_t, valid, (k,), miss_threshold)[0][0]
     return {name: values[:, i] for i, name in enumerate(METRIC_NAMES)}
 
 

@@ -1,11 +1,12 @@
 """NumPy backend: executes a :class:`Tape` on one chunk of flat arrays with ``out=`` buffers.
 
-Chunks (default 2**15 points) keep every register in cache; the caller runs chunks on
+Chunks (default 2**14 points, below torch's parallel grain size) keep every register in cache; the caller runs chunks on
 a thread pool (NumPy and SciPy ufuncs release the GIL), so one evaluation uses all cores.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,6 +20,31 @@ from .circuit import Tape
 __all__ = ["run_tape"]
 
 _BINARY = {"add": np.add, "sub": np.subtract, "mul": np.multiply}
+
+
+_SQRT1_2 = 0.7071067811865476
+
+
+def _normal_cdf(out: np.ndarray, mean: Any, std: Any, threshold: float) -> None:
+    """``out = Phi((threshold - mean) / std)``.
+
+    SciPy's ndtr is scalar code (~10 ns/point). When torch is already imported, its
+    vectorised ``erfc`` runs on the same memory instead (zero-copy, ~1 ns/point) via
+    Phi(z) = erfc(-z / sqrt 2) / 2; both are accurate to ~1e-16 absolute. Torch is
+    never imported here, so the CLI stays light.
+    """
+    torch = sys.modules.get("torch")
+    if torch is not None and out.flags.c_contiguous and out.dtype in (np.float32, np.float64):
+        np.subtract(mean, threshold, out=out)
+        np.divide(out, std, out=out)
+        np.multiply(out, _SQRT1_2, out=out)
+        t = torch.from_numpy(out)
+        torch.erfc(t, out=t)
+        np.multiply(out, 0.5, out=out)
+    else:
+        np.subtract(threshold, mean, out=out)
+        np.divide(out, std, out=out)
+        ndtr(out, out=out)
 
 
 def run_tape(tape: Tape, env: Mapping[str, Any], registers: Sequence[np.ndarray], n: int) -> list[Any]:
@@ -38,9 +64,7 @@ def run_tape(tape: Tape, env: Mapping[str, Any], registers: Sequence[np.ndarray]
                 if isinstance(value, Normal):
                     # P(x < t) = P(x <= t) = Phi((t - mean) / std); std == 0 is a point mass whose
                     # 0/0 at x == t becomes NaN: fmax/fmin resolve it to the strict/inclusive step.
-                    np.subtract(threshold, value.mean, out=out)
-                    np.divide(out, value.std, out=out)
-                    ndtr(out, out=out)
+                    _normal_cdf(out, value.mean, value.std, threshold)
                     (np.fmin(out, 1.0, out=out) if inclusive else np.fmax(out, 0.0, out=out))
                 else:
                     (np.less_equal if inclusive else np.less)(value, threshold, out=out)

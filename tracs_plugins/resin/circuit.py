@@ -92,49 +92,84 @@ class Expressions:
 
 
 class DiagramArithmetic:
-    """Turns diagram nodes into expressions (memoised per node, shared across roots)."""
+    """Turns diagram nodes into expressions (memoised per node, shared across roots).
+
+    Every node gets two forms, its probability ``P`` and its complement ``Q = 1 - P``;
+    each is built from the children's same form, or as one minus the other form,
+    whichever is cheaper. Conjunction chains then cost one multiply per node in ``P``
+    form and disjunction chains one multiply per node in ``Q`` form.
+    """
 
     def __init__(self, diagram: CompiledDiagram, exprs: Expressions) -> None:
         self.diagram = diagram
         self.exprs = exprs
-        self.memo: dict[int, int] = {FALSE: exprs.zero, TRUE: exprs.one}
+        self.pos: dict[int, int] = {FALSE: exprs.zero, TRUE: exprs.one}
+        self.neg: dict[int, int] = {FALSE: exprs.one, TRUE: exprs.zero}
+        self._cost: dict[int, int] = {}
 
-    def weight_leaf(self, var_index: int, cut: int | None = None) -> int:
+    def weight_leaf(self, var_index: int, cut: int) -> int:
+        """F for cut ``cut``: P(x below the cut) for intervals, P(true) for booleans and clauses."""
         var = self.diagram.variables[var_index]
         if var.role == "clause":
             return self.exprs.const(var.probability)  # type: ignore[arg-type]
         if var.role == "interval":
-            threshold, inclusive = var.cuts[cut]  # type: ignore[index]
+            threshold, inclusive = var.cuts[cut]
             return self.exprs.leaf(("cum", var.key, threshold, inclusive))
         return self.exprs.leaf(("prob", var.key))
 
+    def cost(self, e: int) -> int:
+        """Operations to compute ``e`` as a tree (sharing ignored): the polarity heuristic's measure."""
+        found = self._cost.get(e)
+        if found is None:
+            node = self.exprs.nodes[e]
+            if node[0] in ("const", "prob"):
+                found = 0
+            elif node[0] == "cum":
+                found = 1
+            else:
+                found = 1 + self.cost(node[1]) + self.cost(node[2])
+            self._cost[e] = found
+        return found
+
+    def formula(self, var: int, runs: list[tuple[int, int]], form: dict[int, int]) -> int:
+        """``c_last + sum_r F_r (c_r - c_(r+1))`` over runs (cut index, child) in form ``form``."""
+        e = self.exprs
+        acc = form[runs[-1][1]]
+        for r in range(len(runs) - 1):
+            d = e.sub(form[runs[r][1]], form[runs[r + 1][1]])
+            acc = e.add_scaled(acc, self.weight_leaf(var, runs[r][0]), d)
+        return acc
+
     def expr(self, root: int) -> int:
+        """P(root) as the product of its independent conjuncts (each shared where equal)."""
+        result = self.exprs.one
+        for factor in self.diagram.mdd.conjuncts(root):
+            result = self.exprs.mul(result, self.node_expr(factor))
+        return result
+
+    def node_expr(self, root: int) -> int:
         mdd = self.diagram.mdd
+        e = self.exprs
         for n in mdd.reachable(root):
-            if n in self.memo:
+            if n in self.pos:
                 continue
             var = mdd.var[n]
-            kids = [self.memo[c] for c in mdd.children[n]]
-            info = self.diagram.variables[var]
-            e = self.exprs
-            if info.role != "interval":
-                c_false, c_true = kids
-                p = self.weight_leaf(var)
-                # c_false + p * (c_true - c_false)
-                self.memo[n] = e.add_scaled(c_false, p, e.sub(c_true, c_false))
-                continue
-            runs: list[tuple[int, int]] = []  # (last value index of the run, child expr)
-            for i, child in enumerate(kids):
-                if runs and runs[-1][1] == child:
-                    runs[-1] = (i, child)
-                else:
-                    runs.append((i, child))
-            acc = runs[-1][1]
-            for r in range(len(runs) - 1):
-                cut = runs[r][0]  # the run ends at interval `cut`, i.e. below cut `cut`
-                acc = e.add_scaled(acc, self.weight_leaf(var, cut), e.sub(runs[r][1], runs[r + 1][1]))
-            self.memo[n] = acc
-        return self.memo[root]
+            kids = mdd.children[n]
+            if self.diagram.variables[var].role == "interval":
+                runs: list[tuple[int, int]] = []  # (last interval of the run, child)
+                for i, child in enumerate(kids):
+                    if runs and runs[-1][1] == child:
+                        runs[-1] = (i, child)
+                    else:
+                        runs.append((i, child))
+            else:  # two values (false, true): F = P(true), so the "below" run is the true child
+                runs = [(0, kids[1]), (1, kids[0])]
+            fp = self.formula(var, runs, self.pos)
+            fq = self.formula(var, runs, self.neg)
+            alt_p, alt_q = e.sub(e.one, fq), e.sub(e.one, fp)
+            self.pos[n] = fp if self.cost(fp) <= self.cost(alt_p) else alt_p
+            self.neg[n] = fq if self.cost(fq) <= self.cost(alt_q) else alt_q
+        return self.pos[root]
 
 
 @dataclass(frozen=True)

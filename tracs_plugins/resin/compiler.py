@@ -77,7 +77,9 @@ def _cut_of(op: str, threshold: float) -> tuple[tuple[float, bool], bool]:
 
 
 class _Compiler:
-    def __init__(self, checked: CheckedProgram, ground: GroundProgram, limits: GroundingLimits) -> None:
+    def __init__(self, checked: CheckedProgram, ground: GroundProgram, limits: GroundingLimits,
+                 order: list[str] | None = None) -> None:
+        self.order = order or []
         self.checked = checked
         self.ground = ground
         self.limits = limits
@@ -216,6 +218,12 @@ class _Compiler:
         context = [k for k in voc.CONTEXT_ATOMS if k in by_text and by_text[k] in chosen]
         for key in context:  # context atoms first: specialising on them is a cut at the top
             self.source_variable(key)
+        clause_symbols = {str(s): s for s in self.ground.symbols.values() if s.name == "__pc"}
+        for key in self.order:  # a preferred order (see compile_ground), before first-use order
+            if key in clause_symbols:
+                self.choice_literal(clause_symbols[key])
+            elif key not in self.var_of:
+                self.source_variable(key)
         roots_atoms = [by_text[key] for key, _ in self.checked.targets if key in by_text]
         self.recursive_components(roots_atoms)
         roots: dict[str, int] = {}
@@ -231,6 +239,12 @@ class _Compiler:
 
 
 def compile_ground(checked: CheckedProgram, ground: GroundProgram,
-                   limits: GroundingLimits | None = None) -> CompiledDiagram:
-    """Compile the ground program's targets into decision diagrams."""
-    return _Compiler(checked, ground, limits or GroundingLimits()).run()
+                   limits: GroundingLimits | None = None, order: list[str] | None = None) -> CompiledDiagram:
+    """Compile the ground program's targets into decision diagrams.
+
+    Variable order: context atoms first (specialising on them cuts the top off), then
+    ``order`` if given, then first use in a depth-first walk from the targets, which
+    keeps each rule's sources together so independent rules become separate conjuncts
+    (see :meth:`MDD.conjuncts`) shared between agent classes.
+    """
+    return _Compiler(checked, ground, limits or GroundingLimits(), order).run()

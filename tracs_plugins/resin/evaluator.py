@@ -11,6 +11,7 @@ act as Bernoulli probabilities: the result is exact either way.
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -27,7 +28,7 @@ from .grounder import GroundingLimits
 
 __all__ = ["Evaluator", "DEFAULT_CHUNK"]
 
-DEFAULT_CHUNK = 1 << 15
+DEFAULT_CHUNK = 1 << 14
 _GENERAL = -1  # plan key for "no specialisation"
 
 
@@ -168,12 +169,16 @@ class Evaluator:
                     self.validate_chunk(chunk, start)
                 self.run_chunk(target, chunk, ctx_keys, registers, size, out[start:stop], dtype)
 
-        if threads == 1:
-            work(starts)
-        else:
-            with ThreadPoolExecutor(threads) as pool:
-                for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
-                    future.result()
+        if len(starts) == 1 or "torch" not in sys.modules:
+            if threads == 1:
+                work(starts)
+                return out.reshape(shape)
+        # Worker threads even for threads == 1: torch kernels (used for Normal CDFs once torch is
+        # imported) fork their OpenMP team when called from the main thread, which costs
+        # milliseconds per call on a busy machine; from other threads they run inline.
+        with ThreadPoolExecutor(threads) as pool:
+            for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
+                future.result()
         return out.reshape(shape)
 
     def run_chunk(self, target: str, chunk: dict[str, Any], ctx_keys: list[str], registers: list[np.ndarray],

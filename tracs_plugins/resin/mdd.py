@@ -145,6 +145,57 @@ class MDD:
                 stack.extend((c, False) for c in self.children[n] if c not in seen)
         return order
 
+    def conjuncts(self, u: int, max_nodes: int = 20_000) -> list[int]:
+        """Split ``u`` into ``g_1 and g_2 and ...`` over disjoint, consecutive variable ranges.
+
+        A level boundary is a cut when every path that crosses it (other than into FALSE)
+        enters the same node ``h``: then ``u = g and h`` with ``g`` = ``u`` where ``h`` is
+        TRUE. Independent factors multiply, and equal factors of different functions are
+        equal nodes, so circuits built from factors share them. Diagrams over
+        ``max_nodes`` are returned whole.
+        """
+        nodes = self.reachable(u)
+        if len(nodes) < 2 or len(nodes) > max_nodes:
+            return [u]
+        levels = sorted({self.var[n] for n in nodes})
+        position = {lv: i for i, lv in enumerate(levels)}
+        # crossing[i]: targets of edges crossing the boundary just above levels[i] (i >= 1)
+        crossing: list[set[int]] = [set() for _ in levels]
+        for n in nodes:
+            lo = position[self.var[n]] + 1
+            for c in set(self.children[n]):
+                hi = len(levels) if c <= TRUE else position[self.var[c]] + 1
+                for i in range(lo, hi):
+                    if len(crossing[i]) < 3:
+                        crossing[i].add(c)
+        entries = [u]
+        for i in range(1, len(levels)):
+            targets = crossing[i] - {FALSE}
+            if len(targets) == 1:
+                (h,) = targets
+                if h > TRUE and self.var[h] == levels[i]:
+                    entries.append(h)
+        if len(entries) == 1:
+            return [u]
+        factors = []
+        for k, entry in enumerate(entries):
+            stop = entries[k + 1] if k + 1 < len(entries) else None
+            memo: dict[int, int] = {}
+
+            def copy(n: int, stop=stop, memo=memo) -> int:
+                if n == stop:
+                    return TRUE
+                if n <= TRUE:
+                    return n
+                found = memo.get(n)
+                if found is None:
+                    found = self.node(self.var[n], tuple(copy(c) for c in self.children[n]))
+                    memo[n] = found
+                return found
+
+            factors.append(copy(entry))
+        return factors
+
     def probability(self, u: int, weights: list[list[float]]) -> float:
         """Exact P(u) for independent variables with value weights ``weights[var][value]`` (scalar)."""
         value = {FALSE: 0.0, TRUE: 1.0}

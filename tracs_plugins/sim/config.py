@@ -51,6 +51,18 @@ def _positive(name: str, value: float, strict: bool = True) -> float:
     return value
 
 
+def _coerce(obj: Any) -> None:
+    """Cast ``int``/``float`` fields so YAML ``30`` and ``30.0`` give the same config (and hash)."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.type in ("float", "int") and isinstance(value, int | float) and not isinstance(value, bool):
+            if f.type == "int" and float(value) != int(value):
+                raise SimConfigError(f"Expected `{f.name}` to be an integer but got {value!r}")
+            setattr(obj, f.name, float(value) if f.type == "float" else int(value))
+        elif f.type in ("float", "int") and not isinstance(value, int | float):
+            raise SimConfigError(f"Expected `{f.name}` to be a number but got {value!r}")
+
+
 def _class_weights(name: str, weights: Mapping[str, float], require_positive_sum: bool = True) -> dict[str, float]:
     unknown = set(weights) - set(AGENT_CLASSES)
     if unknown:
@@ -100,6 +112,7 @@ class NetworkConfig:
     traffic_light_fraction: float = 0.6
 
     def __post_init__(self) -> None:
+        _coerce(self)
         self.kinds = tuple(self.kinds)
         bad = [k for k in self.kinds if k not in NETWORK_KINDS]
         if bad or not self.kinds:
@@ -144,6 +157,7 @@ class DemandConfig:
     warmup_s: float = 40.0
 
     def __post_init__(self) -> None:
+        _coerce(self)
         _positive("demand.agents_per_minute", self.agents_per_minute)
         _positive("demand.duration_s", self.duration_s)
         _positive("demand.warmup_s", self.warmup_s, strict=False)
@@ -173,6 +187,7 @@ class ViolationConfig:
     jaywalking: float = 0.15
 
     def __post_init__(self) -> None:
+        _coerce(self)
         for name in VIOLATIONS:
             setattr(self, name, _fraction(f"violations.{name}", getattr(self, name)))
         if not 1.05 <= float(self.speeding_factor) <= 3.0:
@@ -208,6 +223,7 @@ class WindowConfig:
     max_windows_per_agent: int = 2
 
     def __post_init__(self) -> None:
+        _coerce(self)
         if int(self.history_steps) < 2 or int(self.future_steps) < 1:
             raise SimConfigError(
                 f"Expected `window.history_steps` >= 2 and `window.future_steps` >= 1 but got "
@@ -240,6 +256,7 @@ class SimConfig:
         splits: split name -> share of episodes (normalised); whole episodes go to one split.
         workers: parallel episode processes (0: one per CPU core).
         city_name: ``city`` column of the written scenarios.
+        writer: ``fast`` (av2's exact table, built column-wise) or ``av2`` (av2's serializer itself).
     """
 
     root: str = "data/sim"
@@ -249,12 +266,14 @@ class SimConfig:
     splits: dict[str, float] = field(default_factory=lambda: {"train": 0.8, "val": 0.1, "test": 0.1})
     workers: int = 0
     city_name: str = "sumo"
+    writer: str = "fast"
     network: NetworkConfig = field(default_factory=NetworkConfig)
     demand: DemandConfig = field(default_factory=DemandConfig)
     violations: ViolationConfig = field(default_factory=ViolationConfig)
     window: WindowConfig = field(default_factory=WindowConfig)
 
     def __post_init__(self) -> None:
+        _coerce(self)
         for name, sub in (("network", NetworkConfig), ("demand", DemandConfig), ("violations", ViolationConfig),
                           ("window", WindowConfig)):
             value = getattr(self, name)
@@ -268,6 +287,8 @@ class SimConfig:
             raise SimConfigError(f"Expected `scenarios_per_episode` >= 1 but got {self.scenarios_per_episode!r}")
         if int(self.workers) < 0:
             raise SimConfigError(f"Expected `workers` >= 0 but got {self.workers!r}")
+        if self.writer not in ("fast", "av2"):
+            raise SimConfigError(f"Expected `writer` to be one of ['fast', 'av2'] but got {self.writer!r}")
         if not self.splits or any(not str(s).isidentifier() for s in self.splits):
             raise SimConfigError(f"Expected `splits` to map split names (identifiers) to shares but got {self.splits!r}")
         for s, w in self.splits.items():

@@ -23,10 +23,11 @@ import numpy as np
 
 from tracs_plugins.cache import atomic_write_text
 from tracs_plugins.sim.binaries import find_binary
-from tracs_plugins.sim.checks import check_config
+from tracs_plugins.sim.checks import check_config, check_network
 from tracs_plugins.sim.config import SimConfig
 from tracs_plugins.sim.episode import EpisodeSpec, run_episode
 from tracs_plugins.sim.errors import DemandError, SimError
+from tracs_plugins.sim.netmodel import read_network
 from tracs_plugins.sim.windows import quotas
 
 __all__ = ["generate_dataset", "plan_episodes", "config_hash", "MANIFEST_NAME"]
@@ -40,10 +41,11 @@ _MAX_EXTRA_FACTOR = 1.0
 
 
 def config_hash(cfg: SimConfig) -> str:
-    """Hash of everything that changes the output (not ``root`` or ``workers``)."""
+    """Hash of everything that changes the output (not ``root``, ``workers`` or ``writer``)."""
     data = cfg.to_dict()
     data.pop("root", None)
     data.pop("workers", None)
+    data.pop("writer", None)  # both writers produce the same table
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -156,6 +158,8 @@ def generate_dataset(config: SimConfig, progress: bool = True) -> Path:
     for tool in ("sumo", "netgenerate", "netconvert"):
         find_binary(tool)
     check_config(config)
+    if config.network.net_file is not None:  # a user network: fail before any worker starts
+        check_network(read_network(config.network.net_file), config)
     root = Path(config.root)
     root.mkdir(parents=True, exist_ok=True)
     digest = config_hash(config)

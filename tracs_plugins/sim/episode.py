@@ -18,7 +18,7 @@ from tracs_plugins.sim.mapconv import AV2Map
 from tracs_plugins.sim.netmodel import read_network
 from tracs_plugins.sim.network import build_network
 from tracs_plugins.sim.observed import MEASURED, LocationTable, observed_violations
-from tracs_plugins.sim.scenario import build_scenario, is_complete, write_scenario
+from tracs_plugins.sim.scenario import build_scenario, is_complete, scenario_table, write_scenario
 from tracs_plugins.sim.simulate import read_fcd, run_sumo
 from tracs_plugins.sim.windows import candidate_windows, select_windows, track_categories
 
@@ -75,10 +75,11 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
         steps = slice(window.start, window.start + cfg.window.num_steps)
         directory = split_dir / sid
         if not is_complete(directory, sid):
-            scenario = build_scenario(traj, window, kept, cats, agent_class, cfg.window, sid, cfg.city_name)
+            make = scenario_table if cfg.writer == "fast" else build_scenario
+            payload = make(traj, window, kept, cats, agent_class, cfg.window, sid, cfg.city_name)
             xs, ys = traj.x[kept, steps], traj.y[kept, steps]
             bbox = (np.nanmin(xs) - margin, np.nanmin(ys) - margin, np.nanmax(xs) + margin, np.nanmax(ys) + margin)
-            write_scenario(directory, scenario, av2_map, bbox)
+            write_scenario(directory, sid, payload, av2_map, bbox)
         observed = observed_violations(traj, table, kept, agent_class, steps)
         ids = traj.agent_ids
         scenarios[sid] = {

@@ -14,7 +14,11 @@ from tracs_plugins.sim.mapconv import AV2Map
 from tracs_plugins.sim.simulate import Trajectories
 from tracs_plugins.sim.windows import Window
 
-__all__ = ["build_scenario", "write_scenario", "scenario_files", "is_complete"]
+__all__ = ["build_scenario", "scenario_table", "write_scenario", "scenario_files", "is_complete", "WRITERS"]
+
+#: ``fast``: the serializer's exact table built column-wise (tests compare it with av2's
+#: serializer); ``av2``: av2's ``serialize_argoverse_scenario_parquet`` itself (~50x slower).
+WRITERS = ("fast", "av2")
 
 
 def scenario_files(directory: Path, scenario_id: str) -> tuple[Path, Path]:
@@ -25,6 +29,60 @@ def is_complete(directory: Path, scenario_id: str) -> bool:
     """Both files present (each is written atomically, the parquet last)."""
     parquet, map_json = scenario_files(directory, scenario_id)
     return parquet.is_file() and map_json.is_file()
+
+
+def _timestamps(window: Window, episode_dt: float, cfg: WindowConfig) -> np.ndarray:
+    """Float nanoseconds, as av2's loader reconstructs them (``np.linspace``) for real AV2."""
+    t0 = float(round(window.start * episode_dt * 1e9))
+    return t0 + np.rint(np.arange(cfg.num_steps) * cfg.dt * 1e9)
+
+
+def scenario_table(
+    traj: Trajectories,
+    window: Window,
+    kept: np.ndarray,
+    categories: np.ndarray,
+    agent_class: np.ndarray,
+    cfg: WindowConfig,
+    scenario_id: str,
+    city_name: str,
+):
+    """The DataFrame av2's serializer writes for :func:`build_scenario`'s scenario, built column-wise.
+
+    Same columns, order, dtypes and row order (tracks in ``kept`` order, states by
+    timestep), without creating one Python object per state.
+    """
+    import pandas as pd
+
+    n, h = cfg.num_steps, cfg.history_steps
+    sl = slice(window.start, window.start + n)
+    valid = traj.valid[kept, sl]
+    rows, steps = np.nonzero(valid)  # row-major: track by track, timestep ascending
+    x, y = traj.x[kept, sl][rows, steps], traj.y[kept, sl][rows, steps]
+    heading = traj.heading[kept, sl][rows, steps].astype(np.float64)
+    speed = traj.speed[kept, sl][rows, steps].astype(np.float64)
+    ids = np.array([str(traj.agent_ids[a]) for a in kept.tolist()], dtype=object)
+    types = np.array([str(agent_class[a]) for a in kept.tolist()], dtype=object)
+    ts = _timestamps(window, traj.dt, cfg)
+    df = pd.DataFrame({
+        "observed": steps < h,
+        "track_id": ids[rows],
+        "object_type": types[rows],
+        "object_category": categories.astype(np.int64)[rows],
+        "timestep": steps.astype(np.int64),
+        "position_x": x,
+        "position_y": y,
+        "heading": heading,
+        "velocity_x": speed * np.cos(heading),
+        "velocity_y": speed * np.sin(heading),
+    })
+    df["scenario_id"] = scenario_id
+    df["start_timestamp"] = ts[0]
+    df["end_timestamp"] = ts[-1]
+    df["num_timestamps"] = len(ts)
+    df["focal_track_id"] = str(traj.agent_ids[window.focal])
+    df["city"] = city_name
+    return df
 
 
 def build_scenario(
@@ -66,25 +124,31 @@ def build_scenario(
             track_id=str(traj.agent_ids[agent]), object_states=states,
             object_type=ObjectType(str(agent_class[agent])), category=TrackCategory(int(categories[row])),
         ))
-    t0 = int(round(window.start * traj.dt * 1e9))
-    timestamps = t0 + np.rint(np.arange(n) * cfg.dt * 1e9).astype(np.int64)
+    timestamps = _timestamps(window, traj.dt, cfg)
     return ArgoverseScenario(
         scenario_id=scenario_id, timestamps_ns=timestamps, tracks=tracks,
         focal_track_id=str(traj.agent_ids[window.focal]), city_name=city_name, map_id=None, slice_id=None,
     )
 
 
-def write_scenario(directory: Path, scenario, av2_map: AV2Map, bbox: tuple[float, float, float, float]) -> None:
-    """Map JSON (atomic), then the parquet through a temporary file and ``os.replace``."""
-    from av2.datasets.motion_forecasting.scenario_serialization import serialize_argoverse_scenario_parquet
+def write_scenario(directory: Path, scenario_id: str, payload, av2_map: AV2Map, bbox: tuple[float, float, float, float]) -> None:
+    """Map JSON (atomic), then the parquet through a temporary file and ``os.replace``.
 
-    parquet, map_json = scenario_files(directory, scenario.scenario_id)
+    ``payload`` is an ``ArgoverseScenario`` (written with av2's serializer) or the
+    DataFrame of :func:`scenario_table` (written with the same ``DataFrame.to_parquet``).
+    """
+    parquet, map_json = scenario_files(directory, scenario_id)
     directory.mkdir(parents=True, exist_ok=True)
     atomic_write_text(map_json, av2_map.crop_json(*bbox))
     fd, tmp = tempfile.mkstemp(prefix=f".{parquet.name}.", suffix=".tmp", dir=directory)
     os.close(fd)
     try:
-        serialize_argoverse_scenario_parquet(Path(tmp), scenario)
+        if hasattr(payload, "to_parquet"):
+            payload.to_parquet(Path(tmp))
+        else:
+            from av2.datasets.motion_forecasting.scenario_serialization import serialize_argoverse_scenario_parquet
+
+            serialize_argoverse_scenario_parquet(Path(tmp), payload)
         os.replace(tmp, parquet)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

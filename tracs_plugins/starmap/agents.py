@@ -116,6 +116,7 @@ def agent_states_from_scene(scene: Any, config: StarMapConfig) -> AgentStates:
 
 def agent_states_from_forecast(other_agents: Any, batch_index: int = 0) -> AgentStates:
     """Per-class forecast positions from an ``OtherAgentsForecast`` (one scene of the batch)."""
+
     def _np(x: Any) -> np.ndarray:
         return x.detach().cpu().numpy() if hasattr(x, "detach") else np.asarray(x)
 
@@ -123,8 +124,14 @@ def agent_states_from_forecast(other_agents: Any, batch_index: int = 0) -> Agent
     valid = _np(other_agents.valid).astype(bool)
     classes = _np(other_agents.agent_class)
     if positions.ndim != 4 or positions.shape[-1] != 2:
-        raise ValueError(f"Expected OtherAgentsForecast.positions of shape [B, A, T, 2] but got {positions.shape}")
-    pos_b, valid_b, cls_b = positions[batch_index].astype(np.float64), valid[batch_index], classes[batch_index]
+        raise ValueError(
+            f"Expected OtherAgentsForecast.positions of shape [B, A, T, 2] but got {positions.shape}"
+        )
+    pos_b, valid_b, cls_b = (
+        positions[batch_index].astype(np.float64),
+        valid[batch_index],
+        classes[batch_index],
+    )
     forecast = {}
     for i, cls in enumerate(AGENT_CLASSES):
         forecast[cls] = pos_b[valid_b & (cls_b == i)]

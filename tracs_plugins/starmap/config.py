@@ -109,7 +109,9 @@ class StarMapConfig:
         if not self.dt > 0:
             raise ValueError(f"Expected `dt` > 0 seconds but got {self.dt}")
         if self.mixed_marks not in ("both", "solid", "dashed"):
-            raise ValueError(f"Expected `mixed_marks` to be one of ['both', 'solid', 'dashed'] but got {self.mixed_marks!r}")
+            raise ValueError(
+                f"Expected `mixed_marks` to be one of ['both', 'solid', 'dashed'] but got {self.mixed_marks!r}"
+            )
         for name in ("agent_std", "agent_std_growth", "line_tolerance", "faces_range", "heading_min_speed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"Expected `{name}` >= 0 but got {getattr(self, name)}")

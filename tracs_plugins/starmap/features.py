@@ -93,7 +93,9 @@ class SceneFeatures:
         """
         config = config or StarMapConfig()
         if not hasattr(scene, "static_map") or not hasattr(scene, "scenario"):
-            raise StarMapError(f"Expected a tracs Scene (see tracs_plugins.scene.load_scene) but got {type(scene).__name__}")
+            raise StarMapError(
+                f"Expected a tracs Scene (see tracs_plugins.scene.load_scene) but got {type(scene).__name__}"
+            )
         cache = getattr(scene, "_cache", None)
         key = ("starmap.static", config.key)
         if cache is not None and key in cache:
@@ -136,7 +138,12 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
     for lane_id, lane in lanes.items():
         kind = _LANE_TYPES.get(str(lane.lane_type.value).upper())
         if kind is None:
-            log.warning("scene %s: lane %s has unknown lane_type %r; skipped", scene.scenario_id, lane_id, lane.lane_type)
+            log.warning(
+                "scene %s: lane %s has unknown lane_type %r; skipped",
+                scene.scenario_id,
+                lane_id,
+                lane.lane_type,
+            )
             continue
         poly = shapely.Polygon(_xy(lane.polygon_boundary))
         cl = _json_centerline(scene.map_json, lane_id)
@@ -154,26 +161,43 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
         if lane.is_intersection:
             inter_polys.append(poly)
             inter_centers.append(cl)
-        for boundary, mark in ((lane.left_lane_boundary, lane.left_mark_type), (lane.right_lane_boundary, lane.right_mark_type)):
+        for boundary, mark in (
+            (lane.left_lane_boundary, lane.left_mark_type),
+            (lane.right_lane_boundary, lane.right_mark_type),
+        ):
             for feature in mark_category(str(mark.value), config.mixed_marks):
                 marks[feature].append(_xy(boundary.xyz))
-    drivable = [shapely.Polygon(_xy(da.xyz)) for da in smap.vector_drivable_areas.values() if len(da.xyz) >= 3]
+    drivable = [
+        shapely.Polygon(_xy(da.xyz)) for da in smap.vector_drivable_areas.values() if len(da.xyz) >= 3
+    ]
     crossings, crossing_mid = [], []
     for pc in smap.vector_pedestrian_crossings.values():
         e1, e2 = _xy(pc.edge1.xyz), _xy(pc.edge2.xyz)
         if np.dot(e1[-1] - e1[0], e2[-1] - e2[0]) < 0:
             e2 = e2[::-1]
         crossings.append(shapely.Polygon(np.concatenate([e1, e2[::-1]])))
-        crossing_mid.append(0.5 * (e1 + e2) if len(e1) == len(e2) else np.stack([0.5 * (e1[0] + e2[0]), 0.5 * (e1[-1] + e2[-1])]))
+        crossing_mid.append(
+            0.5 * (e1 + e2)
+            if len(e1) == len(e2)
+            else np.stack([0.5 * (e1[0] + e2[0]), 0.5 * (e1[-1] + e2[-1])])
+        )
     all_centers = centers["vehicle"] + centers["bus"] + centers["bike"]
     feats = {
         "drivable_area": MapFeature.area("drivable_area", drivable, all_centers, std["drivable_area"]),
-        "vehicle_lane": MapFeature.area("vehicle_lane", polys["vehicle"], centers["vehicle"], std["vehicle_lane"]),
+        "vehicle_lane": MapFeature.area(
+            "vehicle_lane", polys["vehicle"], centers["vehicle"], std["vehicle_lane"]
+        ),
         "bus_lane": MapFeature.area("bus_lane", polys["bus"], centers["bus"], std["bus_lane"]),
         "bike_lane": MapFeature.area("bike_lane", polys["bike"], centers["bike"], std["bike_lane"]),
-        "vehicle_lane_centerline": MapFeature.line("vehicle_lane_centerline", centers["vehicle"], std["vehicle_lane_centerline"]),
-        "bus_lane_centerline": MapFeature.line("bus_lane_centerline", centers["bus"], std["bus_lane_centerline"]),
-        "bike_lane_centerline": MapFeature.line("bike_lane_centerline", centers["bike"], std["bike_lane_centerline"]),
+        "vehicle_lane_centerline": MapFeature.line(
+            "vehicle_lane_centerline", centers["vehicle"], std["vehicle_lane_centerline"]
+        ),
+        "bus_lane_centerline": MapFeature.line(
+            "bus_lane_centerline", centers["bus"], std["bus_lane_centerline"]
+        ),
+        "bike_lane_centerline": MapFeature.line(
+            "bike_lane_centerline", centers["bike"], std["bike_lane_centerline"]
+        ),
         "solid_line": MapFeature.line("solid_line", marks["solid_line"], std["solid_line"]),
         "dashed_line": MapFeature.line("dashed_line", marks["dashed_line"], std["dashed_line"]),
         "intersection": MapFeature.area("intersection", inter_polys, inter_centers, std["intersection"]),
@@ -184,12 +208,20 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
     assert set(feats) == set(MAP_FEATURES)
     absent = [n for n, f in feats.items() if not f.present]
     if absent:
-        log.info("scene %s: no %s in the map; their relations take the documented defaults", scene.scenario_id, absent)
+        log.info(
+            "scene %s: no %s in the map; their relations take the documented defaults",
+            scene.scenario_id,
+            absent,
+        )
     return feats, lane_id
 
 
 def _focal_lane(
-    scene: Any, lanes: dict, centerline_of: dict[int, np.ndarray], poly_of: dict[int, Any], config: StarMapConfig
+    scene: Any,
+    lanes: dict,
+    centerline_of: dict[int, np.ndarray],
+    poly_of: dict[int, Any],
+    config: StarMapConfig,
 ) -> tuple[int | None, list[np.ndarray]]:
     """The lane the focal agent occupies at the last observed step, and its successors."""
     hist = np.asarray(scene.focal_history, dtype=np.float64)

@@ -84,7 +84,9 @@ class MapFeature:
         union = shapely.union_all(valid) if valid else None
         if union is not None:
             # make_valid may leave lines/points of degenerate inputs: keep only areas
-            union = shapely.union_all([g for g in shapely.get_parts(union) if g.geom_type in ("Polygon", "MultiPolygon")])
+            union = shapely.union_all(
+                [g for g in shapely.get_parts(union) if g.geom_type in ("Polygon", "MultiPolygon")]
+            )
             if union.is_empty:
                 union = None
         comps = list(shapely.get_parts(union)) if union is not None else []

@@ -65,25 +65,49 @@ def _pairs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rows, cols, starts
 
 
-def _candidates(centers: np.ndarray, edges: np.ndarray, radius: float, slack: float) -> tuple:
-    dc = center_edge_distance(centers, edges)
+def _radius(offsets: np.ndarray) -> float:
+    return float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
+
+
+def _candidates(dc: np.ndarray, radius: float, slack: float, rows: np.ndarray | None) -> tuple:
+    """Pairs (centre, edge) whose edge can be the nearest one for some sample of the centre."""
     dmin = dc.min(axis=1, keepdims=True)
-    return _pairs(dc <= dmin + 2.0 * radius + slack)
+    mask = dc <= dmin + 2.0 * radius + slack
+    if rows is not None:
+        mask &= rows[:, None]
+    return _pairs(mask)
 
 
-def _pair_d2(centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+def _pair_d2(
+    centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray, rows: np.ndarray, cols: np.ndarray
+) -> np.ndarray:
     px = centers[rows, 0:1] - offsets[None, :, 0]  # [P, N]
     py = centers[rows, 1:2] - offsets[None, :, 1]
     seg = tuple(v[cols, None] for v in _split(edges))
     return point_segment_d2(px, py, seg)
 
 
-def nearest_distance(centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """``[M, N]`` distance of ``centers[m] - offsets[n]`` to the nearest edge."""
-    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
-    rows, cols, starts = _candidates(centers, edges, radius, 1e-9)
-    d2 = _pair_d2(centers, offsets, edges, rows, cols)
-    return np.sqrt(np.minimum.reduceat(d2, starts, axis=0))
+def nearest_distance(
+    centers: np.ndarray,
+    offsets: np.ndarray,
+    edges: np.ndarray,
+    dc: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """``[M, N]`` distance of ``centers[m] - offsets[n]`` to the nearest edge.
+
+    Args:
+        dc: the ``[M, E]`` centre-edge distances if already computed.
+        rows: optional ``[M]`` bool; rows outside it are left at 0 (callers skip centres
+            whose answer is known, e.g. deep inside an area).
+    """
+    dc = center_edge_distance(centers, edges) if dc is None else dc
+    out = np.zeros((len(centers), len(offsets)))
+    r, c, starts = _candidates(dc, _radius(offsets), 1e-9, rows)
+    if len(r):
+        d2 = _pair_d2(centers, offsets, edges, r, c)
+        out[r[starts]] = np.sqrt(np.minimum.reduceat(d2, starts, axis=0))
+    return out
 
 
 def nearest_tangent(centers: np.ndarray, offsets: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -93,8 +117,8 @@ def nearest_tangent(centers: np.ndarray, offsets: np.ndarray, segments: np.ndarr
     vertex, or overlapping copies), their unit directions are summed and renormalised, so
     the tangent at a polyline vertex is the bisector and opposite copies cancel to zero.
     """
-    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
-    rows, cols, starts = _candidates(centers, segments, radius, 2 * TIE_EPS)
+    dc = center_edge_distance(centers, segments)
+    rows, cols, starts = _candidates(dc, _radius(offsets), 2 * TIE_EPS, None)
     d2 = _pair_d2(centers, offsets, segments, rows, cols)
     dmin = np.sqrt(np.minimum.reduceat(d2, starts, axis=0))  # [M, N]
     tie = np.sqrt(d2) <= dmin[rows] + TIE_EPS  # [P, N]
@@ -105,18 +129,21 @@ def nearest_tangent(centers: np.ndarray, offsets: np.ndarray, segments: np.ndarr
     return np.where(norm > 1e-9, summed / np.where(norm > 1e-9, norm, 1.0), 0.0)
 
 
-def inside(prepared: Any, centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
+def inside(
+    prepared: Any, centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray, dc: np.ndarray | None = None
+) -> np.ndarray:
     """``[M, N]`` bool: ``centers[m] - offsets[n]`` lies in the (prepared) polygonal geometry.
 
     Only centres closer than the largest offset to the boundary are tested per sample;
     all other samples share their centre's answer.
     """
-    m, n = len(centers), len(offsets)
-    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if n else 0.0
+    n = len(offsets)
+    radius = _radius(offsets)
     inc = shapely.contains_xy(prepared, centers[:, 0], centers[:, 1])
     out = np.repeat(inc[:, None], n, axis=1)
     if radius > 0:
-        near = center_edge_distance(centers, edges).min(axis=1) <= radius
+        dc = center_edge_distance(centers, edges) if dc is None else dc
+        near = dc.min(axis=1) <= radius
         if near.any():
             pts = centers[near][:, None, :] - offsets[None]
             out[near] = shapely.contains_xy(prepared, pts[..., 0].ravel(), pts[..., 1].ravel()).reshape(-1, n)
@@ -157,14 +184,15 @@ def _orient_hits(ax, ay, bx, by, cx, cy, dx, dy) -> tuple[np.ndarray, np.ndarray
 
 
 def _segment_pairs(a, b, offsets, edges, reach) -> tuple:
-    radius = float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
     dc = _segment_segment_distance(a, b, edges)
-    mask = dc <= radius + reach + 1e-9
+    mask = dc <= _radius(offsets) + reach + 1e-9
     rows, cols = np.nonzero(mask)
     return rows, cols
 
 
-def segment_hits(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def segment_hits(
+    a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """``[M, N]`` (touch, proper): translated segment ``(a-d_n, b-d_n)`` meets / properly crosses some edge."""
     m, n = len(a), len(offsets)
     touch = np.zeros((m, n), dtype=bool)
@@ -185,7 +213,9 @@ def segment_hits(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.nd
     return touch, proper
 
 
-def segment_distance_within(a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray, tol: float) -> np.ndarray:
+def segment_distance_within(
+    a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray, tol: float
+) -> np.ndarray:
     """``[M, N]`` bool: translated segment ``(a-d_n, b-d_n)`` comes within ``tol`` of some edge."""
     m, n = len(a), len(offsets)
     out = np.zeros((m, n), dtype=bool)

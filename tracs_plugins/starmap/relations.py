@@ -44,7 +44,9 @@ def absent_value(relation: str, config: StarMapConfig) -> float:
 class _States:
     """M states: positions, next positions, look-ahead ends, unit headings, moving flags."""
 
-    def __init__(self, x: np.ndarray, velocity: np.ndarray, moving: np.ndarray, config: StarMapConfig) -> None:
+    def __init__(
+        self, x: np.ndarray, velocity: np.ndarray, moving: np.ndarray, config: StarMapConfig
+    ) -> None:
         self.x = x
         self.next = x + config.dt * velocity
         speed = np.linalg.norm(velocity, axis=-1, keepdims=True)
@@ -56,7 +58,9 @@ class _States:
 class MapProbe:
     """Relations of M states to one static feature type under its N sampled placements."""
 
-    def __init__(self, feature: MapFeature, states: _States, offsets: np.ndarray, config: StarMapConfig) -> None:
+    def __init__(
+        self, feature: MapFeature, states: _States, offsets: np.ndarray, config: StarMapConfig
+    ) -> None:
         self.f = feature
         self.s = states
         self.d = offsets
@@ -64,30 +68,43 @@ class MapProbe:
 
     # --- shared intermediates -------------------------------------------------------------
     @cached_property
-    def edge_dist_x(self) -> np.ndarray:
-        return kernels.nearest_distance(self.s.x, self.d, self.f.edges)
+    def _dc_x(self) -> np.ndarray:
+        return kernels.center_edge_distance(self.s.x, self.f.edges)
 
     @cached_property
-    def edge_dist_next(self) -> np.ndarray:
-        return kernels.nearest_distance(self.s.next, self.d, self.f.edges)
+    def _dc_next(self) -> np.ndarray:
+        return kernels.center_edge_distance(self.s.next, self.f.edges)
+
+    def _edge_dist(self, pts: np.ndarray, dc: np.ndarray, over: np.ndarray | None) -> np.ndarray:
+        rows = None
+        if over is not None:  # areas: samples inside have distance 0, skip centres inside for all samples
+            rows = ~over.all(axis=1)
+        return kernels.nearest_distance(pts, self.d, self.f.edges, dc=dc, rows=rows)
 
     @cached_property
     def over_x(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges)
-        return self.edge_dist_x <= self.config.line_tolerance
+            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges, dc=self._dc_x)
+        return self.distance_x <= self.config.line_tolerance
 
     @cached_property
     def over_next(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges)
-        return self.edge_dist_next <= self.config.line_tolerance
+            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges, dc=self._dc_next)
+        return self.distance_next <= self.config.line_tolerance
 
-    def _distance(self, at_next: bool) -> np.ndarray:
-        d = self.edge_dist_next if at_next else self.edge_dist_x
+    @cached_property
+    def distance_x(self) -> np.ndarray:
+        """Shapely distance at x (0 inside an area)."""
         if self.f.kind == AREA:
-            return np.where(self.over_next if at_next else self.over_x, 0.0, d)
-        return d
+            return np.where(self.over_x, 0.0, self._edge_dist(self.s.x, self._dc_x, self.over_x))
+        return self._edge_dist(self.s.x, self._dc_x, None)
+
+    @cached_property
+    def distance_next(self) -> np.ndarray:
+        if self.f.kind == AREA:
+            return np.where(self.over_next, 0.0, self._edge_dist(self.s.next, self._dc_next, self.over_next))
+        return self._edge_dist(self.s.next, self._dc_next, None)
 
     @cached_property
     def step_hits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -95,11 +112,17 @@ class MapProbe:
 
     def _segment_meets(self, end: np.ndarray, over_end: np.ndarray | None) -> np.ndarray:
         if self.f.kind == AREA:
-            touch, _ = self.step_hits if end is self.s.next else kernels.segment_hits(self.s.x, end, self.d, self.f.edges)
+            touch, _ = (
+                self.step_hits
+                if end is self.s.next
+                else kernels.segment_hits(self.s.x, end, self.d, self.f.edges)
+            )
             if over_end is None:
                 over_end = kernels.inside(self.f.prepared, end, self.d, self.f.edges)
             return self.over_x | over_end | touch
-        return kernels.segment_distance_within(self.s.x, end, self.d, self.f.edges, self.config.line_tolerance)
+        return kernels.segment_distance_within(
+            self.s.x, end, self.d, self.f.edges, self.config.line_tolerance
+        )
 
     @cached_property
     def cos(self) -> np.ndarray:
@@ -114,15 +137,17 @@ class MapProbe:
         if name == "over":
             return self.over_x.astype(np.float64)
         if name == "distance":
-            return self._distance(False)
+            return self.distance_x
         if name == "approaches":
-            return (self._distance(True) < self._distance(False)).astype(np.float64)
+            return (self.distance_next < self.distance_x).astype(np.float64)
         if name == "enters":
             return (~self.over_x & self.over_next).astype(np.float64)
         if name == "exits":
             return (self.over_x & ~self.over_next).astype(np.float64)
         if name == "intersects":
-            return self._segment_meets(self.s.next, self.over_next if self.f.kind == AREA else None).astype(np.float64)
+            return self._segment_meets(self.s.next, self.over_next if self.f.kind == AREA else None).astype(
+                np.float64
+            )
         if name == "crosses":
             touch, proper = self.step_hits
             if self.f.kind == AREA:
@@ -144,81 +169,117 @@ class AgentProbe:
     Agent a's n-th sample at step t is ``mu[a, t] + std[a, t] * z[n, a]``: one standard-normal
     draw per agent and sample, scaled by the horizon's std, so a sample is a coherent
     trajectory per agent. Agents are discs of the class's radius.
+
+    Arrays are laid out ``[A, K, T, N]`` (agents first, so reductions over agents are
+    element-wise) and only agents that can matter are expanded: for the nearest-agent
+    relations those whose lower-bound distance beats the best upper bound, for the
+    "within the disc" relations those that can come within reach at all.
     """
 
-    def __init__(self, agents: AgentSet, states: _States, shape_kt: tuple[int, int], z: np.ndarray, config: StarMapConfig) -> None:
+    def __init__(
+        self,
+        agents: AgentSet,
+        states: _States,
+        shape_kt: tuple[int, int],
+        z: np.ndarray,
+        config: StarMapConfig,
+    ) -> None:
         k, t = shape_kt
         self.k, self.t = k, t
         self.s = states
         self.config = config
         self.r = agents.radius
-        # sampled centres [N, A, T, 2]; invalid agents parked far away (finite: no inf-inf NaNs)
-        c = agents.positions[None] + agents.std[None, ..., None] * z[:, :, None, :]
-        self.centers = np.where(agents.valid[None, ..., None], c, _FAR)
+        valid = agents.valid  # [A, T]
+        mu = np.where(valid[..., None], agents.positions, _FAR)  # invalid agents parked far away (finite)
+        spread = agents.std * np.sqrt((z**2).sum(-1)).max(axis=0)[:, None]  # [A, T] max sample displacement
+        self.cx = mu[:, :, 0, None] + agents.std[..., None] * z.transpose(1, 0, 2)[:, None, :, 0]  # [A, T, N]
+        self.cy = mu[:, :, 1, None] + agents.std[..., None] * z.transpose(1, 0, 2)[:, None, :, 1]
         self.velocities = agents.velocities  # [A, T, 2]
+        self.valid = valid
+        x = states.x.reshape(k, t, 2)
+        nxt = states.next.reshape(k, t, 2)
+        # [A, K, T] distances of the states (and next states) to the agents' mean positions
+        self._mean_x = np.hypot(x[None, ..., 0] - mu[:, None, :, 0], x[None, ..., 1] - mu[:, None, :, 1])
+        self._mean_next = np.hypot(
+            nxt[None, ..., 0] - mu[:, None, :, 0], nxt[None, ..., 1] - mu[:, None, :, 1]
+        )
+        self._spread = spread[:, None, :]  # [A, 1, T]
+        step_len = np.linalg.norm(nxt - x, axis=-1)  # [K, T]
+        reach = self.r + self._spread
+        self._near_step = np.flatnonzero((self._mean_x - reach <= step_len[None]).any(axis=(1, 2)))
+        self._near_ray = np.flatnonzero((self._mean_x - reach <= config.faces_range).any(axis=(1, 2)))
+        best = []
+        for dm in (self._mean_x, self._mean_next):
+            ub = (dm + self._spread).min(axis=0, keepdims=True)
+            best.append(((dm - self._spread) <= ub).any(axis=(1, 2)))
+        self._nearest = np.flatnonzero(best[0] | best[1])
 
-    def _view(self, pts: np.ndarray) -> np.ndarray:
-        return pts.reshape(self.k, self.t, 2)
+    # --- per-subset distances [S, K, T, N] ------------------------------------------------
+    def _d2(self, idx: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        p = pts.reshape(self.k, self.t, 2)
+        dx = p[None, :, :, 0, None] - self.cx[idx][:, None]
+        dy = p[None, :, :, 1, None] - self.cy[idx][:, None]
+        return dx * dx + dy * dy
 
-    def _center_dist(self, pts: np.ndarray) -> np.ndarray:
-        """``[K, T, N, A]`` distances of points ``[M, 2]`` to every sampled agent centre at their step."""
-        p = self._view(pts)[:, :, None, None, :]  # [K, T, 1, 1, 2]
-        c = np.transpose(self.centers, (2, 0, 1, 3))[None]  # [1, T, N, A, 2]
-        return np.sqrt(((p - c) ** 2).sum(-1))
-
-    def _seg_dist(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """``[K, T, N, A]`` distance of segments a->b to the agent centres at their step."""
-        c = np.transpose(self.centers, (2, 0, 1, 3))[None]
-        pa, pb = self._view(a)[:, :, None, None, :], self._view(b)[:, :, None, None, :]
-        seg = (pa[..., 0], pa[..., 1], pb[..., 0], pb[..., 1])
-        return np.sqrt(kernels.point_segment_d2(c[..., 0], c[..., 1], seg))
+    def _seg_d2(self, idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        pa, pb = a.reshape(self.k, self.t, 2), b.reshape(self.k, self.t, 2)
+        seg = tuple(v[None, :, :, None] for v in (pa[..., 0], pa[..., 1], pb[..., 0], pb[..., 1]))
+        return kernels.point_segment_d2(self.cx[idx][:, None], self.cy[idx][:, None], seg)
 
     def _flat(self, v: np.ndarray) -> np.ndarray:
         return v.reshape(self.k * self.t, -1)
 
+    def _min_dist(self, idx: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """``[K, T, N]`` distance to the nearest disc (0 inside)."""
+        if len(idx) == 0:
+            return np.full((self.k, self.t, self.cx.shape[-1]), _FAR)
+        return np.maximum(np.sqrt(np.minimum.reduce(self._d2(idx, pts), axis=0)) - self.r, 0.0)
+
     @cached_property
     def dist_x(self) -> np.ndarray:
-        return self._center_dist(self.s.x)
+        return self._min_dist(self._nearest, self.s.x)
 
     @cached_property
     def dist_next(self) -> np.ndarray:
-        return self._center_dist(self.s.next)
+        return self._min_dist(self._nearest, self.s.next)
 
-    def _min(self, d: np.ndarray) -> np.ndarray:
-        if d.shape[-1] == 0:
-            return np.full(d.shape[:-1], np.inf)
-        return d.min(axis=-1)
+    def _any_within(self, idx: np.ndarray, d2: np.ndarray | None) -> np.ndarray:
+        if d2 is None or len(idx) == 0:
+            return np.zeros((self.k, self.t, self.cx.shape[-1]), dtype=bool)
+        return np.logical_or.reduce(d2 <= self.r * self.r, axis=0)
 
     def relation(self, name: str) -> np.ndarray:
         r = self.r
+        step, ray = self._near_step, self._near_ray
         if name == "distance":
-            return self._flat(np.maximum(self._min(self.dist_x) - r, 0.0))
-        if name == "over":
-            return self._flat(self._min(self.dist_x) <= r).astype(np.float64)
+            return self._flat(self.dist_x)
         if name == "approaches":
-            return self._flat(np.maximum(self._min(self.dist_next) - r, 0) < np.maximum(self._min(self.dist_x) - r, 0)).astype(np.float64)
-        if name in ("enters", "exits"):
-            a, b = self._min(self.dist_x) <= r, self._min(self.dist_next) <= r
+            return self._flat(self.dist_next < self.dist_x).astype(np.float64)
+        if name in ("over", "enters", "exits"):
+            a = self._any_within(step, self._d2(step, self.s.x) if len(step) else None)
+            if name == "over":
+                return self._flat(a).astype(np.float64)
+            b = self._any_within(step, self._d2(step, self.s.next) if len(step) else None)
             return self._flat(~a & b if name == "enters" else a & ~b).astype(np.float64)
         if name == "intersects":
-            return self._flat(self._min(self._seg_dist(self.s.x, self.s.next)) <= r).astype(np.float64)
+            hit = self._any_within(step, self._seg_d2(step, self.s.x, self.s.next) if len(step) else None)
+            return self._flat(hit).astype(np.float64)
         if name == "crosses":
-            seg = self._seg_dist(self.s.x, self.s.next)
-            out = (seg < r) & (np.maximum(self.dist_x, self.dist_next) > r)
-            return self._flat(out.any(axis=-1)).astype(np.float64)
+            if len(step) == 0:
+                return np.zeros((self.k * self.t, self.cx.shape[-1]))
+            seg = self._seg_d2(step, self.s.x, self.s.next) < r * r
+            ends = np.maximum(self._d2(step, self.s.x), self._d2(step, self.s.next)) > r * r
+            return self._flat(np.logical_or.reduce(seg & ends, axis=0)).astype(np.float64)
         if name == "faces":
-            hit = self._min(self._seg_dist(self.s.x, self.s.ray_end)) <= r
-            moving = self.s.moving.reshape(self.k, self.t, 1)
-            return self._flat(hit & moving).astype(np.float64)
+            hit = self._any_within(ray, self._seg_d2(ray, self.s.x, self.s.ray_end) if len(ray) else None)
+            return self._flat(hit & self.s.moving.reshape(self.k, self.t, 1)).astype(np.float64)
         if name in ("follows", "opposes"):
-            d = self.dist_x  # [K, T, N, A]
-            if d.shape[-1] == 0:
-                return np.zeros((self.k * self.t, d.shape[2]))
-            nearest = d.argmin(axis=-1)  # [K, T, N]
-            v = np.transpose(self.velocities, (1, 0, 2))  # [T, A, 2]
-            vt = v[np.arange(self.t)[None, :, None], nearest]  # [K, T, N, 2]
-            speed = np.linalg.norm(vt, axis=-1)
-            unit = np.where(speed[..., None] >= self.config.heading_min_speed, vt / np.where(speed > 0, speed, 1.0)[..., None], 0.0)
-            cos = np.einsum("ktnc,ktc->ktn", unit, self._view(self.s.heading))
+            idx = self._nearest
+            nearest = idx[np.argmin(self._d2(idx, self.s.x), axis=0)]  # [K, T, N] agent index
+            vt = self.velocities[nearest, np.arange(self.t)[None, :, None]]  # [K, T, N, 2]
+            speed = np.linalg.norm(vt, axis=-1, keepdims=True)
+            ok = speed >= self.config.heading_min_speed
+            unit = np.where(ok, vt / np.where(speed > 0, speed, 1.0), 0.0)
+            cos = np.einsum("ktnc,ktc->ktn", unit, self.s.heading.reshape(self.k, self.t, 2))
             return self._flat(np.clip(cos if name == "follows" else -cos, 0.0, 1.0))
         raise KeyError(f"unknown relation {name!r}")

@@ -30,7 +30,7 @@ from tracs_plugins.vocabulary import (
 from .config import StarMapConfig
 from .errors import StarMapError
 from .features import SceneFeatures
-from .kinematics import kinematics
+from .kinematics import KMH_PER_MS, Kinematics, kinematics
 from .relations import AgentProbe, MapProbe, _States, absent_value
 
 __all__ = ["StarMap"]
@@ -70,7 +70,9 @@ class StarMap:
     # --- features -------------------------------------------------------------------------
     def features(self, scene: Any, other_agents: Any = None, batch_index: int = 0) -> SceneFeatures:
         """Scene features under this map's config (static parts cached on the scene)."""
-        return SceneFeatures.from_scene(scene, self.config, other_agents=other_agents, batch_index=batch_index)
+        return SceneFeatures.from_scene(
+            scene, self.config, other_agents=other_agents, batch_index=batch_index
+        )
 
     # --- atoms ----------------------------------------------------------------------------
     def sources(
@@ -93,7 +95,11 @@ class StarMap:
             atom key -> ``[K, T]`` array (Probability/Boolean/Number) or ``Normal`` of two
             ``[K, T]`` arrays (Density), torch tensors on the input's device if it was torch.
         """
-        feats = scene_or_features if isinstance(scene_or_features, SceneFeatures) else self.features(scene_or_features)
+        feats = (
+            scene_or_features
+            if isinstance(scene_or_features, SceneFeatures)
+            else self.features(scene_or_features)
+        )
         traj, torch_ref = _to_numpy(trajectories)
         if traj.ndim != 3 or traj.shape[-1] != 2 or traj.shape[0] < 1 or traj.shape[1] < 1:
             raise StarMapError(f"Expected `trajectories` of shape [K, T, 2] but got {tuple(traj.shape)}")
@@ -108,8 +114,8 @@ class StarMap:
         if hist is not None and (hist.ndim != 2 or hist.shape[-1] != 2):
             raise StarMapError(f"Expected `history` of shape [H, 2] but got {tuple(hist.shape)}")
         wanted = self._parse_atoms(atoms)
-        out = self._compute(feats, traj, hist, wanted)
-        return _convert(out, torch_ref)
+        kin = kinematics(traj, hist, self.config.dt, self.config.heading_min_speed)
+        return _convert(self._compute(feats, traj, kin, wanted), torch_ref)
 
     def sources_batch(
         self,
@@ -131,7 +137,9 @@ class StarMap:
         out: dict[str, Any] = {}
         for key, first in per_scene[0].items():
             if isinstance(first, Normal):
-                out[key] = Normal(np.stack([v[key].mean for v in per_scene]), np.stack([v[key].std for v in per_scene]))
+                out[key] = Normal(
+                    np.stack([v[key].mean for v in per_scene]), np.stack([v[key].std for v in per_scene])
+                )
             else:
                 out[key] = np.stack([v[key] for v in per_scene])
         return _convert(out, torch_ref)
@@ -156,12 +164,42 @@ class StarMap:
             parsed[str(key)] = kind
         return parsed
 
+    def states_sources(
+        self,
+        features: SceneFeatures,
+        positions: Any,
+        velocities: Any,
+        atoms: Iterable[str] | Mapping[str, SourceKind],
+    ) -> dict[str, Any]:
+        """Atom values for free states ``positions [K, T, 2]`` with given ``velocities [K, T, 2]`` (m/s).
+
+        For maps and landscapes, where the states are grid points rather than trajectories:
+        speed comes from the velocity, acceleration and yaw rate are 0, and step t still
+        means future step t+1 for the other agents.
+        """
+        pos, torch_ref = _to_numpy(positions)
+        vel = _to_numpy(velocities)[0]
+        if pos.ndim != 3 or pos.shape[-1] != 2 or vel.shape != pos.shape:
+            raise StarMapError(
+                f"Expected `positions` and `velocities` of one shape [K, T, 2] but got {tuple(pos.shape)} and {tuple(vel.shape)}"
+            )
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+            raise StarMapError("`positions`/`velocities` contain NaN or inf; give finite states")
+        speed = np.linalg.norm(vel, axis=-1)
+        kin = Kinematics(
+            vel,
+            speed * KMH_PER_MS,
+            np.zeros_like(speed),
+            np.zeros_like(speed),
+            speed >= self.config.heading_min_speed,
+        )
+        return _convert(self._compute(features, pos, kin, self._parse_atoms(atoms)), torch_ref)
+
     def _compute(
-        self, feats: SceneFeatures, traj: np.ndarray, hist: np.ndarray | None, wanted: dict[str, SourceKind]
+        self, feats: SceneFeatures, traj: np.ndarray, kin: Kinematics, wanted: dict[str, SourceKind]
     ) -> dict[str, Any]:
         cfg = self.config
         k, t = traj.shape[:2]
-        kin = kinematics(traj, hist, cfg.dt, cfg.heading_min_speed)
         states = _States(traj.reshape(-1, 2), kin.velocity.reshape(-1, 2), kin.moving.reshape(-1), cfg)
         probes: dict[str, Any] = {}
         out: dict[str, Any] = {}
@@ -176,10 +214,9 @@ class StarMap:
                 out[key] = np.full((k, t), 1.0 if feats.focal_class == CONTEXT_ATOMS[voc.name] else 0.0)
                 continue
             feature, relation = str(voc.argument), voc.name
-            probe = probes.get(feature)
-            if probe is None:
-                probe = self._probe(feats, feature, states, (k, t))
-                probes[feature] = probe
+            if feature not in probes:
+                probes[feature] = self._probe(feats, feature, states, (k, t))
+            probe = probes[feature]
             if probe is None:
                 samples = np.full((k * t, 1), absent_value(relation, cfg))
             else:

@@ -82,11 +82,20 @@ def slice_forecast(forecast: Forecast, start: int, stop: int) -> Forecast:
 
 
 def _make_scorer(rules: Any, starmap: Any) -> Any:
-    try:
-        from tracs_plugins.scoring import TraCSScorer
-    except ImportError:  # the issue text names the module `scorer`
-        from tracs_plugins.scorer import TraCSScorer  # type: ignore[no-redef]
+    from tracs_plugins.scorer import TraCSScorer
+
     return TraCSScorer(rules, starmap=starmap)
+
+
+def _starmap_settings(starmap: Any) -> Any:
+    """The StaR Map settings that will be used (the defaults when None), for the cache key."""
+    if starmap is not None:
+        return getattr(starmap, "config", starmap)
+    try:
+        from tracs_plugins.starmap import StarMapConfig
+    except ImportError:
+        return None
+    return StarMapConfig()
 
 
 def compute_symbolic(
@@ -128,7 +137,7 @@ def cached_symbolic(
     """Load ``symbolic_<key>.pt`` beside the cache, computing and writing it first if absent."""
     cache_dir = Path(cache_dir)
     cached = cached if cached is not None else load_cache(cache_dir)
-    key = symbolic_cache_key(rules, starmap, cached.forecast.scenario_id)
+    key = symbolic_cache_key(rules, _starmap_settings(starmap), cached.forecast.scenario_id)
     path = cache_dir / f"symbolic_{key}.pt"
     if path.is_file():
         log.info("%s: reusing TraCS scores", path)

@@ -3,8 +3,8 @@
 For each scenario, ``w* = argmin_{w in grid} sum_k p_fused_k(w) ADE_k`` on a uniform
 grid of 1000 values over [0, 1]. The fused distributions of all grid points are
 computed at once, ``[B, G, K]``, in scenario chunks that bound memory; the fusion is
-the project's eq. 4 (:func:`tracs_plugins.scoring.fuse`), so targets and the gate
-use exactly the same pool. Ties (e.g. uninformative TraCS scores, where every w gives
+the project's eq. 4 (:func:`tracs_plugins.scoring.fuse_logits`), so targets and the
+gate use exactly the same pool. Ties (e.g. uninformative TraCS scores, where every w gives
 the same expected ADE) resolve to the smallest w, i.e. towards not fusing.
 """
 
@@ -46,19 +46,31 @@ def candidate_ade(trajectories: torch.Tensor, gt: torch.Tensor, valid: torch.Ten
     return (err * valid.unsqueeze(1)).sum(-1) / count.unsqueeze(1).to(err.dtype)
 
 
+def _pool_terms(p_backbone: torch.Tensor, p_tracs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 4's logits are ``a + w * c``: ``a = log p_nn`` and ``c = log p_sym - log(1/K)``.
+
+    Both come from the project's :func:`~tracs_plugins.scoring.fuse_logits` (its input
+    checks and floors included), evaluated once per scenario at w = 0 and w = 1; the
+    grid then only needs this linear form, not B x G calls of the pool.
+    """
+    from tracs_plugins.scoring import fuse_logits
+
+    a = fuse_logits(p_backbone, p_tracs, 0.0)
+    c = fuse_logits(p_backbone, p_tracs, 1.0) - a
+    return a, torch.nan_to_num(c, nan=0.0)  # modes with p_nn = 0: -inf - -inf; they stay at -inf via a
+
+
 def expected_ade(
     p_backbone: torch.Tensor, p_tracs: torch.Tensor, ade: torch.Tensor, weights: torch.Tensor
 ) -> torch.Tensor:
     """``[B, G]`` expected ADE under the fused distribution for each of ``G`` weights."""
-    from tracs_plugins.scoring import fuse
-
-    b, k = p_backbone.shape
-    g = weights.shape[0]
-    nn = p_backbone.unsqueeze(1).expand(b, g, k).reshape(b * g, k)
-    sym = p_tracs.unsqueeze(1).expand(b, g, k).reshape(b * g, k)
-    w = weights.to(p_backbone).unsqueeze(0).expand(b, g).reshape(b * g)
-    fused = fuse(nn, sym, w).reshape(b, g, k)
-    return (fused * ade.unsqueeze(1)).sum(-1)
+    a, c = _pool_terms(p_backbone, p_tracs)
+    # [B, K, G] layout: the grid is the contiguous axis, so every op below vectorises
+    logits = torch.addcmul(a.unsqueeze(-1), c.unsqueeze(-1), weights.to(a).view(1, 1, -1))
+    logits -= logits.amax(1, keepdim=True)
+    weight = logits.exp_()  # unnormalised fused probabilities
+    num = torch.bmm(ade.to(weight).unsqueeze(1), weight).squeeze(1)  # sum_k p_k(w) ADE_k, unnormalised
+    return num / weight.sum(1)
 
 
 def optimal_weights(

@@ -1,0 +1,8 @@
+# A quick dataset for demos and smoke tests: ~200 scenarios in well under a minute.
+num_scenarios: 200
+seed: 0
+scenarios_per_episode: 70
+demand:
+  agents_per_minute: 150
+  duration_s: 120
+  warmup_s: 30

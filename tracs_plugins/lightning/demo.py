@@ -1,0 +1,332 @@
+"""``tracs demo``: the whole TraCS pipeline on an embedded default, in one command.
+
+Stages (settings in ``configs/demo.yaml``), each recorded in ``<run>/demo_state.json``
+when it finishes so that a re-run (after an interruption, or to look at the results
+again) skips it:
+
+1. ``data``: generate AV2-format scenarios with Eclipse SUMO (train/val/test);
+2. ``fit``: train the reference backbone briefly (``BackboneWrapper``, trainable);
+3. ``predict``: the frozen backbone's val and test predictions into the prediction cache;
+4. ``trust``: fit the trust head on val and pick its threshold theta (``tracs trust fit``'s API);
+5. ``test``: ``trainer.test`` on the test split with :class:`TraCSCallback` (trust gate).
+
+Then it prints Table 1 and where the run's files and pictures are. Everything goes
+into one run folder, ``runs/demo-<timestamp>/`` by default; without ``--run-dir`` the
+newest such folder is resumed (``--new`` starts another).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from tracs_plugins.cache import atomic_write_text
+
+__all__ = ["main", "build_parser", "load_demo_config", "STAGES"]
+
+logger = logging.getLogger(__name__)
+
+STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test")
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "demo.yaml"
+_REPO = Path(__file__).resolve().parents[2]
+
+
+class DemoError(RuntimeError):
+    """A demo stage that cannot run; the message names the stage and what to do."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tracs demo", description=__doc__.split("\n")[0])
+    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="demo settings (default: configs/demo.yaml)")
+    p.add_argument("--run-dir", type=Path, default=None, help="run folder (default: newest runs/demo-*, else a new one)")
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="parent of new run folders")
+    p.add_argument("--new", action="store_true", help="start a new run folder instead of resuming the newest")
+    p.add_argument("--num-scenarios", type=int, default=None, help="override sim.num_scenarios")
+    p.add_argument("--max-epochs", type=int, default=None, help="override fit.max_epochs")
+    p.add_argument("--no-wandb", action="store_true", help="CSV logs only")
+    return p
+
+
+def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in extra.items():
+        out[k] = _deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def load_demo_config(path: Path) -> dict[str, Any]:
+    """The demo settings: ``configs/demo.yaml`` with the user's file laid over it."""
+    import yaml
+
+    def read(p: Path) -> dict[str, Any]:
+        try:
+            data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise DemoError(f"{p}: cannot read the demo config ({exc})") from exc
+        if not isinstance(data, dict):
+            raise DemoError(f"{p}: expected a mapping of sections (sim, fit, trust, test, ...)")
+        unknown = sorted(set(data) - {"sim", "backbone", "hooks", "fit", "trust", "test", "tracking"})
+        if unknown:
+            raise DemoError(f"{p}: unknown sections {unknown}; expected sim, backbone, hooks, fit, trust, test, tracking")
+        return data
+
+    config = read(DEFAULT_CONFIG)
+    if Path(path).resolve() != DEFAULT_CONFIG.resolve():
+        config = _deep_update(config, read(Path(path)))
+    return config
+
+
+def _repo_path(value: str | Path) -> Path:
+    """Relative paths in the demo config are relative to the repository (where configs/ lives)."""
+    p = Path(value).expanduser()
+    return p if p.is_absolute() or p.exists() else _REPO / p
+
+
+def choose_run_dir(args: argparse.Namespace) -> Path:
+    if args.run_dir is not None:
+        return args.run_dir
+    existing = sorted(args.runs.glob("demo-*")) if args.runs.is_dir() else []
+    if existing and not args.new:
+        return existing[-1]
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return args.runs / f"demo-{stamp}"
+
+
+class DemoState:
+    """Finished stages and their outputs, in ``<run>/demo_state.json`` (rewritten atomically)."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / "demo_state.json"
+        self.data: dict[str, Any] = {}
+        if self.path.exists():
+            try:
+                self.data = json.loads(self.path.read_text(encoding="utf-8"))
+            except json.JSONDecodeError as exc:
+                raise DemoError(f"{self.path}: corrupt ({exc}); delete it to redo every stage") from exc
+
+    def done(self, stage: str) -> dict[str, Any] | None:
+        return self.data.get("stages", {}).get(stage)
+
+    def finish(self, stage: str, outputs: dict[str, Any], seconds: float) -> None:
+        self.data.setdefault("stages", {})[stage] = {**outputs, "seconds": round(seconds, 1)}
+        atomic_write_text(self.path, json.dumps(self.data, indent=2, sort_keys=True, default=str) + "\n")
+
+
+# -- stages --------------------------------------------------------------------------------
+def _loggers(cfg: dict[str, Any], run_dir: Path, name: str) -> list[Any]:
+    from tracs_plugins.lightning.cli import build_loggers
+
+    tracking = {**cfg.get("tracking", {}), "save_dir": str(run_dir / "logs"), "version": ""}
+    return build_loggers(tracking, name)
+
+
+def _progress() -> list[Any]:
+    try:
+        from lightning.pytorch.callbacks import RichProgressBar
+
+        return [RichProgressBar(leave=True)]
+    except (ImportError, ModuleNotFoundError):  # rich missing: Lightning's default bar
+        return []
+
+
+def _trainer(**kwargs: Any) -> Any:
+    import lightning.pytorch as pl
+
+    callbacks = list(kwargs.pop("callbacks", [])) + _progress()
+    return pl.Trainer(accelerator="cpu", devices=1, enable_model_summary=False, callbacks=callbacks, **kwargs)
+
+
+def stage_data(cfg: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    from tracs_plugins.sim import SimConfig, generate_dataset
+
+    root = run_dir / "data"
+    sim = SimConfig(**{**cfg.get("sim", {}), "root": str(root)})
+    generate_dataset(sim, progress=True)
+    counts = {s.name: sum(1 for _ in s.iterdir()) for s in sorted(root.iterdir()) if s.is_dir() and not s.name.startswith(".")}
+    for split in ("train", "val", "test"):
+        if not counts.get(split):
+            raise DemoError(f"data: the generator wrote no `{split}` scenarios ({counts}); raise sim.num_scenarios")
+    return {"root": str(root), "counts": counts}
+
+
+def _datamodule(root: str, batch_size: int, num_workers: int = 0, **kw: Any) -> Any:
+    from tracs_plugins.lightning.datamodule import AV2DataModule
+
+    return AV2DataModule(root, batch_size=batch_size, num_workers=num_workers, **kw)
+
+
+def _wrapper(cfg: dict[str, Any], **kw: Any) -> Any:
+    from tracs_plugins.lightning.wrapper import BackboneWrapper
+
+    return BackboneWrapper(backbone=dict(cfg["backbone"]), hooks=dict(cfg.get("hooks", {})), **kw)
+
+
+def stage_fit(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    fit = cfg.get("fit", {})
+    ckpt_dir = run_dir / "fit" / "checkpoints"
+    checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/bMinFDE6/overall", mode="min",
+                                 save_last=True)
+    model = _wrapper(cfg, trainable=True, learning_rate=float(fit.get("learning_rate", 1e-3)),
+                     weight_decay=float(fit.get("weight_decay", 1e-4)))
+    dm = _datamodule(state.done("data")["root"], int(fit.get("batch_size", 32)), int(fit.get("num_workers", 0)),
+                     cache_dir=str(run_dir / "feature_cache"))
+    trainer = _trainer(max_epochs=int(fit.get("max_epochs", 5)), logger=_loggers(cfg, run_dir, "fit"),
+                       callbacks=[checkpoint], log_every_n_steps=5, gradient_clip_val=5.0,
+                       default_root_dir=str(run_dir / "fit"))
+    last = ckpt_dir / "last.ckpt"
+    trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.exists() else None)  # resumes an interrupted fit
+    best = checkpoint.best_model_path or str(last)
+    if not best or not Path(best).exists():
+        raise DemoError(f"fit: no checkpoint was written under {ckpt_dir}; check the training log above")
+    return {"checkpoint": best, "best_score": None if checkpoint.best_model_score is None
+            else float(checkpoint.best_model_score)}
+
+
+def stage_predict(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+    from tracs_plugins.lightning.cache_writer import PredictionCacheWriter
+
+    out: dict[str, Any] = {}
+    for split in ("val", "test"):
+        cache = run_dir / "cache" / split
+        model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
+        dm = _datamodule(state.done("data")["root"], int(cfg.get("test", {}).get("batch_size", 32)),
+                         predict_split=split, cache_dir=str(run_dir / "feature_cache"))
+        trainer = _trainer(logger=False, callbacks=[PredictionCacheWriter(cache)],
+                           default_root_dir=str(run_dir / "predict"))
+        trainer.predict(model, datamodule=dm, return_predictions=False)
+        out[f"{split}_cache"] = str(cache)
+    return out
+
+
+def stage_trust(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+    from tracs_plugins.trust.config import TrustConfig
+    from tracs_plugins.trust.pipeline import run_fit
+
+    trust = dict(cfg.get("trust", {}))
+    path = trust.pop("config", None)
+    config = TrustConfig.from_yaml(_repo_path(path), **trust) if path else TrustConfig.from_dict(trust)
+    rules = _repo_path(cfg.get("test", {}).get("callback", {}).get("rules", "configs/rules/all.resin"))
+    pred = state.done("predict")
+    summary = run_fit(pred["val_cache"], pred["test_cache"], run_dir / "trust", state.done("data")["root"],
+                      [rules], config)
+    return {"checkpoint": str(summary["checkpoint"]), "theta": summary.get("theta")}
+
+
+def stage_test(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+    from tracs_plugins.lightning.callback import TraCSCallback
+
+    test = cfg.get("test", {})
+    cb_args = dict(test.get("callback", {}))
+    cb_args["rules"] = str(_repo_path(cb_args.get("rules", "configs/rules/all.resin")))
+    out_dir = run_dir / "test" / "tracs"
+    callback = TraCSCallback(trust_checkpoint=state.done("trust")["checkpoint"], output_dir=str(out_dir),
+                             backbone_name="Reference", **cb_args)
+    model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
+    dm = _datamodule(state.done("data")["root"], int(test.get("batch_size", 32)),
+                     cache_dir=str(run_dir / "feature_cache"))
+    trainer = _trainer(logger=_loggers(cfg, run_dir, "test"), callbacks=[callback],
+                       default_root_dir=str(run_dir / "test"))
+    trainer.test(model, datamodule=dm, verbose=False)
+    return {"output_dir": str(out_dir), "num_scenarios": int(callback.metrics.get("count/overall", 0))}
+
+
+# -- reporting -----------------------------------------------------------------------------
+_TABLE_METRICS = ("bMinADE6", "bMinADE1", "bMinFDE1", "minADE1", "minFDE1", "MR1")
+_GROUPS = ("overall", "balanced", "bus", "cyclist", "motorcyclist", "pedestrian", "vehicle")
+
+
+def summary_table(metrics: dict[str, Any]) -> str:
+    """Base vs +TraCS per group (relative change in %), as a Markdown table from ``metrics.json``."""
+    head = "| Mode | n | " + " | ".join(f"{m} Base | {m} +TraCS" for m in _TABLE_METRICS) + " |"
+    lines = [head, "|" + "---|" * (2 + 2 * len(_TABLE_METRICS))]
+    for g in _GROUPS:
+        n = metrics.get(f"count/{g}")
+        if g != "balanced" and not n:
+            continue
+        cells = []
+        for m in _TABLE_METRICS:
+            base, tracs, d = (metrics.get(f"{a}/{m}/{g}") for a in ("base", "tracs", "delta_pct"))
+            cells.append("–" if base is None else f"{base:.4f}")
+            cells.append("–" if tracs is None else f"{tracs:.4f} ({d:+.1f}%)" if d is not None else f"{tracs:.4f}")
+        lines.append(f"| {g} | {'' if n is None else int(n)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def report(run_dir: Path, state: DemoState, started: float) -> str:
+    out = Path(state.done("test")["output_dir"])
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    table_md = out / "table1.md"
+    text = [f"\nTraCS demo: {int(metrics.get('count/overall', 0))} test scenarios, "
+            f"trust gate theta = {state.done('trust').get('theta')}, "
+            f"gate fired on {100 * (metrics.get('gate_rate/overall') or 0):.0f}% of them\n"]
+    text.append(table_md.read_text(encoding="utf-8") if table_md.exists() else summary_table(metrics))
+    text.append("\nminADE6/minFDE6/MR6 cannot move: re-weighting changes probabilities, not trajectories.")
+    stage_times = ", ".join(f"{s} {state.done(s).get('seconds', 0):.0f}s" for s in STAGES if state.done(s))
+    text.append(f"\nstages: {stage_times}; this invocation {time.time() - started:.0f}s")
+    pictures = sorted((out / "plots").glob("*.png")) + sorted((run_dir / "trust").glob("*.png"))
+    text.append(f"\nrun folder:      {run_dir}")
+    text.append(f"results:         {out / 'results.parquet'} (one row per scenario)")
+    text.append(f"metrics:         {out / 'metrics.json'}, {out / 'metrics.csv'}")
+    for p in sorted(out.glob("table1.*")):
+        text.append(f"table 1:         {p}")
+    if (out / "submission.parquet").exists():
+        text.append(f"AV2 submission:  {out / 'submission.parquet'}")
+    for p in pictures:
+        text.append(f"picture:         {p}")
+    wandb_dirs = sorted((run_dir / "logs").rglob("offline-run-*"))
+    if wandb_dirs:
+        text.append(f"wandb (offline): {wandb_dirs[-1]}  (upload: wandb sync {wandb_dirs[-1]})")
+    return "\n".join(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    logging.basicConfig(level=os.environ.get("TRACS_LOG_LEVEL", "WARNING"), format="%(levelname)s %(name)s: %(message)s")
+    os.environ.setdefault("WANDB_MODE", "offline")
+    os.environ.setdefault("WANDB_SILENT", "true")
+    started = time.time()
+    try:
+        cfg = load_demo_config(args.config)
+        if args.num_scenarios is not None:
+            cfg.setdefault("sim", {})["num_scenarios"] = args.num_scenarios
+        if args.max_epochs is not None:
+            cfg.setdefault("fit", {})["max_epochs"] = args.max_epochs
+        if args.no_wandb:
+            cfg.setdefault("tracking", {})["wandb"] = False
+        run_dir = choose_run_dir(args)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        state = DemoState(run_dir)
+        print(f"tracs demo: run folder {run_dir}")
+        steps: dict[str, Callable[[], dict[str, Any]]] = {
+            "data": lambda: stage_data(cfg, run_dir),
+            "fit": lambda: stage_fit(cfg, run_dir, state),
+            "predict": lambda: stage_predict(cfg, run_dir, state),
+            "trust": lambda: stage_trust(cfg, run_dir, state),
+            "test": lambda: stage_test(cfg, run_dir, state),
+        }
+        for i, stage in enumerate(STAGES, start=1):
+            if state.done(stage):
+                print(f"[{i}/{len(STAGES)}] {stage}: done earlier, skipped")
+                continue
+            print(f"[{i}/{len(STAGES)}] {stage} ...", flush=True)
+            t0 = time.time()
+            outputs = steps[stage]()
+            state.finish(stage, outputs, time.time() - t0)
+            print(f"[{i}/{len(STAGES)}] {stage}: finished in {time.time() - t0:.0f}s", flush=True)
+        print(report(run_dir, state, started))
+    except DemoError as exc:
+        print(f"tracs demo: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
