@@ -47,7 +47,9 @@ def main() -> None:
     parser.add_argument("--baseline", type=int, default=2_000, help="scenarios for the av2 loop")
     parser.add_argument("--modes", type=int, default=6)
     parser.add_argument("--steps", type=int, default=60)
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1: fair vs the numpy loop)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch intra-op threads (1: fair vs the numpy loop)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     g = torch.Generator().manual_seed(0)
@@ -77,7 +79,9 @@ def main() -> None:
     t_loop = best_of(lambda: av2_loop(tn, pn, gn, (1, 6)), repeat=1) * b / n
 
     print(f"scenarios={b} K={k} T={t} threads={torch.get_num_threads()}")
-    print(f"forecast_metrics k=1,6 (functional): {t_metrics * 1e3:9.1f} ms  ({t_metrics / b * 1e6:.2f} us/scenario)")
+    print(
+        f"forecast_metrics k=1,6 (functional): {t_metrics * 1e3:9.1f} ms  ({t_metrics / b * 1e6:.2f} us/scenario)"
+    )
     print(f"ForecastMetrics update+compute, batches of 256: {t_class * 1e3:9.1f} ms")
     print(f"trajectory_scores (eq. 3) [B,K,T]: {t_scores * 1e3:9.1f} ms")
     print(f"fuse (eq. 4) [B,K]: {t_fuse * 1e3:9.1f} ms")

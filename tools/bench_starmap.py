@@ -69,13 +69,15 @@ def candidates(scene, k: int = 6) -> np.ndarray:
     return np.stack(out)
 
 
-def median_ms(fn, repeats: int) -> float:
-    times = []
+def median_ms(fn, repeats: int) -> tuple[float, float]:
+    """Median wall and CPU (this process) milliseconds; CPU time is the fairer figure on a shared machine."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,16 +106,19 @@ def main(argv: list[str] | None = None) -> int:
 
     feats = smap.features(scene)
     smap.sources(feats, traj, atoms)  # warm-up
-    warm = median_ms(lambda: smap.sources(feats, traj, atoms), args.repeats)
+    warm, warm_cpu = median_ms(lambda: smap.sources(feats, traj, atoms), args.repeats)
 
     def cold() -> None:
         scene._cache.clear()
         smap.sources(scene, traj, atoms)
 
-    cold_ms = median_ms(cold, max(3, args.repeats // 3))
-    print(f"fast path, warm (scene features cached): median {warm:.2f} ms per scenario")
+    cold_ms, cold_cpu = median_ms(cold, max(3, args.repeats // 3))
     print(
-        f"fast path, cold (incl. feature extraction from the av2 map): median {cold_ms:.2f} ms per scenario"
+        f"fast path, warm (scene features cached): median {warm:.2f} ms per scenario (CPU {warm_cpu:.2f} ms)"
+    )
+    print(
+        f"fast path, cold (incl. feature extraction from the av2 map): median {cold_ms:.2f} ms per scenario "
+        f"(CPU {cold_cpu:.2f} ms)"
     )
 
     # reference: one point and one sampled map at a time
@@ -122,28 +127,31 @@ def main(argv: list[str] | None = None) -> int:
     sub = traj[:, :sub_t]
     hist = scene.focal_history[-2:]
     ref._MAPS.clear()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for a in relation_atoms:  # building the N translated maps is paid once per scene
         feature = lookup(a).argument
         if feature in feats.map_features and feats.map_features[feature].present:
             for off in smap.map_offsets(feature):
                 ref._sampled_map(feats.map_features[feature], off)
-    build_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    build_s = time.process_time() - t0
+    t0 = time.process_time()
     for a in relation_atoms:
         ref.reference_relation_samples(smap, feats, a, sub, hist)
     ref.reference_kinematics(sub, hist, config.dt, config.heading_min_speed)
-    query_s = time.perf_counter() - t0
+    query_s = time.process_time() - t0
     scale = (k * t) / (sub_k * sub_t)
     ref_ms = 1e3 * (build_s + query_s * scale)
     print(
         f"reference: {1e3 * query_s:.1f} ms for {sub_k * sub_t} states x {args.samples} samples x {len(relation_atoms)} "
         f"relation atoms, extrapolated x{scale:.0f} to {k * t} states, + {1e3 * build_s:.1f} ms building the sampled "
-        f"maps = {ref_ms:.0f} ms per scenario"
+        f"maps = {ref_ms:.0f} ms CPU per scenario"
     )
-    print(f"bar: warm <= 20 ms per scenario: {'PASS' if warm <= 20 else 'FAIL'}; speed-up >= 100x: "
-          f"{'PASS' if ref_ms / warm >= 100 else 'FAIL'}  (timings on a shared CPU are noisy)")  # fmt: skip
-    print(f"speed-up vs reference (warm): {ref_ms / warm:.0f}x")
+    ratio = ref_ms / warm_cpu
+    print(
+        f"bar: warm <= 20 ms per scenario: wall {'PASS' if warm <= 20 else 'FAIL'}, CPU {'PASS' if warm_cpu <= 20 else 'FAIL'}; "
+        f"speed-up >= 100x: {'PASS' if ratio >= 100 else 'FAIL'}  (CPU-time ratio; wall times on a shared CPU are noisy)"
+    )
+    print(f"speed-up vs reference (warm, CPU time): {ratio:.0f}x")
     return 0
 
 

@@ -4,7 +4,7 @@ The baseline is the obvious per-scenario implementation (a Python loop over scen
 numpy per scenario: features, then a loop over the 1000 grid weights), timed on a
 subset and scaled to the full split. Prints the speed-up as the last line.
 
-    .venv/bin/python tools/bench_trust.py [--scenarios 24988] [--baseline 300]
+    .venv/bin/python tools/bench_trust.py [--scenarios 24988] [--baseline 300] [--threads 1]
 """
 
 from __future__ import annotations
@@ -56,8 +56,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenarios", type=int, default=24_988, help="AV2 val split size")
     ap.add_argument("--baseline", type=int, default=300, help="scenarios timed for the loop baseline")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch intra-op threads (1: same as the single-threaded baseline)")
     args = ap.parse_args()
-    torch.set_num_threads(max(1, torch.get_num_threads()))
+    torch.set_num_threads(args.threads)
+    import tracs_plugins.scoring  # noqa: F401  (import time is not part of the measurement)
     g = torch.Generator().manual_seed(0)
     b, k, t = args.scenarios, 6, 60
     traj = torch.cumsum(torch.randn(b, k, t, 2, generator=g), 2) + 1000.0
@@ -81,7 +84,7 @@ def main() -> None:
         assert np.allclose(f_i, feats[i].double().numpy(), atol=1e-4), i
         assert abs(w_i - float(w_star[i])) < 2e-3, (i, w_i, float(w_star[i]))
     loop = (time.perf_counter() - start) / n * b
-    print(f"scenarios: {b}, K={k}, T={t}, grid=1000")
+    print(f"scenarios: {b}, K={k}, T={t}, grid=1000, torch threads: {args.threads}")
     print(f"vectorised features + w*: {vec:.2f} s ({1e6 * vec / b:.1f} us/scenario)")
     print(f"per-scenario loop (timed on {n}, scaled): {loop:.1f} s")
     print(f"speed-up (loop / vectorised): {loop / vec:.1f}x")

@@ -90,6 +90,13 @@ def _make_starmap(starmap: Any) -> tuple[_SourceProvider, Any]:
     from tracs_plugins.starmap import StarMap, StarMapConfig
 
     config = StarMapConfig() if starmap is None else starmap
+    if isinstance(config, Mapping):  # YAML / JSON settings
+        try:
+            config = StarMapConfig(**config)
+        except TypeError as exc:
+            raise ValueError(
+                f"Expected `starmap` to hold StarMapConfig fields but got {sorted(config)}: {exc}"
+            ) from exc
     if not isinstance(config, StarMapConfig):
         raise TypeError(
             f"Expected `starmap` to be a StarMapConfig, a StarMap or None but got {type(starmap).__name__}"
@@ -104,7 +111,8 @@ class TraCSScorer:
         rules: a compiled program (``tracs_plugins.resin.CompiledProgram``) or rule
             file path(s) for :func:`tracs_plugins.resin.load_rules` (several files are
             combined by conjunction of their targets).
-        starmap: StaR Map settings (defaults if None), or a ready ``StarMap``.
+        starmap: StaR Map settings (a ``StarMapConfig`` or a mapping of its fields;
+            defaults if None), or a ready ``StarMap``.
         eps: clamp of P(C) before the log of eq. 3 (see ``docs/scoring.md``).
         target: the program target to score (None: the program's default, e.g. the
             conjunction of all targets of ``all.resin``).

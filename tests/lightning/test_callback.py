@@ -214,3 +214,81 @@ def test_worker_processes_give_the_inline_results(tmp_path: Path, synthetic_root
         runs[workers] = cb.results
     np.testing.assert_array_equal(runs[0]["scenario_id"], runs[1]["scenario_id"])
     np.testing.assert_allclose(runs[0]["p_fused"], runs[1]["p_fused"], rtol=1e-12)
+
+
+def test_yaml_form_through_lightning_cli(tmp_path: Path, synthetic_root: Path) -> None:
+    """``tracs test --config`` with the callback in ``trainer.callbacks`` (jsonargparse class_path form)."""
+    from tracs_plugins.lightning.cli import main as cli_main
+
+    out = tmp_path / "tracs"
+    config = tmp_path / "test.yaml"
+    config.write_text(
+        f"""
+trainer:
+  accelerator: cpu
+  devices: 1
+  enable_progress_bar: false
+  callbacks:
+    - class_path: tracs_plugins.lightning.callback.TraCSCallback
+      init_args:
+        rules: {RULES}
+        w: 1.0
+        output_dir: {out}
+        ks: [1, 6]
+        plots: false
+model:
+  backbone:
+    class_path: backbones.reference.ReferenceForecaster
+    init_args: {{hidden_dim: 32}}
+  hooks: {{focal_embedding: focal_head_in, scene_embedding: scene_pool, mode_logits: mode_head}}
+data:
+  root: {synthetic_root}
+  batch_size: 4
+tracking:
+  save_dir: {tmp_path / "runs"}
+  wandb: false
+"""
+    )
+    assert cli_main(["test", "--config", str(config)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["count/overall"] == len(AV2DataModule(synthetic_root).scenario_ids("test"))
+    assert (out / "table1.md").is_file() and (out / "results.parquet").is_file()
+
+
+def _gate_checkpoint(path: Path, latent_dim: int, theta: float) -> Path:
+    """A trust-gate checkpoint in the layout `tracs trust fit` writes (random head weights)."""
+    from tracs_plugins.trust.features import TRUST_FEATURE_NAMES
+    from tracs_plugins.trust.gate import GATE_KEY
+    from tracs_plugins.trust.network import TrustHead
+
+    torch.manual_seed(0)
+    head = TrustHead(latent_dim=latent_dim)
+    hp = {"num_features": len(TRUST_FEATURE_NAMES), "latent_dim": latent_dim, "embedding_dim": 32,
+          "hidden": [128, 64], "embedding_dropout": 0.5, "trunk_dropout": [0.3, 0.2]}
+    torch.save({"state_dict": {f"head.{k}": v for k, v in head.state_dict().items()}, "hyper_parameters": hp,
+                GATE_KEY: {"theta": theta, "policy": "binary", "feature_names": list(TRUST_FEATURE_NAMES)}}, path)
+    return path
+
+
+def test_trust_gate_decides_per_scenario(tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer) -> None:
+    from tracs_plugins.trust.gate import TrustGate
+
+    ckpt = _gate_checkpoint(tmp_path / "trust_head.ckpt", latent_dim=2, theta=0.5)
+    dm = AV2DataModule(synthetic_root, batch_size=4)
+    runs = {}
+    for theta in (None, 0.0):  # the checkpoint's theta, then an override that opens the gate everywhere
+        cb = TraCSCallback(rules=str(rules_file), trust_checkpoint=str(ckpt), theta=theta,
+                           output_dir=str(tmp_path / f"out{theta}"), plots=False)
+        _trainer(tmp_path, cb).test(ToyForecaster(), datamodule=dm, verbose=False)
+        runs[theta] = cb.results
+    rows = runs[None]
+    gate = TrustGate.from_checkpoint(ckpt)
+    assert np.all((rows["trust"] >= 0) & (rows["trust"] <= 1))
+    np.testing.assert_array_equal(rows["gate"], (rows["trust"] >= gate.theta).astype(float))
+    closed = rows["gate"] == 0
+    np.testing.assert_allclose(rows["p_fused"][closed], rows["p_base"][closed], atol=1e-12)
+    np.testing.assert_allclose(rows["tracs_bMinADE1"][closed], rows["base_bMinADE1"][closed], atol=1e-12)
+    assert np.all(runs[0.0]["gate"] == 1.0)
+    np.testing.assert_allclose(runs[0.0]["trust"], rows["trust"], rtol=1e-6)
+    info = json.loads((tmp_path / "out0.0" / "run_info.json").read_text())
+    assert info["theta"] == 0.0 and info["trust_checkpoint"] == str(ckpt)

@@ -33,7 +33,7 @@ class ToyForecaster(pl.LightningModule):
     def forecast(self, batch: dict[str, Any]) -> tuple[Forecast, GroundTruth]:
         hist = batch["history"].double()  # [B, H, 2] global frame (AV2DataModule keeps history/future global)
         future = batch["future"].double()
-        b, t = future.shape[0], future.shape[1]
+        t = future.shape[1]
         v = hist[:, -1] - hist[:, -2]  # [B, 2] per step
         steps = torch.arange(1, t + 1, dtype=torch.float64)
         factors = torch.tensor(SPEED_FACTORS, dtype=torch.float64)

@@ -3,28 +3,19 @@
 from __future__ import annotations
 
 import math
-import os
+import socket
 
 import numpy as np
 import pytest
 import torch
-import torch.distributed as dist
 import torch.multiprocessing as mp
+from _scoring_ddp_worker import ddp_worker, random_batch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tracs_plugins.contracts import GroundTruth
 from tracs_plugins.metrics import METRIC_NAMES, ForecastMetrics, class_summary, forecast_metrics, metric_key
 from tracs_plugins.vocabulary import AGENT_CLASSES
-
-
-def random_batch(b: int, seed: int, k: int = 6, t: int = 12) -> tuple[torch.Tensor, ...]:
-    g = torch.Generator().manual_seed(seed)
-    traj = torch.randn(b, k, t, 2, generator=g, dtype=torch.float64).cumsum(2)
-    prob = torch.softmax(torch.randn(b, k, generator=g, dtype=torch.float64) * 2, -1)
-    gt = torch.randn(b, t, 2, generator=g, dtype=torch.float64).cumsum(1)
-    cls = torch.randint(-1, len(AGENT_CLASSES), (b,), generator=g)
-    return traj, prob, gt, cls
 
 
 def brute_force(traj, prob, gt, cls, ks=(1, 6)) -> dict[str, float]:
@@ -123,25 +114,13 @@ def test_reset_and_merge_state() -> None:
     assert whole.num_scenarios == 0 and whole.sums.abs().sum() == 0
 
 
-def _ddp_worker(rank: int, world: int, port: int, queue) -> None:  # pragma: no cover - subprocess
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
-    dist.init_process_group("gloo", rank=rank, world_size=world)
-    traj, prob, gt, cls = random_batch(23, 6)
-    idx = torch.arange(23)[rank::world]
-    metric = ForecastMetrics()
-    metric.update(traj[idx], prob[idx], gt[idx], cls[idx])
-    out = {k: float(v) for k, v in metric.compute().items()}
-    if rank == 0:
-        queue.put(out)
-    dist.barrier()
-    dist.destroy_process_group()
-
-
 def test_ddp_sum_reduction_equals_single_process() -> None:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    port = 29500 + os.getpid() % 1000
-    mp.start_processes(_ddp_worker, args=(2, port, queue), nprocs=2, start_method="spawn", join=True)
+    with socket.socket() as sock:  # a free port: other test sessions may run DDP too
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    mp.start_processes(ddp_worker, args=(2, port, queue), nprocs=2, start_method="spawn", join=True)
     got = queue.get(timeout=60)
     traj, prob, gt, cls = random_batch(23, 6)
     want = brute_force(traj, prob, gt, cls)
@@ -154,7 +133,9 @@ def test_reweighting_cannot_move_k6_geometric_metrics() -> None:
     from tracs_plugins.scoring import fuse
 
     traj, prob, gt, _ = random_batch(64, 7)
-    other = torch.softmax(torch.randn(64, 6, generator=torch.Generator().manual_seed(8), dtype=torch.float64), -1)
+    other = torch.softmax(
+        torch.randn(64, 6, generator=torch.Generator().manual_seed(8), dtype=torch.float64), -1
+    )
     fused = fuse(prob, other, 1.0)
     base, tracs = forecast_metrics(traj, prob, gt, 6), forecast_metrics(traj, fused, gt, 6)
     for name in ("minADE", "minFDE", "MR"):

@@ -95,3 +95,24 @@ def test_several_rule_files_and_batch_rows_are_independent(real_scene) -> None:
     scores = scorer.score([real_scene, real_scene], two, w=torch.tensor([0.0, 1.0]))
     torch.testing.assert_close(scores.point_probability[1], scores.point_probability[0].flip(0))
     torch.testing.assert_close(scores.fused[0], two.probabilities[0].double())
+
+
+def test_starmap_settings_as_mapping_and_other_agents(real_scene) -> None:
+    pytest.importorskip("tracs_plugins.starmap.starmap")
+    from tracs_plugins.contracts import OtherAgentsForecast
+
+    scorer = TraCSScorer(RULES, starmap={"num_samples": 8, "seed": 3})
+    assert scorer.starmap_config.num_samples == 8
+    with pytest.raises(ValueError, match="StarMapConfig fields"):
+        TraCSScorer(RULES, starmap={"no_such_field": 1})
+    fc = real_forecast(real_scene)
+    t = real_scene.num_future_steps
+    # one predicted other vehicle sitting on mode 1's path: mode 1 must lose compliance
+    fc.other_agents = OtherAgentsForecast(
+        positions=fc.trajectories[:, 1:2].clone(),
+        valid=torch.ones(1, 1, dtype=torch.bool),
+        agent_class=torch.zeros(1, 1, dtype=torch.long),
+    )
+    with_agent = scorer.score([real_scene], fc).point_probability
+    assert with_agent.shape == (1, 6, t)
+    assert float(with_agent[0, 1].mean()) < 0.5

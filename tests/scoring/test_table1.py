@@ -165,7 +165,50 @@ def test_cli_writes_three_files(tmp_path: Path, capsys: pytest.CaptureFixture[st
     flat, _ = paper_rows()
     path = tmp_path / "demo.json"
     path.write_text(json.dumps(flat["DeMo"]))
-    assert report_main(["table", f"DeMo={path}", "-o", str(tmp_path / "out")]) == 0
+    from tracs_plugins.cli import main as tracs_main
+
+    assert tracs_main(["report", "table", f"DeMo={path}", "-o", str(tmp_path / "out"), "--no-balanced"]) == 0
     assert {p.name for p in (tmp_path / "out").iterdir()} == {"table1.md", "table1.csv", "table1.tex"}
     assert "**DeMo**" in capsys.readouterr().out
     assert report_main(["table", str(tmp_path / "nope.json"), "-o", str(tmp_path)]) == 2
+
+
+def test_callback_metrics_files_feed_the_table(tmp_path: Path) -> None:
+    """The TraCS callback's metrics.json / metrics.csv (tracs_plugins.lightning.results)."""
+    results = pytest.importorskip("tracs_plugins.lightning.results")
+    flat, _ = paper_rows()
+    metrics = {
+        **flat["QCNet"],
+        "count/bus": 3.0,
+        "gate_rate/overall": 0.4,
+        "delta_pct/bMinADE1/overall": -0.2,
+    }
+    json_path, csv_path = results.write_metrics_files(metrics, tmp_path)
+    from_json = table1_frame(f"QCNet={json_path}")
+    from_csv = table1_frame(f"QCNet={csv_path}")
+    pd.testing.assert_frame_equal(from_json, from_csv)
+    pd.testing.assert_frame_equal(from_json, table1_frame({"QCNet": flat["QCNet"]}).assign(n=from_json["n"]))
+    assert from_json.loc[from_json["mode"] == "Bus", "n"].item() == 3.0
+
+
+def test_forecast_metrics_compute_results_by_arm(tmp_path: Path) -> None:
+    import torch
+
+    from tracs_plugins.metrics import ForecastMetrics
+
+    g = torch.Generator().manual_seed(0)
+    traj = torch.randn(40, 6, 10, 2, generator=g).cumsum(2)
+    gt = torch.randn(40, 10, 2, generator=g).cumsum(1)
+    cls = torch.randint(0, 5, (40,), generator=g)
+    arms = {}
+    for arm, seed in (("base", 1), ("tracs", 2)):
+        prob = torch.softmax(torch.randn(40, 6, generator=torch.Generator().manual_seed(seed)), -1)
+        metric = ForecastMetrics()
+        metric.update(traj, prob, gt, cls)
+        arms[arm] = metric.compute()
+    df = table1_frame({"Ref": arms}, metrics=("bMinADE1", "minFDE6"))
+    row = df[df["mode"] == "Balanced"].iloc[0]
+    assert row["bMinADE1_tracs"] == pytest.approx(float(arms["tracs"]["bMinADE1/balanced"]))
+    assert row["minFDE6_status"] == "negligible"  # re-weighting cannot move minFDE6
+    single = table1_frame(arms, metrics=("bMinADE1",))
+    assert single["backbone"].iloc[0] == "model" and len(write_table1({"Ref": arms}, tmp_path)) == 3

@@ -1,9 +1,6 @@
-"""Test trajectories that visit the interesting parts of a scene, and small scene stand-ins."""
+"""Test trajectories that visit the interesting parts of a scene."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -28,17 +25,3 @@ def probe_trajectories(
         h = heading + turn * j * dt
         pos[:, j] = pos[:, j - 1] + dt * speed[:, None] * np.stack([np.cos(h), np.sin(h)], axis=1)
     return pos[:, 2:], pos[:, :2]
-
-
-@dataclass
-class FakeScene:
-    """The attributes of :class:`tracs_plugins.scene.Scene` the StaR Map reads."""
-
-    scenario: Any
-    static_map: Any
-    map_json: dict
-    focal_history: np.ndarray
-    focal_class: str | None = "vehicle"
-    scenario_id: str = "fake"
-    num_history_steps: int = 50
-    _cache: dict = field(default_factory=dict)

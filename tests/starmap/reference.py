@@ -92,6 +92,10 @@ class ReferenceMap:
     def distance(self, p: np.ndarray) -> float:
         return float(self.geometry.distance(Point(p)))
 
+    def vertex_distance(self, p: np.ndarray) -> float:
+        """Distance to the nearest vertex of the (translated) geometry: the paper's min over V_f."""
+        return float(shapely.MultiPoint(shapely.get_coordinates(self.geometry)).distance(Point(p)))
+
     def meets(self, a: np.ndarray, b: np.ndarray, tol: float) -> bool:
         seg = _segment(a, b)
         if self.kind == AREA:
@@ -103,6 +107,25 @@ class ReferenceMap:
         if seg.geom_type == "Point":
             return False
         return any(bool(seg.crosses(c)) for c in self.components)
+
+    def vertex_cos(self, p: np.ndarray, heading: np.ndarray) -> float:
+        """The paper's literal follows: closest vertex v' of the central lines, direction next(v') - v'."""
+        if len(self._dirs) == 0:
+            return 0.0
+        dx, dy = self._offset
+        segs = self._dirs
+        vertices, dirs = [], []
+        for i, s in enumerate(segs):  # walk the polylines vertex by vertex
+            vertices.append((s[0] + dx, s[1] + dy))
+            dirs.append((s[2:] - s[:2]) / np.linalg.norm(s[2:] - s[:2]))
+            last = i == len(segs) - 1 or not np.array_equal(segs[i + 1, :2], s[2:])
+            if last:
+                vertices.append((s[2] + dx, s[3] + dy))
+                dirs.append(np.zeros(2))
+        d = np.array([Point(v).distance(Point(p)) for v in vertices])
+        t = np.array(dirs)[d <= d.min() + TIE_EPS].sum(axis=0)
+        n = math.hypot(*t)
+        return float(np.dot(t / n, heading)) if n > 1e-9 else 0.0
 
     def cos(self, p: np.ndarray, heading: np.ndarray) -> float:
         if len(self._dirs) == 0:
@@ -185,6 +208,8 @@ def _map_relation(relation: str, m: ReferenceMap, x: np.ndarray, v: np.ndarray, 
     if relation == "distance":
         return m.distance(x)
     if relation == "approaches":
+        if cfg.approach_metric == "vertices":
+            return float(m.vertex_distance(x2) < m.vertex_distance(x))
         return float(m.distance(x2) < m.distance(x))
     if relation == "enters":
         return float(not m.over(x, tol) and m.over(x2, tol))
@@ -198,7 +223,7 @@ def _map_relation(relation: str, m: ReferenceMap, x: np.ndarray, v: np.ndarray, 
     if relation in ("follows", "opposes"):
         if not moving:
             return 0.0
-        c = m.cos(x, heading)
+        c = m.vertex_cos(x, heading) if cfg.follows_metric == "vertex" else m.cos(x, heading)
         return min(max(c if relation == "follows" else -c, 0.0), 1.0)
     if relation == "faces":
         return float(moving and m.meets(x, x + cfg.faces_range * heading, tol))

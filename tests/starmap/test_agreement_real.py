@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -106,3 +108,17 @@ def test_agents_come_from_history_only(real_scene) -> None:
     total = sum(len(v) for v in feats.agents.last_position.values())
     assert total > 0
     assert set(feats.agents.last_position) == set(AGENT_FEATURES)
+
+
+@pytest.mark.parametrize(
+    "feature", ["drivable_area", "bike_lane", "vehicle_lane_centerline", "dashed_line", "focal_lane"]
+)
+def test_papers_literal_vertex_variants_agree_with_reference(setup, feature: str) -> None:
+    _, feats, traj, hist = setup
+    smap = StarMap(dataclasses.replace(CONFIG, approach_metric="vertices", follows_metric="vertex"))
+    keys = [atom_key(r, feature) for r in ("approaches", "follows", "opposes")]
+    for k in range(len(traj)):
+        fast = smap.sources(feats, traj[k : k + 1], keys, history=hist[k])
+        for key in keys:
+            ref = reference_relation_samples(smap, feats, key, traj[k : k + 1], hist[k])
+            np.testing.assert_allclose(fast[key], ref.mean(-1), atol=1e-7, err_msg=f"{key}, mode {k}")

@@ -213,3 +213,19 @@ def test_rules_landscape_cli_with_paper_rules(real_scenario_dir: Path, tmp_path:
         ]
     )
     assert code == 0 and out.stat().st_size > 1000
+
+
+def test_chunked_evaluation_equals_one_pass(real_scene, monkeypatch) -> None:
+    import tracs_plugins.starmap.starmap as starmap_module
+
+    smap = StarMap(StarMapConfig(num_samples=4))
+    traj = _modes(real_scene)
+    keys = ["over(drivable_area)", "distance(vehicle)", "faces(crossing)", "speed"]
+    whole = smap.sources(real_scene, traj, keys)
+    monkeypatch.setattr(starmap_module, "_MAX_STATES", 100)  # 6 modes x 60 steps -> chunks of one mode
+    chunked = smap.sources(real_scene, traj, keys)
+    for key in keys:
+        a, b = whole[key], chunked[key]
+        np.testing.assert_array_equal(
+            a.mean if isinstance(a, Normal) else a, b.mean if isinstance(b, Normal) else b
+        )

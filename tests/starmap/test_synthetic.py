@@ -234,3 +234,82 @@ def test_synthetic_agreement_with_reference(std: float) -> None:
                 ref = reference_relation_samples(smap, feats, key, traj[k : k + 1], hist[k])
                 got = fast[key].mean if isinstance(fast[key], Normal) else fast[key]
                 np.testing.assert_allclose(got, ref.mean(-1), atol=1e-7, err_msg=f"{key} mode {k}")
+
+
+def test_approaches_with_the_papers_vertex_metric() -> None:
+    """The two metrics differ when moving parallel to a long edge: its corner gets closer, the edge does not."""
+    feats = synthetic_features()
+    traj, hist = straight(
+        [5.0, -20.0], [0.0, 10.0], steps=3
+    )  # towards the bottom edge (0,0)-(10,0) at its midpoint
+    geometry = values(feats, traj, hist, ["approaches(bike_lane)"])["approaches(bike_lane)"]
+    np.testing.assert_allclose(geometry, 1.0)
+    cfg = StarMapConfig(
+        num_samples=4, placement_std={f: 0.0 for f in MAP_FEATURES}, approach_metric="vertices"
+    )
+    vertex = values(feats, traj, hist, ["approaches(bike_lane)"], cfg)["approaches(bike_lane)"]
+    np.testing.assert_allclose(vertex, 1.0)  # also closer to the corners (0,0), (10,0) here
+    traj, hist = straight([5.0, -20.0], [10.0, 0.0], steps=3)  # passing beneath: vertex (10,0) gets closer
+    vertex = values(feats, traj, hist, ["approaches(bike_lane)"], cfg)["approaches(bike_lane)"]
+    np.testing.assert_allclose(vertex, 1.0)
+    traj, hist = straight(
+        [5.0, -20.0], [-10.0, 0.0], steps=3
+    )  # moving left: nearest vertex (0,0) gets closer too
+    vertex = values(feats, traj, hist, ["approaches(bike_lane)"], cfg)["approaches(bike_lane)"]
+    geometry = values(feats, traj, hist, ["approaches(bike_lane)"])["approaches(bike_lane)"]
+    np.testing.assert_allclose(vertex, 1.0)
+    np.testing.assert_allclose(geometry, 0.0)  # but the distance to the edge stays 20 m
+
+
+@pytest.mark.parametrize("std", [0.0, 0.5])
+def test_vertex_metric_agrees_with_reference(std: float) -> None:
+    feats = synthetic_features(std=std)
+    cfg = StarMapConfig(
+        num_samples=5, seed=2, placement_std={f: std for f in MAP_FEATURES}, approach_metric="vertices"
+    )
+    smap = StarMap(cfg)
+    starts = np.array([[1.0, 5.0], [9.8, 9.9], [10.2, 5.0], [5.0, 0.1], [-1.0, -1.0], [5.0, -20.0]])
+    traj, hist = probe_trajectories(starts, seed=7, steps=5)
+    for k in range(len(traj)):
+        for feature in ("bike_lane", "solid_line"):
+            key = f"approaches({feature})"
+            fast = smap.sources(feats, traj[k : k + 1], [key], history=hist[k])[key]
+            ref = reference_relation_samples(smap, feats, key, traj[k : k + 1], hist[k])
+            np.testing.assert_allclose(fast, ref.mean(-1), atol=1e-12, err_msg=f"{key} mode {k}")
+
+
+def test_follows_with_the_papers_vertex_formula() -> None:
+    """Closest vertex v' and next(v') - v': at the last vertex of a line the direction is undefined (0)."""
+    line = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])  # east, then north
+    feats = synthetic_features()
+    feats.map_features["solid_line"] = MapFeature.line("solid_line", [line], 0.0)
+    cfg = StarMapConfig(num_samples=2, placement_std={f: 0.0 for f in MAP_FEATURES}, follows_metric="vertex")
+    heading_east = [10.0, 0.0]
+    # near (8, 1): closest vertex (10, 0), whose next is (10, 10): north -> following east is cos 90 = 0
+    traj, hist = straight([8.0, 1.0], heading_east, steps=1)
+    assert values(feats, traj, hist, ["follows(solid_line)"], cfg)[
+        "follows(solid_line)"
+    ].item() == pytest.approx(0.0)
+    # the segment form says the nearest segment runs east: follows = 1
+    assert values(feats, traj, hist, ["follows(solid_line)"])["follows(solid_line)"].item() == pytest.approx(
+        1.0
+    )
+    # near (11, 11): closest vertex is the line's last one: next(v) = v, direction undefined -> 0
+    traj, hist = straight([11.0, 11.0], [0.0, 10.0], steps=1)
+    assert values(feats, traj, hist, ["follows(solid_line)"], cfg)["follows(solid_line)"].item() == 0.0
+
+
+@pytest.mark.parametrize("std", [0.0, 0.5])
+def test_vertex_follows_agrees_with_reference(std: float) -> None:
+    feats = synthetic_features(std=std)
+    cfg = StarMapConfig(
+        num_samples=5, seed=3, placement_std={f: std for f in MAP_FEATURES}, follows_metric="vertex"
+    )
+    smap = StarMap(cfg)
+    starts = np.array([[1.0, 5.0], [9.8, 9.9], [10.2, 5.0], [5.0, 0.1], [-1.0, -1.0], [5.0, 5.5]])
+    traj, hist = probe_trajectories(starts, seed=8, steps=5)
+    for k in range(len(traj)):
+        for key in ("follows(bike_lane)", "opposes(bike_lane_centerline)", "follows(solid_line)"):
+            fast = smap.sources(feats, traj[k : k + 1], [key], history=hist[k])[key]
+            ref = reference_relation_samples(smap, feats, key, traj[k : k + 1], hist[k])
+            np.testing.assert_allclose(fast, ref.mean(-1), atol=1e-9, err_msg=f"{key} mode {k}")

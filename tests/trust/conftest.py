@@ -75,7 +75,7 @@ def make_split():
     return synthetic_split
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def synth():
     """The helpers of this module (tests may not import conftest)."""
     import types
@@ -100,3 +100,12 @@ def synthetic_caches(tmp_path):
         cache = write_cache(tmp_path / f"cache_{name}", data)
         out[name] = (cache, write_symbolic(tmp_path / f"symbolic_{name}.pt", data), data)
     return out
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """The trust tests use tiny tensors: one intra-op thread avoids contention on shared CPUs."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

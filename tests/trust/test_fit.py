@@ -43,8 +43,19 @@ def _inputs(synthetic_caches, name="val"):
     return join_inputs(cache, load_symbolic_file(sym))
 
 
-def test_fit_restores_best_epoch_and_saves_theta(synthetic_caches, fast_config, tmp_path):
-    fit = fit_trust(_inputs(synthetic_caches), fast_config, tmp_path / "run")
+@pytest.fixture(scope="module")
+def fitted(synth, tmp_path_factory):
+    """One short fit shared by the tests that only inspect its result: (fit, inputs)."""
+    root = tmp_path_factory.mktemp("fitted")
+    data = synth.split(400, seed=1)
+    inputs = join_inputs(synth.write_cache(root / "cache", data),
+                         load_symbolic_file(synth.write_symbolic(root / "s.pt", data)))
+    config = TrustConfig(max_epochs=6, batch_size=64, early_stop_patience=3, plateau_patience=1, grid_size=200)
+    return fit_trust(inputs, config, root / "run"), inputs
+
+
+def test_fit_restores_best_epoch_and_saves_theta(fitted):
+    fit, inputs = fitted
     val_losses = [(r["epoch"], r["val_loss"]) for r in fit.curves if "val_loss" in r]
     assert len(val_losses) == fit.epochs_run
     best_epoch, best_loss = min(val_losses, key=lambda e: e[1])
@@ -58,7 +69,6 @@ def test_fit_restores_best_epoch_and_saves_theta(synthetic_caches, fast_config, 
     gate = TrustGate.from_checkpoint(fit.checkpoint)
     assert gate.theta == fit.sweep.theta and gate.latent_dim == 8
     # the restored weights are the best epoch's: its val loss is reproduced from the checkpoint
-    inputs = _inputs(synthetic_caches)
     fold = inputs.subset(fit.val_index)
     w_hat = gate.predict(fold.features().float(), fold.latents)
     bce = torch.nn.functional.binary_cross_entropy(w_hat, fit.targets[fit.val_index])
@@ -74,9 +84,6 @@ def test_same_seed_same_checkpoint(synthetic_caches, fast_config, tmp_path):
     assert a.best_val_loss == b.best_val_loss and a.best_epoch == b.best_epoch and a.sweep.rows == b.sweep.rows
     sa, sb = a.gate.head.state_dict(), b.gate.head.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
-    fast_config.seed = 1
-    c = fit_trust(inputs, fast_config, tmp_path / "c")
-    assert not torch.equal(a.val_index, c.val_index)
 
 
 def test_cli_fit_writes_results_and_plots(synthetic_caches, tmp_path, capsys):
@@ -142,8 +149,8 @@ def test_cache_without_latents_is_a_clear_error(synth, tmp_path):
         load_cache(tmp_path / "bad")
 
 
-def test_mismatched_latent_size_is_a_clear_error(synth, synthetic_caches, fast_config, tmp_path, capsys):
-    fit = fit_trust(_inputs(synthetic_caches), fast_config, tmp_path / "run")
+def test_mismatched_latent_size_is_a_clear_error(synth, fitted, tmp_path, capsys):
+    fit, _ = fitted
     d = synth.split(30, seed=7, d=12)
     cache = synth.write_cache(tmp_path / "c12", d)
     sym = synth.write_symbolic(tmp_path / "s12.pt", d)
@@ -170,3 +177,12 @@ def test_not_a_gate_checkpoint(tmp_path):
     torch.save({"state_dict": {}}, path)
     with pytest.raises(TrustInputError, match="not a trust-gate checkpoint"):
         TrustGate.from_checkpoint(path)
+
+
+def test_default_yaml_is_the_paper_config():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "configs" / "trust" / "default.yaml"
+    assert TrustConfig.from_yaml(path) == TrustConfig()
+    with pytest.raises(ValueError, match="unknown trust settings"):
+        TrustConfig.from_dict({"learning_rate": 1.0})

@@ -5,7 +5,13 @@ from __future__ import annotations
 import torch
 
 from tracs_plugins.trust.config import DEFAULT_THRESHOLDS
-from tracs_plugins.trust.sweep import apply_policy, bminade1, class_balanced, fused_probabilities, threshold_sweep
+from tracs_plugins.trust.sweep import (
+    apply_policy,
+    bminade1,
+    class_balanced,
+    fused_probabilities,
+    threshold_sweep,
+)
 
 
 def test_thresholds_are_the_papers():

@@ -12,6 +12,7 @@ the focal rows. See ``docs/lightning.md``.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -66,6 +67,15 @@ class BackboneAdapter:
         return backbone(batch)
 
     def __call__(self, backbone: nn.Module, batch: Mapping[str, Any]) -> AdapterOutput:
+        if type(self).run is BackboneAdapter.run:
+            try:
+                inspect.signature(backbone.forward).bind(batch)
+            except TypeError as exc:
+                raise TypeError(
+                    f"{type(backbone).__name__}.forward cannot take the batch dict ({exc}); write a "
+                    "BackboneAdapter subclass whose `run` builds the model's inputs (docs/lightning.md, "
+                    "'Adapter contract')"
+                ) from None
         raw = self.run(backbone, batch)
         if not isinstance(raw, Mapping):
             raise TypeError(

@@ -88,6 +88,9 @@ class PredictionCacheWriter(BasePredictionWriter):
         if stage != "predict":
             return
         identity = self._identity(trainer, pl_module)
+        if trainer.is_global_zero and self.cache_dir.is_dir():
+            for stale in self.cache_dir.glob(".chunk_*.tmp"):  # a killed run's half-written temporary
+                stale.unlink(missing_ok=True)
         done = existing_chunks(self.cache_dir)
         old = read_manifest(self.cache_dir)
         if done and not self.resume:

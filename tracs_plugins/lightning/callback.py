@@ -179,9 +179,9 @@ class TraCSCallback(Callback):
                 "TraCSCallback: no trust_checkpoint and no w given, fusing every scenario with w=1 (ungated); "
                 "fit a gate with `tracs trust fit` for reportable numbers"
             )
-        use_origin = True if gate is None else bool(gate.info.get("use_focal_origin", gate.info.get("origin", True)))
+        # trust features from the focal agent's last observed position, as `tracs trust fit` computes them
         self._post = TraCSPostProcessor(gate=gate, w=1.0 if self.w is None else self.w, ks=self.ks,
-                                        use_focal_origin=use_origin)
+                                        use_focal_origin=True)
         spec = ScoringSpec(self.rules, self.starmap, self.eps, self._history_steps(trainer))
         self._pool = ScoringPool(spec, self.scoring_workers)
         self._pending.clear()

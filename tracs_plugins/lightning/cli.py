@@ -100,6 +100,8 @@ def main(argv: list[str]) -> int:
     import warnings
 
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch_geometric")
+    # the `tracs` console script passes sys.argv[1:] on as `args`; that is intended here
+    warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
     from tracs_plugins.lightning.datamodule import AV2DataModule
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
@@ -120,4 +122,13 @@ def main(argv: list[str]) -> int:
             raise
         print(f"tracs {argv[0] if argv else ''}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        _finish_wandb()
     return 0
+
+
+def _finish_wandb() -> None:
+    """Close this process's W&B run so a next in-process run gets its own directory."""
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish()

@@ -9,6 +9,7 @@ reaches single scenarios through :meth:`AV2DataModule.scene`.
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,8 @@ from tracs_plugins.scene import DEFAULT_HISTORY_STEPS, Scene, SceneError, find_s
 __all__ = ["AV2DataModule", "DataRootError", "ChunkBatchSampler", "select_subset", "SPLITS"]
 
 logger = logging.getLogger(__name__)
+# ChunkBatchSampler returns every index (the last chunk may be short); Lightning cannot know that
+warnings.filterwarnings("ignore", message=r".*custom batch sampler `ChunkBatchSampler`.*")
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 

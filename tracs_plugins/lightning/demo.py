@@ -25,7 +25,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -97,7 +97,7 @@ def choose_run_dir(args: argparse.Namespace) -> Path:
     existing = sorted(args.runs.glob("demo-*")) if args.runs.is_dir() else []
     if existing and not args.new:
         return existing[-1]
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
     return args.runs / f"demo-{stamp}"
 
 
@@ -290,10 +290,28 @@ def report(run_dir: Path, state: DemoState, started: float) -> str:
     return "\n".join(text)
 
 
+def _finish_wandb() -> None:
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish()
+
+
+def _quiet() -> None:
+    """Progress bars and the stage lines are the demo's output; library chatter goes to the logs."""
+    level = os.environ.get("TRACS_LOG_LEVEL", "WARNING")
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
+        logging.getLogger(name).setLevel(level)
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", message=".*LeafSpec.*")
+    warnings.filterwarnings("ignore", message=".*custom batch sampler.*")
+    warnings.filterwarnings("ignore", message=".*does not have many workers.*")
+    warnings.filterwarnings("ignore", message=".*inplace keyword.*")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    warnings.filterwarnings("ignore", category=DeprecationWarning)
-    logging.basicConfig(level=os.environ.get("TRACS_LOG_LEVEL", "WARNING"), format="%(levelname)s %(name)s: %(message)s")
+    _quiet()
     os.environ.setdefault("WANDB_MODE", "offline")
     os.environ.setdefault("WANDB_SILENT", "true")
     started = time.time()
@@ -322,7 +340,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             print(f"[{i}/{len(STAGES)}] {stage} ...", flush=True)
             t0 = time.time()
-            outputs = steps[stage]()
+            try:
+                outputs = steps[stage]()
+            finally:
+                _finish_wandb()  # one wandb run per stage, not the fit's run reused by test
             state.finish(stage, outputs, time.time() - t0)
             print(f"[{i}/{len(STAGES)}] {stage}: finished in {time.time() - t0:.0f}s", flush=True)
         print(report(run_dir, state, started))

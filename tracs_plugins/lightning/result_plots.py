@@ -55,10 +55,11 @@ def plot_delta_by_class(results: ScenarioResults, path: Path, metric: str = _MET
     for ax, c in zip(axes[0], classes, strict=False):
         d = delta[(cls == c) & fired]
         if d.size:
-            lim = max(float(np.abs(d).max()), 1e-6)
+            lim = max(float(np.abs(d).max()), 1e-3)
             bins = np.linspace(-lim, lim, 31)
-            ax.hist(d[d < 0], bins=bins, color="tab:green", alpha=0.8)
-            ax.hist(d[d >= 0], bins=bins, color="tab:red", alpha=0.8)
+            flat = np.abs(d) < 1e-9  # the fusion kept the backbone's best mode
+            ax.hist([d[(d < 0) & ~flat], d[flat], d[(d > 0) & ~flat]], bins=bins, stacked=True,
+                    color=["tab:green", "tab:grey", "tab:red"], alpha=0.85)
         ax.axvline(0.0, color="grey", lw=0.8)
         ax.set_title(f"{c} (n={d.size})", fontsize=9)
         ax.set_xlabel(f"Δ {metric}")

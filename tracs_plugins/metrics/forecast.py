@@ -21,12 +21,9 @@ from tracs_plugins.metrics.functional import (
     MISS_THRESHOLD_M,
     _check_inputs,
     _forecast_update,
-    _group_sums,
-    _summary_compute,
-    check_classes,
-    class_indices,
     metric_key,
 )
+from tracs_plugins.metrics.summary import _group_sums, _summary_compute, check_classes, class_indices
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["ForecastMetrics"]

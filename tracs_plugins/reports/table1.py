@@ -8,6 +8,8 @@ form as ``metrics.json`` / ``metrics.csv`` of every test run):
    optional ``"count/<group>"``. Other keys (``delta_pct/...``, ``gate_rate/...``) are ignored.
 2. Several backbones: ``{"<backbone>": <flat metrics or path to a metrics file>}``
    (optionally under a top-level ``"backbones"`` key; paths relative to the JSON file).
+   Per backbone, ``{"base": {...}, "tracs": {...}}`` of two ``ForecastMetrics.compute()``
+   results (keys ``"<metric>/<group>"``, tensor values) works as well.
 3. A long table (CSV, parquet or JSON records) with columns ``arm, metric, group,
    value`` and optionally ``backbone`` (the callback's ``metrics.csv`` is this).
 4. The callback's per-scenario results parquet (``agent_class``, ``base_<metric>``,
@@ -74,9 +76,21 @@ class Table1Error(ValueError):
     """A results file or mapping that does not fit the schema; the message names it."""
 
 
+def _flatten_arms(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"base": {...}, "tracs": {...}}`` (e.g. two ``ForecastMetrics.compute()``) -> flat keys."""
+    flat: dict[str, Any] = {}
+    for key, value in metrics.items():
+        if key in _ARMS and isinstance(value, Mapping):
+            flat.update({f"{key}/{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    return flat
+
+
 def _flat_to_rows(flat: Mapping[str, Any], backbone: str, source: str) -> list[dict[str, Any]]:
     rows = []
-    for key, value in flat.items():
+    for key, value in _flatten_arms(flat).items():
+        value = float(value) if hasattr(value, "item") else value  # torch / numpy scalars
         parts = str(key).split("/")
         if len(parts) == 3 and parts[0] in _ARMS:
             rows.append(dict(zip(_COLUMNS, [backbone, *parts, value], strict=True)))
@@ -85,7 +99,8 @@ def _flat_to_rows(flat: Mapping[str, Any], backbone: str, source: str) -> list[d
     if not rows:
         raise Table1Error(
             f"{source}: no '<arm>/<metric>/<group>' keys (arm 'base' or 'tracs') for backbone {backbone!r}; "
-            "expected the TraCS callback's metrics.json"
+            "expected the TraCS callback's metrics.json or {'base': {...}, 'tracs': {...}} of "
+            "ForecastMetrics.compute() results"
         )
     return rows
 
@@ -156,7 +171,8 @@ def _mapping_rows(
 ) -> list[dict[str, Any]]:
     if "backbones" in data and isinstance(data["backbones"], Mapping):
         data = data["backbones"]
-    if any("/" in str(k) for k in data):  # flat metrics of one run
+    one_run = set(data) <= set(_ARMS) and all(isinstance(v, Mapping) for v in data.values())
+    if one_run or any("/" in str(k) for k in data):  # metrics of one run (flat or by arm)
         return _flat_to_rows(data, backbone or "model", source)
     rows: list[dict[str, Any]] = []
     for name, value in data.items():

@@ -144,7 +144,7 @@ class _Checker:
     def undefined_hint(self, atom: Atom) -> str:
         known = list(voc.vocabulary()) + list(self.explicit)
         known += sorted({h.key for hs in self.heads.values() for h in hs})
-        close = difflib.get_close_matches(atom.key, known, n=3, cutoff=0.6)
+        close = difflib.get_close_matches(atom.key, list(dict.fromkeys(known)), n=3, cutoff=0.6)
         hint = ""
         if close:
             hint = "did you mean " + " or ".join(f"'{c}'" for c in close) + "? "
@@ -199,8 +199,8 @@ class _Checker:
         reported: set[tuple[str, int]] = set()
         for src, edges in graph.items():
             for dst, negated, span in edges:
-                if negated and comp[src] == comp[dst] and src not in reported:
-                    reported.add(src)
+                if negated and comp[src] == comp[dst] and comp[src] not in reported:
+                    reported.add(comp[src])  # one error per cycle, at its first negative literal
                     path = _path(graph, dst, src) or [dst, src]
                     cycle = " -> ".join([_sig(src), "not " + _sig(dst)] + [_sig(p) for p in path[1:]])
                     self.err(f"non-stratified negation: '{_sig(src)}' depends on 'not {_sig(dst)}' inside a "

@@ -60,6 +60,8 @@ class ResinError(Exception):
     """
 
     def __init__(self, diagnostics: Diagnostic | Sequence[Diagnostic] | str, **location: object) -> None:
+        if isinstance(diagnostics, ResinError):  # re-raised by a library that rebuilds exceptions
+            diagnostics = diagnostics.diagnostics
         if isinstance(diagnostics, str):
             diagnostics = Diagnostic(diagnostics, **location)  # type: ignore[arg-type]
         if isinstance(diagnostics, Diagnostic):

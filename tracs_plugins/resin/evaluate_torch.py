@@ -15,10 +15,17 @@ from .errors import Diagnostic, ResinEvaluationError
 __all__ = ["evaluate_torch"]
 
 
-def evaluate_torch(evaluator, target: str, values: dict[str, Any], validate: bool) -> torch.Tensor:
+def evaluate_torch(evaluator, target: str, values: dict[str, Any], validate: bool, chunk_size: int,
+                   threads: int | None) -> torch.Tensor:
+    """Tensors in, tensor out. CPU tensors that need no gradient take the chunked NumPy path
+    on the same memory (zero-copy both ways), which is faster on CPU than whole-tensor ops."""
     leaves = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))]
     tensors = [x for x in leaves if isinstance(x, torch.Tensor)]
     device = tensors[0].device
+    if all(t.device.type == "cpu" and not t.requires_grad for t in tensors) and (
+            torch.is_grad_enabled() is False or not any(t.requires_grad for t in tensors)):
+        as_np = {k: Normal(_np(v.mean), _np(v.std)) if isinstance(v, Normal) else _np(v) for k, v in values.items()}
+        return torch.from_numpy(evaluator.evaluate_numpy(target, as_np, validate, chunk_size, threads))
     floats = [x.dtype for x in tensors if x.is_floating_point()]
     dtype = torch.float64 if torch.float64 in floats else (floats[0] if floats else torch.get_default_dtype())
 
@@ -56,6 +63,10 @@ def evaluate_torch(evaluator, target: str, values: dict[str, Any], validate: boo
     return out
 
 
+def _np(x: Any) -> Any:
+    return x.detach().numpy() if isinstance(x, torch.Tensor) else x
+
+
 def _codes(env: dict[str, Any], ctx_keys: list[str], shape) -> tuple[Any, tuple[int, ...]]:
     if not ctx_keys:
         return None, (-1,)
@@ -66,7 +77,8 @@ def _codes(env: dict[str, Any], ctx_keys: list[str], shape) -> tuple[Any, tuple[
     codes = torch.zeros(shape, dtype=torch.int64, device=values[0].device)
     for i, v in enumerate(values):
         codes = codes + (v == 1).to(torch.int64) * (1 << i)
-    present = tuple(int(c) for c in torch.unique(codes).tolist())
+    counts = torch.bincount(codes.reshape(-1), minlength=1 << len(ctx_keys))
+    present = tuple(int(c) for c in torch.nonzero(counts).reshape(-1).tolist())
     return codes, present
 
 

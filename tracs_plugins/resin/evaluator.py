@@ -121,11 +121,13 @@ class Evaluator:
         if any(_is_torch(x) for x in leaves):
             from .evaluate_torch import evaluate_torch
 
-            return evaluate_torch(self, target, values, validate)
+            return evaluate_torch(self, target, values, validate, chunk_size, threads)
         return self.evaluate_numpy(target, values, validate, chunk_size, threads)
 
     def evaluate_numpy(self, target: str, values: dict[str, Any], validate: bool, chunk_size: int,
                        threads: int | None) -> np.ndarray:
+        typed = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))
+                 if isinstance(x, np.ndarray | np.generic) and np.issubdtype(x.dtype, np.floating)]
         arrays: dict[str, Any] = {}
         for key, v in values.items():
             arrays[key] = Normal(np.asarray(v.mean), np.asarray(v.std)) if isinstance(v, Normal) else np.asarray(v)
@@ -138,8 +140,8 @@ class Evaluator:
             raise ResinEvaluationError(Diagnostic(f"source arrays do not broadcast to one shape ({shapes})",
                                                   path=self.path, code="shape",
                                                   hint="give every atom the same shape, e.g. [K, T]")) from exc
-        floats = [x.dtype for x in leaves if np.issubdtype(x.dtype, np.floating)]
-        dtype = np.float32 if floats and all(d == np.float32 for d in floats) else np.float64
+        # float32 only if every typed float input is float32 (Python scalars do not promote)
+        dtype = np.float32 if typed and all(x.dtype == np.float32 for x in typed) else np.float64
         n = int(np.prod(shape, dtype=np.int64))
 
         def flat(x: np.ndarray) -> Any:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 __all__ = ["Token", "tokenize"]
 
-_NUMBER = re.compile(r"\d+(\.\d+)?([eE][+-]?\d+)?")
+_NUMBER = re.compile(r"[0-9]+(\.[0-9]+)?([eE][+-]?[0-9]+)?")
 _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 _TWO_CHAR = {"<-": "LARROW", "->": "RARROW", "<=": "OP", ">=": "OP", ":-": "ERROR", "==": "ERROR",
@@ -54,14 +54,14 @@ def tokenize(text: str) -> list[Token]:
             tokens.append(Token(_TWO_CHAR[two], two, line, col))
             i, col = i + 2, col + 2
             continue
-        if ch.isdigit():
+        if "0" <= ch <= "9":
             m = _NUMBER.match(text, i)
             assert m is not None
             tokens.append(Token("NUMBER", m.group(), line, col))
             col += m.end() - i
             i = m.end()
             continue
-        if ch.isalpha() or ch == "_":
+        if ch.isascii() and (ch.isalpha() or ch == "_"):
             m = _WORD.match(text, i)
             assert m is not None
             word = m.group()

@@ -121,9 +121,9 @@ class MDD:
 
         return go(u)
 
-    def support(self, u: int) -> set[int]:
-        """The variables ``u`` depends on."""
-        return {self.var[n] for n in self.reachable(u) if n > TRUE}
+    def support(self, *roots: int) -> set[int]:
+        """The variables the functions ``roots`` depend on."""
+        return {self.var[n] for n in self.reachable(*roots) if n > TRUE}
 
     def reachable(self, *roots: int) -> list[int]:
         """Internal nodes reachable from ``roots``, children before parents."""

@@ -23,11 +23,11 @@ from pathlib import Path
 
 from tracs_plugins.vocabulary import SourceKind
 
-from .errors import DiagnosticSink, ResinSyntaxError
+from .errors import Diagnostic, DiagnosticSink, ResinSyntaxError
 from .lexer import Token, tokenize
 from .syntax import Atom, BodyItem, Clause, Comparison, Literal, Program, SourceDecl, Span, TargetDecl, Term
 
-__all__ = ["parse_program", "KEYWORDS"]
+__all__ = ["parse_program", "parse_with_diagnostics", "KEYWORDS"]
 
 KEYWORDS = frozenset({"if", "and", "not"})
 _FLIP = {"<": ">", "<=": ">=", ">": "<", ">=": "<="}
@@ -49,6 +49,7 @@ class _Parser:
         self.pos = 0
         self.path = path
         self.sink = DiagnosticSink(path)
+        self.failed_heads: set[str] = set()  # names at the start of statements that failed to parse
 
     # -- token helpers -------------------------------------------------------------
     @property
@@ -102,6 +103,8 @@ class _Parser:
             try:
                 statements.append(self.statement())
             except _Abort:
+                if self.tokens[start].kind == "IDENT":
+                    self.failed_heads.add(self.tokens[start].text)
                 self.recover(start)
         return statements
 
@@ -274,6 +277,16 @@ class _Parser:
             return Term(("-" if negative else "") + str(int(tok.text)))
         raise self.fail(f"expected an argument (constant, integer or variable) but found {self.describe(tok)}",
                         hint="nested terms like f(g(x)) are not supported")
+
+
+def parse_with_diagnostics(text: str, path: str | Path | None = None
+                           ) -> tuple[Program, list[Diagnostic], set[str]]:
+    """The statements that parsed, every syntax error, and the names starting failed statements
+    (tools use them to drop follow-on 'undefined atom' errors)."""
+    path_text = None if path is None else str(path)
+    parser = _Parser(text, path_text)
+    statements = parser.program()
+    return Program(tuple(statements), path_text, text), list(parser.sink.items), parser.failed_heads
 
 
 def parse_program(text: str, path: str | Path | None = None) -> Program:

@@ -107,6 +107,7 @@ def brute_force_probability(program: str | Program, values: Mapping[str, Any], t
     for i in probabilistic:
         names.append(f"__clause{i}")
         axes.append([(True, clauses[i].probability), (False, 1.0 - clauses[i].probability)])
+    axes = [[(v, w) for v, w in axis if w != 0.0] for axis in axes]  # impossible values add nothing
     strata = _strata(clauses)
     by_stratum: dict[int, list[int]] = {}
     for i, c in enumerate(clauses):
@@ -114,8 +115,6 @@ def brute_force_probability(program: str | Program, values: Mapping[str, Any], t
     total = 0.0
     for world in itertools.product(*axes):
         weight = math.prod(w for _, w in world)
-        if weight == 0.0:
-            continue
         assignment = {name: v for name, (v, _) in zip(names, world, strict=True)}
         true: set[str] = set()
 

@@ -87,7 +87,12 @@ def _layout_edges(edges_xml: Path, nodes_xml: Path, cfg: NetworkConfig, rng: np.
             lanes.append({"allow": BIKE_LANE_ALLOW, "width": f"{cfg.bike_lane_width_m:.2f}"})
         if s["bus"]:
             lanes.append({"allow": BUS_LANE_ALLOW, "width": f"{cfg.bus_lane_width_m:.2f}"})
-        general_allow = GENERAL_ALLOW if s["bike"] else f"{GENERAL_ALLOW} bicycle"
+        general = GENERAL_ALLOW.split()
+        if s["bus"]:  # where a street has a bus lane, buses must use it (for every turn)
+            general.remove("bus")
+        if not s["bike"]:  # without a bike lane, cyclists share the general lanes
+            general.append("bicycle")
+        general_allow = " ".join(general)
         first_general = len(lanes)
         for i in range(int(s["general"])):  # type: ignore[call-overload]
             lane = {"allow": general_allow, "width": f"{cfg.lane_width_m:.2f}"}

@@ -52,12 +52,16 @@ def candidate_windows(
     return out
 
 
-def quotas(total: int, mix: dict[str, float]) -> dict[str, int]:
-    """Integer per-class quotas summing to ``total`` (largest remainder on ``total * mix``)."""
+def quotas(total: int, mix: dict[str, float], tie_order: tuple[str, ...] = AGENT_CLASSES) -> dict[str, int]:
+    """Integer per-class quotas summing to ``total`` (largest remainder on ``total * mix``).
+
+    Equal remainders go to classes in ``tie_order`` (episodes pass a shuffled order, so
+    small episodes do not always shortchange the same class).
+    """
     raw = {c: total * mix.get(c, 0.0) for c in AGENT_CLASSES}
     q = {c: int(np.floor(v)) for c, v in raw.items()}
     rest = total - sum(q.values())
-    for c in sorted(AGENT_CLASSES, key=lambda c: (-(raw[c] - q[c]), AGENT_CLASSES.index(c)))[:rest]:
+    for c in sorted(AGENT_CLASSES, key=lambda c: (-round(raw[c] - q[c], 9), tie_order.index(c)))[:rest]:
         q[c] += 1
     return q
 
@@ -89,7 +93,7 @@ def select_windows(
             got += 1
         return got
 
-    q = quotas(wanted, cfg.focal_mix)
+    q = quotas(wanted, cfg.focal_mix, tuple(AGENT_CLASSES[i] for i in rng.permutation(len(AGENT_CLASSES))))
     missing = sum(k - take(c, k) for c, k in q.items() if k > 0)
     # fill shortfalls with the classes the mix wants, most wanted first, then any class left
     fill_order = sorted(AGENT_CLASSES, key=lambda c: -cfg.focal_mix.get(c, 0.0))

@@ -17,6 +17,7 @@ import numpy as np
 from tracs_plugins.vocabulary import AGENT_CLASSES, AV2_OBJECT_TYPE_TO_CLASS
 
 from .config import StarMapConfig
+from .errors import StarMapError
 
 __all__ = ["AgentStates", "AgentSet", "agent_states_from_scene", "agent_states_from_forecast"]
 
@@ -62,7 +63,7 @@ class AgentStates:
         if self.forecast is not None:
             pos = self.forecast.get(cls, np.zeros((0, num_steps, 2)))
             if pos.shape[1] != num_steps:
-                raise ValueError(
+                raise StarMapError(
                     f"OtherAgentsForecast has {pos.shape[1]} steps but the trajectories have {num_steps}; "
                     "give other-agent predictions over the same horizon"
                 )

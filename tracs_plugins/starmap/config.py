@@ -66,6 +66,10 @@ class StarMapConfig:
         mixed_marks: ``"both"``, ``"solid"`` or ``"dashed"``: where SOLID_DASH/DASH_SOLID
             marks go.
         std_ddof: delta degrees of freedom of the sample std of numeric relations.
+        approach_metric: ``"geometry"`` (default: the distance to X decreases) or ``"vertices"``
+            (the paper's literal formula: the distance to the nearest *vertex* of X decreases).
+        follows_metric: ``"segment"`` (default: direction of the nearest central-line segment)
+            or ``"vertex"`` (the paper's literal ``next(v') - v'`` at the closest vertex v').
     """
 
     placement_std: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_PLACEMENT_STD))
@@ -84,6 +88,8 @@ class StarMapConfig:
     focal_lane_lookahead: float = 150.0
     mixed_marks: str = "both"
     std_ddof: int = 0
+    approach_metric: str = "geometry"
+    follows_metric: str = "segment"
 
     def __post_init__(self) -> None:
         unknown = set(self.placement_std) - set(MAP_FEATURES)
@@ -108,6 +114,14 @@ class StarMapConfig:
             raise ValueError(f"Expected `num_samples` >= 1 but got {self.num_samples}")
         if not self.dt > 0:
             raise ValueError(f"Expected `dt` > 0 seconds but got {self.dt}")
+        if self.approach_metric not in ("geometry", "vertices"):
+            raise ValueError(
+                f"Expected `approach_metric` to be one of ['geometry', 'vertices'] but got {self.approach_metric!r}"
+            )
+        if self.follows_metric not in ("segment", "vertex"):
+            raise ValueError(
+                f"Expected `follows_metric` to be one of ['segment', 'vertex'] but got {self.follows_metric!r}"
+            )
         if self.mixed_marks not in ("both", "solid", "dashed"):
             raise ValueError(
                 f"Expected `mixed_marks` to be one of ['both', 'solid', 'dashed'] but got {self.mixed_marks!r}"

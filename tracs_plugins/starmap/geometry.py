@@ -54,7 +54,8 @@ class MapFeature:
         components: connected parts of ``geometry`` (the paper's Comp(M_f)).
         edges: ``[E, 4]`` boundary edges (areas) or segments (lines).
         directions: ``[S, 4]`` directed segments of the central lines through the feature.
-        std: placement std (m, per axis) of the whole feature type.
+        std: placement std (m, per axis) it was built with (informational: the samples
+            are drawn by :meth:`StarMap.map_offsets` from ``StarMapConfig.placement_std``).
     """
 
     name: str
@@ -65,6 +66,19 @@ class MapFeature:
     directions: np.ndarray
     std: float
     _prepared: Any = field(default=None, repr=False)
+    _vertices: Any = field(default=None, repr=False)
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """``[V, 4]`` the feature's vertices as zero-length segments (the paper's V_f)."""
+        if self._vertices is None:
+            pts = (
+                np.unique(np.concatenate([self.edges[:, :2], self.edges[:, 2:]]), axis=0)
+                if len(self.edges)
+                else np.zeros((0, 2))
+            )
+            self._vertices = np.concatenate([pts, pts], axis=1)
+        return self._vertices
 
     @property
     def present(self) -> bool:
@@ -83,11 +97,12 @@ class MapFeature:
         valid = [shapely.make_valid(p) for p in polygons if p is not None and not p.is_empty]
         union = shapely.union_all(valid) if valid else None
         if union is not None:
-            # make_valid may leave lines/points of degenerate inputs: keep only areas
-            union = shapely.union_all(
-                [g for g in shapely.get_parts(union) if g.geom_type in ("Polygon", "MultiPolygon")]
-            )
-            if union.is_empty:
+            # make_valid may leave lines/points of degenerate inputs: keep only the (disjoint) polygons
+            parts = shapely.get_parts(union)
+            polys = [g for g in parts if g.geom_type == "Polygon"]
+            if len(polys) != len(parts):
+                union = shapely.multipolygons(polys) if polys else None
+            if union is not None and union.is_empty:
                 union = None
         comps = list(shapely.get_parts(union)) if union is not None else []
         return cls(name, AREA, union, comps, boundary_edges(union), segments_of_lines(directions), std)

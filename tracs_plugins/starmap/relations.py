@@ -10,7 +10,8 @@ Definitions (appendix A.1 of the paper, choices it leaves open in ``docs/starmap
 
 - over: x in the area (areas); within ``line_tolerance`` (lines); inside the disc (agents).
 - distance: shapely distance (0 inside an area).
-- approaches: distance(x') < distance(x).
+- approaches: distance(x') < distance(x) (or, with ``approach_metric="vertices"``, the
+  paper's literal distance to the nearest vertex of X).
 - enters / exits: over flips from false to true / true to false between x and x'.
 - intersects: the closed step segment [x, x'] meets the feature (lines: within tolerance).
 - crosses: the step segment meets both the feature's interior and exterior (areas, discs),
@@ -68,29 +69,33 @@ class MapProbe:
 
     # --- shared intermediates -------------------------------------------------------------
     @cached_property
-    def _dc_x(self) -> np.ndarray:
-        return kernels.center_edge_distance(self.s.x, self.f.edges)
+    def _window(self) -> float:
+        return 2.0 * float(np.sqrt((self.d**2).sum(axis=1)).max()) + 1e-9
 
     @cached_property
-    def _dc_next(self) -> np.ndarray:
-        return kernels.center_edge_distance(self.s.next, self.f.edges)
+    def _dc_x(self) -> kernels.NearPairs:
+        return kernels.near_pairs(self.s.x, self.f.edges, self._window)
 
-    def _edge_dist(self, pts: np.ndarray, dc: np.ndarray, over: np.ndarray | None) -> np.ndarray:
+    @cached_property
+    def _dc_next(self) -> kernels.NearPairs:
+        return kernels.near_pairs(self.s.next, self.f.edges, self._window)
+
+    def _edge_dist(self, pts: np.ndarray, near: kernels.NearPairs, over: np.ndarray | None) -> np.ndarray:
         rows = None
         if over is not None:  # areas: samples inside have distance 0, skip centres inside for all samples
             rows = ~over.all(axis=1)
-        return kernels.nearest_distance(pts, self.d, self.f.edges, dc=dc, rows=rows)
+        return kernels.nearest_distance(pts, self.d, self.f.edges, near=near, rows=rows)
 
     @cached_property
     def over_x(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges, dc=self._dc_x)
+            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges, near=self._dc_x)
         return self.distance_x <= self.config.line_tolerance
 
     @cached_property
     def over_next(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges, dc=self._dc_next)
+            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges, near=self._dc_next)
         return self.distance_next <= self.config.line_tolerance
 
     @cached_property
@@ -128,7 +133,11 @@ class MapProbe:
     def cos(self) -> np.ndarray:
         if len(self.f.directions) == 0:
             return np.zeros((len(self.s.x), len(self.d)))
-        tangent = kernels.nearest_tangent(self.s.x, self.d, self.f.directions)
+        if self.config.follows_metric == "vertex":  # the paper's formula: closest vertex v', next(v') - v'
+            points, units = kernels.vertex_directions(self.f.directions)
+            tangent = kernels.nearest_tangent(self.s.x, self.d, points, units)
+        else:
+            tangent = kernels.nearest_tangent(self.s.x, self.d, self.f.directions)
         return np.einsum("mnc,mc->mn", tangent, self.s.heading)
 
     # --- relations ------------------------------------------------------------------------
@@ -139,6 +148,11 @@ class MapProbe:
         if name == "distance":
             return self.distance_x
         if name == "approaches":
+            if self.config.approach_metric == "vertices":  # the paper's min over vertices V_f
+                v = self.f.vertices
+                now = kernels.nearest_distance(self.s.x, self.d, v)
+                nxt = kernels.nearest_distance(self.s.next, self.d, v)
+                return (nxt < now).astype(np.float64)
             return (self.distance_next < self.distance_x).astype(np.float64)
         if name == "enters":
             return (~self.over_x & self.over_next).astype(np.float64)
@@ -231,9 +245,11 @@ class AgentProbe:
 
     def _min_dist(self, idx: np.ndarray, pts: np.ndarray) -> np.ndarray:
         """``[K, T, N]`` distance to the nearest disc (0 inside)."""
+        absent = float(self.config.absent_distance)
         if len(idx) == 0:
-            return np.full((self.k, self.t, self.cx.shape[-1]), _FAR)
-        return np.maximum(np.sqrt(np.minimum.reduce(self._d2(idx, pts), axis=0)) - self.r, 0.0)
+            return np.full((self.k, self.t, self.cx.shape[-1]), absent)
+        d = np.maximum(np.sqrt(np.minimum.reduce(self._d2(idx, pts), axis=0)) - self.r, 0.0)
+        return np.where(d > _FAR / 2, absent, d)  # no valid agent at that step: the absent default
 
     @cached_property
     def dist_x(self) -> np.ndarray:

@@ -17,7 +17,6 @@ import numpy as np
 
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import (
-    AGENT_CLASSES,
     AGENT_FEATURES,
     CONTEXT_ATOMS,
     FEATURE_TYPES,
@@ -36,6 +35,8 @@ from .relations import AgentProbe, MapProbe, _States, absent_value
 __all__ = ["StarMap"]
 
 log = logging.getLogger(__name__)
+
+_MAX_STATES = 4096  # states per chunk: bounds the [pairs, N] temporaries of grids with 10^5 states
 
 
 def _to_numpy(x: Any) -> tuple[np.ndarray, Any]:
@@ -198,6 +199,31 @@ class StarMap:
     def _compute(
         self, feats: SceneFeatures, traj: np.ndarray, kin: Kinematics, wanted: dict[str, SourceKind]
     ) -> dict[str, Any]:
+        """All wanted atoms; very many states (grids for pictures) go in chunks of modes to bound memory."""
+        k, t = traj.shape[:2]
+        step = max(1, _MAX_STATES // t)
+        if k <= step:
+            return self._compute_chunk(feats, traj, kin, wanted)
+        parts = []
+        for i in range(0, k, step):
+            sl = slice(i, i + step)
+            sub = Kinematics(
+                kin.velocity[sl], kin.speed[sl], kin.acceleration[sl], kin.yaw_rate[sl], kin.moving[sl]
+            )
+            parts.append(self._compute_chunk(feats, traj[sl], sub, wanted))
+        out: dict[str, Any] = {}
+        for key, first in parts[0].items():
+            if isinstance(first, Normal):
+                out[key] = Normal(
+                    np.concatenate([p[key].mean for p in parts]), np.concatenate([p[key].std for p in parts])
+                )
+            else:
+                out[key] = np.concatenate([p[key] for p in parts])
+        return out
+
+    def _compute_chunk(
+        self, feats: SceneFeatures, traj: np.ndarray, kin: Kinematics, wanted: dict[str, SourceKind]
+    ) -> dict[str, Any]:
         cfg = self.config
         k, t = traj.shape[:2]
         states = _States(traj.reshape(-1, 2), kin.velocity.reshape(-1, 2), kin.moving.reshape(-1), cfg)
@@ -255,6 +281,3 @@ def _convert(values: dict[str, Any], torch_ref: Any) -> dict[str, Any]:
         return torch.as_tensor(a, dtype=dtype, device=torch_ref.device)
 
     return {k: Normal(t(v.mean), t(v.std)) if isinstance(v, Normal) else t(v) for k, v in values.items()}
-
-
-_ = AGENT_CLASSES  # re-exported vocabulary names are the single source of truth

@@ -18,9 +18,16 @@ import torch
 
 from tracs_plugins.cache import atomic_write_text
 from tracs_plugins.trust.config import DEFAULT_THRESHOLDS
+from tracs_plugins.trust.features import TrustInputError
 from tracs_plugins.trust.gate import TrustGate
 from tracs_plugins.trust.inputs import TrustInputs
-from tracs_plugins.trust.sweep import SweepResult, apply_policy, bminade1, fused_probabilities, threshold_sweep
+from tracs_plugins.trust.sweep import (
+    SweepResult,
+    apply_policy,
+    bminade1,
+    fused_probabilities,
+    threshold_sweep,
+)
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["METHODS", "TrustEvaluation", "evaluate_gate", "write_evaluation"]
@@ -81,6 +88,12 @@ def _metrics(inputs: TrustInputs, probabilities: torch.Tensor) -> dict[str, floa
 
 def evaluate_gate(gate: TrustGate, inputs: TrustInputs, thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS) -> TrustEvaluation:
     """Apply ``gate`` (its own theta) to a split and measure every method."""
+    if gate.use_focal_origin != (inputs.origin is not None):
+        raise TrustInputError(
+            f"{inputs.source}: the gate was fitted with endpoint displacement "
+            f"{'from the last observed position' if gate.use_focal_origin else 'without an origin'}, but these "
+            f"inputs {'lack' if gate.use_focal_origin else 'carry'} focal origins; score both splits the same way"
+        )
     w_hat = gate.predict(inputs.features().float(), inputs.latents)
     weights = {
         "base": torch.zeros_like(w_hat),

@@ -202,6 +202,7 @@ def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: s
             "select_by": config.select_by,
             "feature_names": list(names),
             "latent_dim": inputs.latent_dim,
+            "use_focal_origin": inputs.origin is not None,
             "seed": config.seed,
             "config": config.to_dict(),
             "best_epoch": best_epoch,

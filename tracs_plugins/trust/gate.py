@@ -121,6 +121,15 @@ class TrustGate:
         param = next(self.head.parameters())
         return self.head(features.to(param), latents.to(param)).to(features.dtype)
 
+    def trust(self, features: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
+        """Alias of :meth:`predict` (the trust score ``w_hat``)."""
+        return self.predict(features, latents)
+
+    @property
+    def use_focal_origin(self) -> bool:
+        """Whether the head was fitted with endpoint displacement from the last observed position."""
+        return bool(self.info.get("use_focal_origin", True))
+
     def gate(
         self,
         w_hat_or_features: torch.Tensor,

@@ -65,6 +65,11 @@ def expected_ade(
 ) -> torch.Tensor:
     """``[B, G]`` expected ADE under the fused distribution for each of ``G`` weights."""
     a, c = _pool_terms(p_backbone, p_tracs)
+    return _expected_from_terms(a, c, ade, weights)
+
+
+def _expected_from_terms(a: torch.Tensor, c: torch.Tensor, ade: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """:func:`expected_ade` from the pool's linear terms (see :func:`_pool_terms`)."""
     # [B, K, G] layout: the grid is the contiguous axis, so every op below vectorises
     logits = torch.addcmul(a.unsqueeze(-1), c.unsqueeze(-1), weights.to(a).view(1, 1, -1))
     logits -= logits.amax(1, keepdim=True)
@@ -80,7 +85,7 @@ def optimal_weights(
     gt: torch.Tensor,
     valid: torch.Tensor | None = None,
     grid_size: int = DEFAULT_GRID_SIZE,
-    chunk_size: int = 512,
+    chunk_size: int = 128,
 ) -> torch.Tensor:
     """Per-scenario targets ``w*[B]`` in [0, 1] (float32) from a ``grid_size`` grid.
 
@@ -97,9 +102,10 @@ def optimal_weights(
     grid = weight_grid(grid_size, torch.float64).to(ade.device)
     pb = p_backbone.double().to(ade.device)
     pt = p_tracs.double().to(ade.device)
+    a, c = _pool_terms(pb, pt)  # input checks once, on [B, K]
     out = torch.empty(pb.shape[0], dtype=torch.float64, device=ade.device)
     for start in range(0, pb.shape[0], chunk_size):
         sl = slice(start, start + chunk_size)
-        cost = expected_ade(pb[sl], pt[sl], ade[sl], grid)
+        cost = _expected_from_terms(a[sl], c[sl], ade[sl], grid)
         out[sl] = grid[cost.argmin(-1)]  # argmin returns the first minimum: ties -> smallest w
     return out.float()

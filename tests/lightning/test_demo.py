@@ -1,0 +1,105 @@
+"""``tracs demo``: stage bookkeeping and resume (fast, stages replaced) and one tiny real run (slow)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tracs_plugins.lightning import demo
+from tracs_plugins.lightning.results import write_metrics_files
+
+
+def _fake_stages(monkeypatch: pytest.MonkeyPatch, calls: list[str], fail: str | None = None) -> None:
+    def make(name: str):  # noqa: ANN202
+        def stage(cfg, run_dir, state=None):  # noqa: ANN001, ANN202
+            calls.append(name)
+            if name == fail:
+                raise RuntimeError(f"{name} broke")
+            if name == "test":
+                out = run_dir / "test" / "tracs"
+                write_metrics_files({"count/overall": 3.0, "base/bMinADE1/overall": 2.0,
+                                     "tracs/bMinADE1/overall": 1.5, "delta_pct/bMinADE1/overall": -25.0}, out)
+                return {"output_dir": str(out), "num_scenarios": 3}
+            if name == "trust":
+                return {"checkpoint": "x.ckpt", "theta": 0.5}
+            return {}
+
+        return stage
+
+    for name in demo.STAGES:
+        monkeypatch.setattr(demo, f"stage_{name}", make(name))
+
+
+def test_rerun_skips_finished_stages(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    calls: list[str] = []
+    _fake_stages(monkeypatch, calls, fail="trust")
+    run = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="trust broke"):
+        demo.main(["--run-dir", str(run), "--no-wandb"])
+    assert calls == ["data", "fit", "predict", "trust"]
+    state = json.loads((run / "demo_state.json").read_text())
+    assert sorted(state["stages"]) == ["data", "fit", "predict"]
+
+    calls.clear()
+    _fake_stages(monkeypatch, calls)
+    assert demo.main(["--run-dir", str(run), "--no-wandb"]) == 0
+    assert calls == ["trust", "test"]  # the interrupted stage and the rest, nothing twice
+    out = capsys.readouterr().out
+    assert "data: done earlier, skipped" in out and "run folder:" in out and "theta = 0.5" in out
+
+    calls.clear()
+    assert demo.main(["--run-dir", str(run), "--no-wandb"]) == 0
+    assert calls == []  # a finished run only prints its table again
+
+
+def test_newest_run_folder_is_resumed(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    (runs / "demo-20260101-000000").mkdir(parents=True)
+    (runs / "demo-20260102-000000").mkdir()
+    args = demo.build_parser().parse_args(["--runs", str(runs)])
+    assert demo.choose_run_dir(args).name == "demo-20260102-000000"
+    args = demo.build_parser().parse_args(["--runs", str(runs), "--new"])
+    assert demo.choose_run_dir(args).name not in {"demo-20260101-000000", "demo-20260102-000000"}
+
+
+def test_bad_config_is_reported(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "demo.yaml"
+    bad.write_text("simulation: {num_scenarios: 3}\n")
+    assert demo.main(["--config", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
+    assert "unknown sections ['simulation']" in capsys.readouterr().err
+
+
+def test_default_config_names_existing_files() -> None:
+    cfg = demo.load_demo_config(demo.DEFAULT_CONFIG)
+    assert demo._repo_path(cfg["test"]["callback"]["rules"]).is_file()
+    assert demo._repo_path(cfg["trust"]["config"]).is_file()
+    from tracs_plugins.sim import SimConfig
+
+    SimConfig(**cfg["sim"])  # the sim section is a valid generator config
+
+
+@pytest.mark.slow
+def test_tiny_demo_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    """Generated data -> fit -> predict -> trust -> trainer.test with the callback, wandb offline."""
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.chdir(tmp_path)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(
+        "sim: {num_scenarios: 120, scenarios_per_episode: 20, splits: {train: 0.5, val: 0.25, test: 0.25},\n"
+        "      demand: {agents_per_minute: 120, duration_s: 90, warmup_s: 20}}\n"
+        "fit: {max_epochs: 1, batch_size: 16, num_workers: 0}\n"
+        "trust: {config: configs/trust/smoke.yaml, max_epochs: 5}\n"
+        "test: {batch_size: 16, callback: {rules: configs/rules/all.resin, scoring_workers: 0}}\n"
+    )
+    run = tmp_path / "run"
+    assert demo.main(["--config", str(cfg), "--run-dir", str(run)]) == 0
+    out = run / "test" / "tracs"
+    for name in ("results.parquet", "metrics.json", "metrics.csv", "table1.md", "submission.parquet"):
+        assert (out / name).is_file(), name
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["count/overall"] > 0
+    assert list((run / "logs").rglob("offline-run-*")), "no wandb offline run"
+    printed = capsys.readouterr().out
+    assert "Overall" in printed and str(out / "metrics.json") in printed
