@@ -11,7 +11,9 @@ Data: generated scenarios (``tracs_plugins.sim``; written once under
 ``test/`` split). Without SUMO, the real AV2 scenario of ``../shared`` is replicated
 under new ids, and the output says so.
 
-Runs inline (one process) as the baseline, then with ``--workers`` scoring processes.
+Runs inline (one process) as the baseline, then with ``--workers`` scoring processes,
+on the generated data and on the real AV2 scenario replicated (AV2-sized local map; a
+generated scenario carries its whole SUMO network as its map, several times larger).
 Prints the projected time for the AV2 test split (24,984 scenarios) as the last line.
 
     .venv/bin/python tools/bench_callback.py [--num-scenarios 200] [--workers 2] [--batch-size 32]
@@ -151,43 +153,60 @@ def _noop(_: int) -> None:
     return None
 
 
+def bench(root: Path, label: str, args: argparse.Namespace) -> tuple[float, int]:
+    """Inline and pooled runs on one data root; returns (best seconds per scenario, workers of the best)."""
+    dirs = sorted(p for p in (root / "test").iterdir() if p.is_dir())[: args.num_scenarios]
+    n = len(dirs)
+    print(f"[{label}] {n} scenarios from {root}")
+    forecasts = make_forecasts(dirs, args.batch_size)
+    dirs_by_batch = [dirs[i : i + args.batch_size] for i in range(0, n, args.batch_size)]
+    t_inline, m_inline = run(dirs_by_batch, forecasts, workers=0, max_pending=1)
+    print(f"[{label}] inline (1 process): {t_inline:.2f} s, {n / t_inline:.1f} scenarios/s")
+    best, best_workers = t_inline, 0
+    if args.workers > 0:
+        t_pool, m_pool = run(dirs_by_batch, forecasts, workers=args.workers, max_pending=2 * args.workers)
+        same = all(np.isclose(m_inline[k], m_pool[k], equal_nan=True) for k in m_inline)
+        print(f"[{label}] {args.workers} scoring processes: {t_pool:.2f} s, {n / t_pool:.1f} scenarios/s "
+              f"(x{t_inline / t_pool:.2f} vs inline; metrics identical: {same})")
+        if t_pool < best:
+            best, best_workers = t_pool, args.workers
+    print(f"[{label}] bMinADE1 overall: base {m_inline['base/bMinADE1/overall']:.4f}, "
+          f"+TraCS {m_inline['tracs/bMinADE1/overall']:.4f} (gate rate {m_inline['gate_rate/overall']:.2f})")
+    print(f"[{label}] projected {AV2_TEST:,} scenarios: {AV2_TEST * best / n / 60:.1f} min "
+          f"(x{t_inline / best:.2f} vs the inline baseline)")
+    return best / n, best_workers
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--data-root", type=Path, default=None, help="AV2-layout root with a test/ split")
-    parser.add_argument("--num-scenarios", type=int, default=200)
+    parser.add_argument("--num-scenarios", type=int, default=64, help="scenarios per data set")
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 2, help="scoring processes")
+    parser.add_argument("--skip-real", action="store_true", help="only the generated (or --data-root) data")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
-
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"machine: {os.cpu_count()} CPU cores, load average {load:.1f} when starting "
+          "(other jobs on the machine slow every figure down)")
     if args.data_root is not None:
         root, source = args.data_root, f"--data-root {args.data_root}"
     else:
         root, source = generated_root(args.num_scenarios)
-    dirs = sorted(p for p in (root / "test").iterdir() if p.is_dir())[: args.num_scenarios]
-    n = len(dirs)
-    print(f"data: {n} scenarios, {source}")
-    print(f"machine: {os.cpu_count()} CPU cores (shared with other jobs: numbers are noisy)")
-    forecasts = make_forecasts(dirs, args.batch_size)
-    dirs_by_batch = [dirs[i : i + args.batch_size] for i in range(0, n, args.batch_size)]
-
-    t_inline, m_inline = run(dirs_by_batch, forecasts, workers=0, max_pending=1)
-    print(f"inline (1 process): {t_inline:.2f} s, {n / t_inline:.1f} scenarios/s")
-    results = {"inline": t_inline}
-    if args.workers > 0:
-        t_pool, m_pool = run(dirs_by_batch, forecasts, workers=args.workers, max_pending=2 * args.workers)
-        same = all(np.isclose(m_inline[k], m_pool[k], equal_nan=True) for k in m_inline)
-        print(f"{args.workers} scoring processes: {t_pool:.2f} s, {n / t_pool:.1f} scenarios/s "
-              f"(x{t_inline / t_pool:.2f} vs inline; metrics identical: {same})")
-        results["pool"] = t_pool
-    print(f"bMinADE1 overall: base {m_inline['base/bMinADE1/overall']:.4f}, "
-          f"+TraCS {m_inline['tracs/bMinADE1/overall']:.4f} (gate rate {m_inline['gate_rate/overall']:.2f})")
-    best = min(results.values())
-    projected = AV2_TEST * best / n / 60.0
-    print(f"projected time for {AV2_TEST:,} scenarios: {projected:.1f} min "
-          f"({n / best:.1f} scenarios/s; bar 10 min: {'met' if projected < 10 else 'NOT met'}; "
-          f"x{t_inline / best:.2f} vs inline baseline)")
+    print(f"data 1: {source}")
+    per_gen, _ = bench(root, "generated", args)
+    if args.skip_real:
+        print(f"projected time for {AV2_TEST:,} scenarios: {AV2_TEST * per_gen / 60:.1f} min (bar 10 min)")
+        return 0
+    real = replicated_root(args.num_scenarios)
+    print("data 2: the real AV2 scenario (its local AV2 map) replicated under new ids: AV2-sized maps, "
+          "whereas a generated scenario carries its whole SUMO network as the map")
+    per_real, workers = bench(real, "real AV2 map", args)
+    shutil.rmtree(real.parent, ignore_errors=True)
+    print(f"projected time for {AV2_TEST:,} AV2 test scenarios: {AV2_TEST * per_real / 60:.1f} min with "
+          f"AV2-sized maps ({1 / per_real:.1f} scenarios/s, {workers} scoring processes; bar 10 min); "
+          f"{AV2_TEST * per_gen / 60:.1f} min at the generated scenarios' rate")
     return 0
 
 

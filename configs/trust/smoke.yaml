@@ -3,3 +3,4 @@ max_epochs: 60
 early_stop_patience: 15
 plateau_patience: 8
 batch_size: 64
+torch_threads: 1

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from synthetic_av2 import write_dataset  # noqa: E402  (tests/lightning is on sys.path)
 
 os.environ.setdefault("WANDB_MODE", "offline")

@@ -275,20 +275,25 @@ def test_trust_gate_decides_per_scenario(tmp_path: Path, synthetic_root: Path, r
 
     ckpt = _gate_checkpoint(tmp_path / "trust_head.ckpt", latent_dim=2, theta=0.5)
     dm = AV2DataModule(synthetic_root, batch_size=4)
-    runs = {}
-    for theta in (None, 0.0):  # the checkpoint's theta, then an override that opens the gate everywhere
+
+    def run(theta: float | None) -> ScenarioResults:
         cb = TraCSCallback(rules=str(rules_file), trust_checkpoint=str(ckpt), theta=theta,
                            output_dir=str(tmp_path / f"out{theta}"), plots=False)
         _trainer(tmp_path, cb).test(ToyForecaster(), datamodule=dm, verbose=False)
-        runs[theta] = cb.results
-    rows = runs[None]
-    gate = TrustGate.from_checkpoint(ckpt)
-    assert np.all((rows["trust"] >= 0) & (rows["trust"] <= 1))
-    np.testing.assert_array_equal(rows["gate"], (rows["trust"] >= gate.theta).astype(float))
+        return cb.results
+
+    open_gate = run(0.0)  # theta override 0: every scenario fused
+    assert np.all(open_gate["gate"] == 1.0)
+    assert np.all((open_gate["trust"] >= 0) & (open_gate["trust"] <= 1))
+    theta = float(np.median(open_gate["trust"]))
+    rows = run(theta)
+    np.testing.assert_allclose(rows["trust"], open_gate["trust"], rtol=1e-6)
+    np.testing.assert_array_equal(rows["gate"], (rows["trust"] >= theta).astype(float))
     closed = rows["gate"] == 0
+    assert closed.any() and (~closed).any()
     np.testing.assert_allclose(rows["p_fused"][closed], rows["p_base"][closed], atol=1e-12)
     np.testing.assert_allclose(rows["tracs_bMinADE1"][closed], rows["base_bMinADE1"][closed], atol=1e-12)
-    assert np.all(runs[0.0]["gate"] == 1.0)
-    np.testing.assert_allclose(runs[0.0]["trust"], rows["trust"], rtol=1e-6)
+    np.testing.assert_allclose(rows["p_fused"][~closed], open_gate["p_fused"][~closed], rtol=1e-9)
+    assert TrustGate.from_checkpoint(ckpt).theta == 0.5  # the override did not touch the file
     info = json.loads((tmp_path / "out0.0" / "run_info.json").read_text())
     assert info["theta"] == 0.0 and info["trust_checkpoint"] == str(ckpt)

@@ -23,7 +23,7 @@ def _base(root: Path, runs: Path) -> dict[str, Any]:
     return {
         "trainer": {"accelerator": "cpu", "devices": 1, "enable_progress_bar": False, "max_epochs": 1,
                     "log_every_n_steps": 1},
-        "model": {"backbone": REFERENCE, "hooks": HOOKS, "trainable": True},
+        "model": {"backbone": copy.deepcopy(REFERENCE), "hooks": dict(HOOKS), "trainable": True},
         "data": {"root": str(root), "batch_size": 4, "train_subset": 8, "val_subset": 4, "test_subset": 4},
         "tracking": {"save_dir": str(runs)},
     }

@@ -10,8 +10,8 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from synthetic_av2 import write_scenario
+
 from tracs_plugins.contracts import class_index
 from tracs_plugins.lightning import AV2DataModule, DataRootError, FeatureConfig, extract_features, to_global
 from tracs_plugins.lightning.datamodule import ChunkBatchSampler, select_subset

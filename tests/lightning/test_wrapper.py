@@ -214,3 +214,18 @@ def test_backbone_from_class_path_dict() -> None:
     assert wrapper.hparams["backbone_class"] == "backbones.constant_velocity.ConstantVelocityForecaster"
     with pytest.raises(ImportError, match="cannot be imported"):
         BackboneWrapper("backbones.nope.Model")
+
+
+@pytest.mark.parametrize("backbone", ["reference", "constant_velocity"])
+def test_real_scenario_runs_through_the_wrapper(real_root: Path, backbone: str) -> None:
+    model = _small_reference() if backbone == "reference" else ConstantVelocityForecaster()
+    cb = Collect()
+    results = _trainer(callbacks=[cb]).test(BackboneWrapper(model, hooks=HOOKS), datamodule=AV2DataModule(real_root),
+                                            verbose=False)
+    assert all(torch.isfinite(torch.tensor(v)) for k, v in results[0].items() if "overall" in k)
+    forecast = cb.outputs[0]["forecast"]
+    assert forecast.agent_type == ["vehicle"] and forecast.trajectories.shape == (1, 6, 60, 2)
+    # predictions start near the focal agent's last observed position (global frame)
+    start = forecast.trajectories[0, :, 0]
+    last = cb.outputs[0]["batch"]["history"][0, -1]
+    assert float((start - last).norm(dim=-1).min()) < (50.0 if backbone == "reference" else 3.0)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from sim_helpers import tiny_config
 
 from tracs_plugins.sim import SimConfig

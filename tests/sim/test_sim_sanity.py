@@ -64,9 +64,8 @@ def test_compliant_agents_stay_on_permitted_lanes(episode) -> None:
     col = np.array([classes.index(c) for c in episode.agent_class])
     ok = allowed[np.maximum(loc, 0), col[:, None]]
     compliant = (episode.violation == "")[:, None]
-    known = valid & (loc >= 0)  # SUMO reports no lane for a vehicle in its insertion step
-    assert known.sum() >= 0.999 * valid.sum()
-    bad = compliant & known & ~ok
+    assert (loc[valid] >= 0).all()  # every state has a lane (vehicles) or an edge (pedestrians)
+    bad = compliant & valid & ~ok
     assert not bad.any(), [episode.traj.locations[loc[a, s]] for a, s in zip(*np.nonzero(bad), strict=True)][:5]
     kind = episode.table.kind[np.maximum(loc, 0)]
     peds = (episode.agent_class == "pedestrian")[:, None] & valid

@@ -94,7 +94,9 @@ class ReferenceMap:
 
     def vertex_distance(self, p: np.ndarray) -> float:
         """Distance to the nearest vertex of the (translated) geometry: the paper's min over V_f."""
-        return float(shapely.MultiPoint(shapely.get_coordinates(self.geometry)).distance(Point(p)))
+        if getattr(self, "_vertex_points", None) is None:
+            self._vertex_points = shapely.MultiPoint(shapely.get_coordinates(self.geometry))
+        return float(self._vertex_points.distance(Point(p)))
 
     def meets(self, a: np.ndarray, b: np.ndarray, tol: float) -> bool:
         seg = _segment(a, b)
@@ -108,22 +110,28 @@ class ReferenceMap:
             return False
         return any(bool(seg.crosses(c)) for c in self.components)
 
+    def _vertex_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every vertex of the translated central lines (as shapely Points) with next(v) - v as a unit."""
+        if getattr(self, "_vertex_cache", None) is None:
+            dx, dy = self._offset
+            segs = self._dirs
+            vertices, dirs = [], []
+            for i, s in enumerate(segs):  # walk the polylines vertex by vertex
+                vertices.append(Point(s[0] + dx, s[1] + dy))
+                dirs.append((s[2:] - s[:2]) / np.linalg.norm(s[2:] - s[:2]))
+                if i == len(segs) - 1 or not np.array_equal(segs[i + 1, :2], s[2:]):  # a line's last vertex
+                    vertices.append(Point(s[2] + dx, s[3] + dy))
+                    dirs.append(np.zeros(2))
+            self._vertex_cache = (np.array(vertices, dtype=object), np.array(dirs))
+        return self._vertex_cache
+
     def vertex_cos(self, p: np.ndarray, heading: np.ndarray) -> float:
         """The paper's literal follows: closest vertex v' of the central lines, direction next(v') - v'."""
         if len(self._dirs) == 0:
             return 0.0
-        dx, dy = self._offset
-        segs = self._dirs
-        vertices, dirs = [], []
-        for i, s in enumerate(segs):  # walk the polylines vertex by vertex
-            vertices.append((s[0] + dx, s[1] + dy))
-            dirs.append((s[2:] - s[:2]) / np.linalg.norm(s[2:] - s[:2]))
-            last = i == len(segs) - 1 or not np.array_equal(segs[i + 1, :2], s[2:])
-            if last:
-                vertices.append((s[2] + dx, s[3] + dy))
-                dirs.append(np.zeros(2))
-        d = np.array([Point(v).distance(Point(p)) for v in vertices])
-        t = np.array(dirs)[d <= d.min() + TIE_EPS].sum(axis=0)
+        vertices, dirs = self._vertex_table()
+        d = shapely.distance(vertices, Point(p))
+        t = dirs[d <= d.min() + TIE_EPS].sum(axis=0)
         n = math.hypot(*t)
         return float(np.dot(t / n, heading)) if n > 1e-9 else 0.0
 

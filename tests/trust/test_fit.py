@@ -98,7 +98,8 @@ def test_cli_fit_writes_results_and_plots(synthetic_caches, tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     for name in ("trust_head.ckpt", "test_results.json", "test_results.csv", "test_results.md",
                  "test_scenarios.csv", "sweep_internal.csv", "sweep_test.csv", "summary.json",
-                 "learning_curves.png", "sweep_internal.png", "sweep_test.png"):
+                 "learning_curves.png", "sweep_internal.png", "sweep_test.png", "table1/table1.md",
+                 "table1/table1.tex", "table1/table1.csv"):
         assert (out / name).is_file(), name
     assert (out / "learning_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     results = json.loads((out / "test_results.json").read_text())
@@ -162,6 +163,17 @@ def test_mismatched_latent_size_is_a_clear_error(synth, fitted, tmp_path, capsys
     inputs = join_inputs(cache, load_symbolic_file(sym))
     with pytest.raises(TrustInputError, match="do not fit this gate"):
         fit.gate.predict(inputs.features().float(), inputs.latents)
+
+
+def test_features_must_be_made_like_at_fit_time(fitted):
+    from dataclasses import replace
+
+    from tracs_plugins.trust.evaluate import evaluate_gate
+
+    fit, inputs = fitted
+    assert fit.gate.use_focal_origin
+    with pytest.raises(TrustInputError, match="focal origins"):
+        evaluate_gate(fit.gate, replace(inputs, origin=None))
 
 
 def test_symbolic_scores_must_cover_the_cache(synth, tmp_path):

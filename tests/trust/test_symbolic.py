@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tracs_plugins.cache import chunk_from_forecast, write_chunk
+from tracs_plugins.cache import chunk_from_forecast, load_cache, write_chunk
 from tracs_plugins.contracts import Forecast, GroundTruth
 from tracs_plugins.trust import symbolic as symbolic_mod
 from tracs_plugins.trust.features import TrustInputError
@@ -69,3 +69,14 @@ def test_real_scene_scored_once_then_reused(real_scene, real_scenario_dir, tmp_p
     monkeypatch.setattr(symbolic_mod, "compute_symbolic", boom)
     again, path2 = cached_symbolic(tmp_path / "cache", root, None, RULES)
     assert path2 == path and torch.equal(again.symbolic, scores.symbolic)
+    assert not any(p.name.endswith(".partial") for p in (tmp_path / "cache").iterdir())  # cleaned up
+
+    # an interrupted scoring resumes from its finished chunks
+    monkeypatch.undo()
+    cached = load_cache(tmp_path / "cache")
+    part = tmp_path / "partial"
+    first = symbolic_mod.compute_symbolic(cached, root, None, RULES, partial_dir=part)
+    assert (part / "part_00000.pt").is_file()
+    monkeypatch.setattr(symbolic_mod, "_score_chunk", boom)
+    resumed = symbolic_mod.compute_symbolic(cached, root, None, RULES, partial_dir=part)
+    assert torch.equal(resumed.symbolic, first.symbolic) and torch.equal(resumed.symbolic, scores.symbolic)

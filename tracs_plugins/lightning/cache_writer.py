@@ -21,7 +21,14 @@ import torch
 from lightning.pytorch.callbacks import BasePredictionWriter
 from typing_extensions import override
 
-from tracs_plugins.cache import CacheError, chunk_from_forecast, chunk_path, read_manifest, write_chunk, write_manifest
+from tracs_plugins.cache import (
+    CacheError,
+    chunk_from_forecast,
+    chunk_path,
+    read_manifest,
+    write_chunk,
+    write_manifest,
+)
 from tracs_plugins.contracts import Forecast, GroundTruth
 
 __all__ = ["PredictionCacheWriter", "existing_chunks"]

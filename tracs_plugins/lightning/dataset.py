@@ -57,14 +57,14 @@ class AV2ScenarioDataset(Dataset):
         split_dir: str | Path,
         scenario_ids: Sequence[str],
         split: str,
-        config: FeatureConfig = FeatureConfig(),
+        config: FeatureConfig | None = None,
         cache_dir: str | Path | None = None,
     ) -> None:
         self.split_dir = Path(split_dir)
         self.scenario_ids = list(scenario_ids)
         self.split = split
-        self.config = config
-        self.cache_dir = Path(cache_dir) / split / config.digest if cache_dir is not None else None
+        self.config = config or FeatureConfig()
+        self.cache_dir = Path(cache_dir) / split / self.config.digest if cache_dir is not None else None
 
     def __len__(self) -> int:
         return len(self.scenario_ids)

@@ -300,6 +300,8 @@ def _quiet() -> None:
     """Progress bars and the stage lines are the demo's output; library chatter goes to the logs."""
     level = os.environ.get("TRACS_LOG_LEVEL", "WARNING")
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    import lightning.pytorch  # noqa: F401  (it sets its loggers to INFO on import: import first, then lower)
+
     for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
         logging.getLogger(name).setLevel(level)
     warnings.filterwarnings("ignore", category=DeprecationWarning)
@@ -307,6 +309,7 @@ def _quiet() -> None:
     warnings.filterwarnings("ignore", message=".*custom batch sampler.*")
     warnings.filterwarnings("ignore", message=".*does not have many workers.*")
     warnings.filterwarnings("ignore", message=".*inplace keyword.*")
+    warnings.filterwarnings("ignore", message=".*exists and is not empty.*")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -184,7 +184,7 @@ def _resample(lines: list[np.ndarray], num_points: int) -> np.ndarray:
     return p0 + frac * (p1 - p0)
 
 
-def extract_features(scenario_dir: str | Path, config: FeatureConfig = FeatureConfig()) -> dict[str, Any]:
+def extract_features(scenario_dir: str | Path, config: FeatureConfig | None = None) -> dict[str, Any]:
     """One scenario's item (numpy arrays and strings); raises :class:`SceneError` with the file.
 
     Returns a dict with ``scenario_id``, ``track_id``, ``agent_class`` (index into
@@ -194,6 +194,7 @@ def extract_features(scenario_dir: str | Path, config: FeatureConfig = FeatureCo
     ``agent_valid`` ``[A, H]``, ``agent_type`` ``[A]`` (index into AV2_OBJECT_TYPES),
     ``lane_points`` ``[L, P, 2]`` (local), ``lane_type`` ``[L]``, ``lane_intersection`` ``[L]``.
     """
+    config = config or FeatureConfig()
     parquet, map_path = find_scenario_files(scenario_dir)
     df = _read_table(parquet)
     try:

@@ -9,7 +9,14 @@ writes ``<root>/<split>/<scenario_id>/{scenario_<id>.parquet, log_map_archive_<i
 and ``<root>/manifest.json``; every folder loads with :func:`tracs_plugins.scene.load_scene`.
 """
 
-from tracs_plugins.sim.config import VIOLATIONS, DemandConfig, NetworkConfig, SimConfig, ViolationConfig, WindowConfig
+from tracs_plugins.sim.config import (
+    VIOLATIONS,
+    DemandConfig,
+    NetworkConfig,
+    SimConfig,
+    ViolationConfig,
+    WindowConfig,
+)
 from tracs_plugins.sim.dataset import generate_dataset
 from tracs_plugins.sim.errors import (
     DemandError,

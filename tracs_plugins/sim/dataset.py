@@ -28,7 +28,6 @@ from tracs_plugins.sim.config import SimConfig
 from tracs_plugins.sim.episode import EpisodeSpec, run_episode
 from tracs_plugins.sim.errors import DemandError, SimError
 from tracs_plugins.sim.netmodel import read_network
-from tracs_plugins.sim.windows import quotas
 
 __all__ = ["generate_dataset", "plan_episodes", "config_hash", "MANIFEST_NAME"]
 
@@ -129,7 +128,7 @@ def _run(cfg: SimConfig, specs: list[EpisodeSpec], records: dict[int, dict[str, 
                 if bar is not None:
                     bar.advance(task)
         else:
-            with mp.get_context("fork").Pool(workers) as pool:
+            with mp.get_context("spawn").Pool(workers) as pool:  # safe next to threads (torch)
                 for rec in pool.imap_unordered(_worker, [(cfg, s) for s in todo]):
                     records[rec["index"]] = rec
                     if bar is not None:

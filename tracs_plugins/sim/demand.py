@@ -17,7 +17,6 @@ Each agent breaks at most one rule; the rates of one class must sum to at most 1
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -168,6 +167,3 @@ def write_routes(path: Path, agents: list[Agent], violations: ViolationConfig) -
     lines.append("</routes>")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
-
-def expected_agents(demand: DemandConfig) -> int:
-    return int(math.floor(demand.agents_per_minute * (demand.warmup_s + demand.duration_s) / 60.0))

@@ -146,7 +146,9 @@ def write_scenario(directory: Path, scenario_id: str, payload, av2_map: AV2Map, 
         if hasattr(payload, "to_parquet"):
             payload.to_parquet(Path(tmp))
         else:
-            from av2.datasets.motion_forecasting.scenario_serialization import serialize_argoverse_scenario_parquet
+            from av2.datasets.motion_forecasting.scenario_serialization import (
+                serialize_argoverse_scenario_parquet,
+            )
 
             serialize_argoverse_scenario_parquet(Path(tmp), payload)
         os.replace(tmp, parquet)

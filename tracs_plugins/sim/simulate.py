@@ -57,7 +57,7 @@ def run_sumo(net: Path, routes: Path, fcd: Path, end_s: float, dt: float, seed: 
     run_tool("sumo", [
         "-n", str(net), "-r", str(routes), "--begin", "0", "--end", f"{end_s:.1f}",
         "--step-length", f"{dt:g}", "--seed", str(seed), "--fcd-output", str(fcd),
-        "--fcd-output.attributes", "x,y,angle,speed,lane,edge",
+        "--fcd-output.attributes", "x,y,angle,speed,lane,edge", "--output.column-header", "plain",
         "--pedestrian.model", "striping", "--ignore-route-errors", "--max-depart-delay", "10",
         "--collision.action", "warn", "--time-to-teleport", "30", "--time-to-teleport.remove",
         "--no-step-log", "--no-warnings", "--duration-log.disable", "--threads", "1",
@@ -69,12 +69,17 @@ def run_sumo(net: Path, routes: Path, fcd: Path, end_s: float, dt: float, seed: 
 def read_fcd(fcd: Path, dt: float) -> Trajectories:
     """Scatter the FCD table into ``[agents, steps]`` arrays (vectorised)."""
     import pandas as pd
+    import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     table = pq.read_table(fcd)
+    missing = {"time", "id", "x", "y", "angle", "speed"} - set(table.column_names)
+    if missing:
+        raise SimError(f"{fcd}: FCD without columns {sorted(missing)}; write it with --output.column-header plain")
+    table = table.filter(pc.is_valid(table.column("id")))  # steps without any agent have a null row
     if table.num_rows == 0:
         raise SimError(f"{fcd}: SUMO produced no vehicle or person states; is the demand empty?")
-    cols = {name.split("_", 1)[-1]: table.column(name) for name in table.column_names}
+    cols = {name: table.column(name) for name in table.column_names}
     t = cols["time"].to_numpy()
     step = np.rint(t / dt).astype(np.int64)
     ids, agent_uniques = pd.factorize(cols["id"].to_numpy(zero_copy_only=False), sort=True)

@@ -145,14 +145,16 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
                 lane.lane_type,
             )
             continue
-        poly = shapely.Polygon(_xy(lane.polygon_boundary))
+        left, right = (
+            _xy(lane.left_lane_boundary.xyz),
+            _xy(lane.right_lane_boundary.xyz),
+        )  # av2 rebuilds these per call
+        poly = shapely.Polygon(np.concatenate([right, left[::-1]]))  # av2's polygon_boundary ring
         cl = _json_centerline(scene.map_json, lane_id)
         if cl is None:  # maps without native centerlines (e.g. the av2 dummy map): midpoint line
             from av2.geometry.interpolate import compute_midpoint_line
 
-            cl, _ = compute_midpoint_line(
-                _xy(lane.left_lane_boundary.xyz), _xy(lane.right_lane_boundary.xyz), num_interp_pts=10
-            )
+            cl, _ = compute_midpoint_line(left, right, num_interp_pts=10)
             cl = _xy(cl)
         centerline_of[int(lane_id)] = cl
         lane_poly_of[int(lane_id)] = poly
@@ -161,14 +163,13 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
         if lane.is_intersection:
             inter_polys.append(poly)
             inter_centers.append(cl)
-        for boundary, mark in (
-            (lane.left_lane_boundary, lane.left_mark_type),
-            (lane.right_lane_boundary, lane.right_mark_type),
-        ):
+        for boundary, mark in ((left, lane.left_mark_type), (right, lane.right_mark_type)):
             for feature in mark_category(str(mark.value), config.mixed_marks):
-                marks[feature].append(_xy(boundary.xyz))
+                marks[feature].append(boundary)
     drivable = [
-        shapely.Polygon(_xy(da.xyz)) for da in smap.vector_drivable_areas.values() if len(da.xyz) >= 3
+        shapely.Polygon(xy)
+        for xy in (_xy(da.xyz) for da in smap.vector_drivable_areas.values())
+        if len(xy) >= 3
     ]
     crossings, crossing_mid = [], []
     for pc in smap.vector_pedestrian_crossings.values():

@@ -25,13 +25,14 @@ def empty_edges() -> np.ndarray:
 
 
 def segments_of_lines(lines: list[np.ndarray]) -> np.ndarray:
-    """``[S, 4]`` directed segments ``(ax, ay, bx, by)`` of polylines (each ``[n, 2]``)."""
-    parts = [np.concatenate([p[:-1], p[1:]], axis=1) for p in lines if len(p) >= 2]
-    if not parts:
+    """``[S, 4]`` directed segments ``(ax, ay, bx, by)`` of polylines (each ``[n, 2+]``), in order."""
+    lines = [p for p in lines if len(p) >= 2]
+    if not lines:
         return empty_edges()
-    segs = np.concatenate(parts, axis=0).astype(np.float64)
-    keep = np.any(segs[:, :2] != segs[:, 2:], axis=1)  # drop zero-length segments
-    return segs[keep]
+    pts = np.concatenate([np.asarray(p, dtype=np.float64)[:, :2] for p in lines])
+    ids = np.repeat(np.arange(len(lines)), [len(p) for p in lines])
+    segs = np.concatenate([pts[:-1], pts[1:]], axis=1)[ids[1:] == ids[:-1]]  # no segment across two lines
+    return segs[np.any(segs[:, :2] != segs[:, 2:], axis=1)]  # drop zero-length segments
 
 
 def boundary_edges(geometry: Any) -> np.ndarray:

@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 _CHUNK = 1 << 21  # elements of one [M, E] block, bounds temporary memory
-BLOCK = 6  # consecutive centres pruned together (60 AV2 steps = 10 blocks per mode)
+BLOCK = 10  # consecutive centres pruned together (60 AV2 steps = 6 blocks per mode)
 TIE_EPS = 1e-6  # metres: segments this close to the nearest one count as tied (a vertex)
 
 

@@ -73,11 +73,11 @@ class MapProbe:
         return 2.0 * float(np.sqrt((self.d**2).sum(axis=1)).max()) + 1e-9
 
     @cached_property
-    def _dc_x(self) -> kernels.NearPairs:
+    def _near_x(self) -> kernels.NearPairs:
         return kernels.near_pairs(self.s.x, self.f.edges, self._window)
 
     @cached_property
-    def _dc_next(self) -> kernels.NearPairs:
+    def _near_next(self) -> kernels.NearPairs:
         return kernels.near_pairs(self.s.next, self.f.edges, self._window)
 
     def _edge_dist(self, pts: np.ndarray, near: kernels.NearPairs, over: np.ndarray | None) -> np.ndarray:
@@ -89,27 +89,29 @@ class MapProbe:
     @cached_property
     def over_x(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges, near=self._dc_x)
+            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges, near=self._near_x)
         return self.distance_x <= self.config.line_tolerance
 
     @cached_property
     def over_next(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges, near=self._dc_next)
+            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges, near=self._near_next)
         return self.distance_next <= self.config.line_tolerance
 
     @cached_property
     def distance_x(self) -> np.ndarray:
         """Shapely distance at x (0 inside an area)."""
         if self.f.kind == AREA:
-            return np.where(self.over_x, 0.0, self._edge_dist(self.s.x, self._dc_x, self.over_x))
-        return self._edge_dist(self.s.x, self._dc_x, None)
+            return np.where(self.over_x, 0.0, self._edge_dist(self.s.x, self._near_x, self.over_x))
+        return self._edge_dist(self.s.x, self._near_x, None)
 
     @cached_property
     def distance_next(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return np.where(self.over_next, 0.0, self._edge_dist(self.s.next, self._dc_next, self.over_next))
-        return self._edge_dist(self.s.next, self._dc_next, None)
+            return np.where(
+                self.over_next, 0.0, self._edge_dist(self.s.next, self._near_next, self.over_next)
+            )
+        return self._edge_dist(self.s.next, self._near_next, None)
 
     @cached_property
     def step_hits(self) -> tuple[np.ndarray, np.ndarray]:

@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
     fit.add_argument("--max-epochs", type=int, default=None, help="overrides the config's max_epochs")
     fit.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline by default)")
+    fit.add_argument("--scoring-workers", type=int, default=None, help="processes computing TraCS scores")
 
     ev = sub.add_parser("evaluate", help="apply a fitted gate (saved theta) to a prediction cache")
     ev.add_argument("--checkpoint", required=True, type=Path, help="trust_head.ckpt written by `tracs trust fit`")
@@ -70,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "fit":
             from tracs_plugins.trust.pipeline import run_fit
 
-            config = _config(args.config, seed=args.seed, max_epochs=args.max_epochs, wandb=args.wandb or None)
+            config = _config(args.config, seed=args.seed, max_epochs=args.max_epochs, wandb=args.wandb or None,
+                             scoring_workers=args.scoring_workers)
             summary = run_fit(
                 args.val_cache, args.test_cache, args.out, args.data_root, args.rules, config,
                 args.val_split, args.test_split, args.symbolic_val, args.symbolic_test,

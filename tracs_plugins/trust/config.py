@@ -37,6 +37,9 @@ class TrustConfig:
         wandb_project: W&B project name.
         num_workers: DataLoader workers (features are in memory; 0 is fastest).
         scoring_batch_size: scenes per TraCS scorer call when computing symbolic scores.
+        scoring_workers: processes computing TraCS scores in parallel (0: in-process).
+        torch_threads: intra-op threads during the fit (None: torch's default). The head
+            is tiny; on shared or small CPUs 1 thread is often several times faster.
     """
 
     seed: int = 0
@@ -63,6 +66,8 @@ class TrustConfig:
     wandb_project: str = "tracs-trust"
     num_workers: int = 0
     scoring_batch_size: int = 32
+    scoring_workers: int = 0
+    torch_threads: int | None = None
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)

@@ -173,10 +173,19 @@ def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: s
     Raises:
         TrustInputError: too few scenarios for the split, or unusable inputs.
     """
+    config = config or TrustConfig()
+    before = torch.get_num_threads()
+    if config.torch_threads:
+        torch.set_num_threads(int(config.torch_threads))
+    try:
+        return _fit_trust(inputs, config, Path(out_dir))
+    finally:
+        torch.set_num_threads(before)
+
+
+def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path) -> TrustFit:
     from tracs_plugins.trust.module import split_folds
 
-    config = config or TrustConfig()
-    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     train_idx, val_idx = split_folds(len(inputs), config.val_fraction, config.seed)
     features = inputs.features().float()
@@ -192,7 +201,7 @@ def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: s
         best_path = checkpoint.best_model_path
         if not best_path:
             raise TrustInputError("training produced no checkpoint (no validation epoch ran); check max_epochs")
-        best = torch.load(best_path, map_location="cpu", weights_only=False)
+        best = torch.load(best_path, map_location="cpu", weights_only=True)
         best_epoch = int(best["epoch"])
         best_val = float(checkpoint.best_model_score)
         epochs_run = int(trainer.current_epoch)

@@ -28,7 +28,7 @@ GATE_KEY = "tracs_trust"
 
 def save_gate_checkpoint(lightning_ckpt: str | Path, out: str | Path, gate_info: dict[str, Any]) -> Path:
     """Copy a Lightning checkpoint to ``out`` (atomically) with the gate metadata added."""
-    checkpoint = torch.load(Path(lightning_ckpt), map_location="cpu", weights_only=False)
+    checkpoint = torch.load(Path(lightning_ckpt), map_location="cpu", weights_only=True)
     checkpoint[GATE_KEY] = dict(gate_info)
     buffer = io.BytesIO()
     torch.save(checkpoint, buffer)
@@ -80,7 +80,7 @@ class TrustGate:
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no trust checkpoint; run `tracs trust fit ... --out DIR` first")
         try:
-            ckpt = torch.load(path, map_location=map_location, weights_only=False)
+            ckpt = torch.load(path, map_location=map_location, weights_only=True)
         except Exception as exc:
             raise TrustInputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
         if not isinstance(ckpt, dict) or GATE_KEY not in ckpt or "state_dict" not in ckpt:

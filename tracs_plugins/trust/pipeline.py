@@ -51,7 +51,8 @@ def load_split(
                 f"{cache_dir}: TraCS scores need --data-root and --rules (or pass precomputed --symbolic-* files)"
             )
         split = split or read_manifest(cache_dir).get("split") or default_split
-        scores, path = cached_symbolic(cache_dir, data_root, split, rules, None, config.scoring_batch_size, cached)
+        scores, path = cached_symbolic(cache_dir, data_root, split, rules, None, config.scoring_batch_size, cached,
+                                       config.scoring_workers)
         log.info("TraCS scores of %s: %s", cache_dir, path)
     return join_inputs(cached, scores, source=str(cache_dir))
 
@@ -74,19 +75,13 @@ def _plots(fit: TrustFit | None, evaluation: TrustEvaluation, out: Path, gate: T
     return paths
 
 
-def _table1(evaluation: TrustEvaluation, out: Path) -> list[Path]:
-    """Also write the project's Table 1 files when the table writer is installed."""
-    try:
-        from tracs_plugins.reports.table1 import write_table1
-    except ImportError:
-        return []
-    results = {"Base": evaluation.metrics["base"], "+TraCS": evaluation.metrics["gated_" + evaluation.policy]}
-    try:
-        written = write_table1(results, out / "table1")
-    except (TypeError, ValueError, KeyError) as exc:  # a writer expecting another layout must not lose our results
-        log.warning("Table 1 writer could not take the trust results (%s); see test_results.md", exc)
-        return []
-    return [Path(p) for p in written] if isinstance(written, list | tuple) else [Path(str(written))]
+def _table1(evaluation: TrustEvaluation, out: Path, backbone: str) -> list[Path]:
+    """The project's Table 1 files (Base vs gated fusion with the saved policy)."""
+    from tracs_plugins.reports.table1 import DEFAULT_METRICS, POINT_METRICS, write_table1
+
+    arms = {"base": evaluation.metrics["base"], "tracs": evaluation.metrics["gated_" + evaluation.policy]}
+    written = write_table1({backbone: arms}, out / "table1", metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS))
+    return [Path(p) for p in written.values()]
 
 
 def run_fit(
@@ -116,7 +111,7 @@ def run_fit(
     evaluation = evaluate_gate(fit.gate, test, config.thresholds)
     files = write_evaluation(evaluation, out)
     files += _plots(fit, evaluation, out, fit.gate)
-    files += _table1(evaluation, out)
+    files += _table1(evaluation, out, str(read_manifest(test_cache).get("backbone") or "backbone"))
     summary = {
         "checkpoint": str(fit.checkpoint),
         "theta": fit.gate.theta,

@@ -12,6 +12,7 @@ import hashlib
 import io
 import json
 import logging
+import shutil
 from collections.abc import Sequence
 from dataclasses import asdict, is_dataclass, replace
 from pathlib import Path
@@ -98,6 +99,40 @@ def _starmap_settings(starmap: Any) -> Any:
     return StarMapConfig()
 
 
+_WORKER_SCORER: Any = None
+
+
+def _init_worker(rules: Any, starmap: Any) -> None:
+    """Process-pool initializer: one scorer per worker, one torch thread (the pool is the parallelism)."""
+    global _WORKER_SCORER
+    torch.set_num_threads(1)
+    _WORKER_SCORER = _make_scorer(rules, starmap)
+
+
+def _score_chunk(
+    scorer: Any, dirs: list[Path], forecast: Forecast
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(symbolic [b, K], origin [b, 2])`` of one chunk of scenes."""
+    from tracs_plugins.scene import load_scene
+
+    scenes = [load_scene(d) for d in dirs]
+    for scene, sid in zip(scenes, forecast.scenario_id, strict=True):
+        if scene.scenario_id != sid:
+            raise TrustInputError(f"{scene.directory}: holds scenario {scene.scenario_id!r}, cache says {sid!r}")
+    scores = scorer.score(scenes, forecast)
+    return torch.as_tensor(scores.symbolic).detach().cpu().float(), focal_origins(scenes)
+
+
+def _score_chunk_in_worker(dirs: list[Path], forecast: Forecast) -> tuple[torch.Tensor, torch.Tensor]:
+    return _score_chunk(_WORKER_SCORER, dirs, forecast)
+
+
+def _save(path: Path, data: dict[str, Any]) -> None:
+    buffer = io.BytesIO()
+    torch.save(data, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
 def compute_symbolic(
     cached: CachedPredictions,
     data_root: str | Path,
@@ -105,24 +140,56 @@ def compute_symbolic(
     rules: Any,
     starmap: Any = None,
     batch_size: int = 32,
+    workers: int = 0,
+    partial_dir: str | Path | None = None,
 ) -> SymbolicScores:
-    """Score every cached scenario with TraCS (``batch_size`` scenes per scorer call)."""
-    from tracs_plugins.scene import load_scene
+    """Score every cached scenario with TraCS, ``batch_size`` scenes per scorer call.
 
-    scorer = _make_scorer(rules, starmap)
+    Args:
+        workers: processes scoring chunks in parallel (0: in this process).
+        partial_dir: if given, each finished chunk is written there atomically and
+            skipped on a re-run, so an interrupted scoring resumes where it stopped.
+    """
     fc = cached.forecast
-    symbolic, origins = [], []
-    for start in range(0, fc.batch_size, batch_size):
+    starts = list(range(0, fc.batch_size, batch_size))
+    partial = None if partial_dir is None else Path(partial_dir)
+    results: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    todo = []
+    for i, start in enumerate(starts):
+        part = None if partial is None else partial / f"part_{i:05d}.pt"
+        if part is not None and part.is_file():
+            data = torch.load(part, map_location="cpu", weights_only=True)
+            if list(data["scenario_id"]) == fc.scenario_id[start : start + batch_size]:
+                results[i] = (data["symbolic"], data["origin"])
+                continue
         stop = min(start + batch_size, fc.batch_size)
-        scenes = [load_scene(scene_dir(data_root, split, sid)) for sid in fc.scenario_id[start:stop]]
-        for scene, sid in zip(scenes, fc.scenario_id[start:stop], strict=True):
-            if scene.scenario_id != sid:
-                raise TrustInputError(f"{scene.directory}: holds scenario {scene.scenario_id!r}, cache says {sid!r}")
-        scores = scorer.score(scenes, slice_forecast(fc, start, stop))
-        symbolic.append(torch.as_tensor(scores.symbolic).detach().cpu().float())
-        origins.append(focal_origins(scenes))
-        log.info("TraCS scores: %d / %d scenarios", stop, fc.batch_size)
-    return SymbolicScores(list(fc.scenario_id), torch.cat(symbolic), torch.cat(origins))
+        dirs = [scene_dir(data_root, split, sid) for sid in fc.scenario_id[start:stop]]
+        todo.append((i, dirs, slice_forecast(fc, start, stop), part))
+    if results:
+        log.info("TraCS scores: resuming, %d of %d chunks already done", len(results), len(starts))
+
+    def done(i: int, value: tuple[torch.Tensor, torch.Tensor], forecast: Forecast, part: Path | None) -> None:
+        results[i] = value
+        if part is not None:
+            _save(part, {"scenario_id": forecast.scenario_id, "symbolic": value[0], "origin": value[1]})
+        log.info("TraCS scores: %d / %d chunks", len(results), len(starts))
+
+    if workers and len(todo) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                                 initargs=(rules, starmap)) as pool:
+            futures = [(pool.submit(_score_chunk_in_worker, d, f), i, f, p) for i, d, f, p in todo]
+            for future, i, f, p in futures:
+                done(i, future.result(), f, p)
+    elif todo:
+        scorer = _make_scorer(rules, starmap)
+        for i, d, f, p in todo:
+            done(i, _score_chunk(scorer, d, f), f, p)
+    symbolic = torch.cat([results[i][0] for i in range(len(starts))])
+    origin = torch.cat([results[i][1] for i in range(len(starts))])
+    return SymbolicScores(list(fc.scenario_id), symbolic, origin)
 
 
 def cached_symbolic(
@@ -133,8 +200,13 @@ def cached_symbolic(
     starmap: Any = None,
     batch_size: int = 32,
     cached: CachedPredictions | None = None,
+    workers: int = 0,
 ) -> tuple[SymbolicScores, Path]:
-    """Load ``symbolic_<key>.pt`` beside the cache, computing and writing it first if absent."""
+    """Load ``symbolic_<key>.pt`` beside the cache, computing and writing it first if absent.
+
+    Finished chunks are kept in ``.symbolic_<key>.partial/`` until the whole file is
+    written, so an interrupted run resumes instead of starting over.
+    """
     cache_dir = Path(cache_dir)
     cached = cached if cached is not None else load_cache(cache_dir)
     key = symbolic_cache_key(rules, _starmap_settings(starmap), cached.forecast.scenario_id)
@@ -142,8 +214,8 @@ def cached_symbolic(
     if path.is_file():
         log.info("%s: reusing TraCS scores", path)
         return load_symbolic_file(path), path
-    scores = compute_symbolic(cached, data_root, split, rules, starmap, batch_size)
-    buffer = io.BytesIO()
-    torch.save(scores.to_dict(), buffer)
-    atomic_write_bytes(path, buffer.getvalue())
+    partial = cache_dir / f".symbolic_{key}.partial"
+    scores = compute_symbolic(cached, data_root, split, rules, starmap, batch_size, workers, partial)
+    _save(path, scores.to_dict())
+    shutil.rmtree(partial, ignore_errors=True)
     return scores, path
