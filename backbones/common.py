@@ -13,7 +13,8 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["MaskedMeanPool", "future_in_agent_frame", "step_velocities", "require_keys"]
+__all__ = ["MaskedMeanPool", "future_in_agent_frame", "step_velocities", "require_keys", "recent_velocity",
+           "ctrv_rollout"]
 
 
 def require_keys(batch: Mapping[str, Any], keys: tuple[str, ...], who: str) -> None:
@@ -51,3 +52,32 @@ class MaskedMeanPool(nn.Module):
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         w = mask.to(tokens.dtype)[..., None]
         return (tokens * w).sum(1) / w.sum(1).clamp_min(1.0)
+
+
+def recent_velocity(positions: torch.Tensor, valid: torch.Tensor, window: int, dt: float) -> torch.Tensor:
+    """Mean velocity (m/s) over the last ``window`` observed steps ``[..., 2]``; 0 without two observations."""
+    disp = step_velocities(positions, valid)[..., -window:, :]
+    both = torch.zeros_like(valid)
+    both[..., 1:] = valid[..., 1:] & valid[..., :-1]
+    w = both[..., -window:].to(positions.dtype)[..., None]
+    return (disp * w).sum(-2) / w.sum(-2).clamp_min(1.0) / dt
+
+
+def ctrv_rollout(start: torch.Tensor, velocity: torch.Tensor, speed_factors: torch.Tensor, yaw_rates: torch.Tensor,
+                 num_steps: int, dt: float) -> torch.Tensor:
+    """Constant speed, constant turn rate rollouts ``[B, K, T, 2]``.
+
+    ``start`` ``[B, 2]`` and ``velocity`` ``[B, 2]`` (m/s); mode k moves at ``speed_factors[k]``
+    times the speed and turns at ``yaw_rates[k]`` rad/s (exact integral; yaw rate 0 is a
+    straight line).
+    """
+    speed = velocity.norm(dim=-1)[:, None, None]  # [B, 1, 1]
+    heading0 = torch.atan2(velocity[:, 1], velocity[:, 0])[:, None, None]
+    t = torch.arange(1, num_steps + 1, device=velocity.device, dtype=velocity.dtype) * dt  # [T]
+    omega = yaw_rates.to(velocity)[None, :, None]  # [1, K, 1]
+    small = omega.abs() < 1e-6
+    safe = torch.where(small, torch.ones_like(omega), omega)
+    dx = torch.where(small, t * torch.cos(heading0), (torch.sin(heading0 + safe * t) - torch.sin(heading0)) / safe)
+    dy = torch.where(small, t * torch.sin(heading0), (torch.cos(heading0) - torch.cos(heading0 + safe * t)) / safe)
+    scale = speed * speed_factors.to(velocity)[None, :, None]  # [B, K, 1]
+    return start[:, None, None, :] + (scale[..., None] * torch.stack([dx, dy], dim=-1))

@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from backbones.common import MaskedMeanPool, require_keys, step_velocities
+from backbones.common import MaskedMeanPool, ctrv_rollout, recent_velocity, require_keys
 
 __all__ = ["ConstantVelocityForecaster", "HOOKS"]
 
@@ -75,38 +75,17 @@ class ConstantVelocityForecaster(nn.Module):
         self.scene_pool = MaskedMeanPool()
         self.mode_head = nn.Identity()  # the fixed logits pass through it, so the same hooks fit both backbones
 
-    def _velocity(self, positions: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """Mean displacement per second over the last ``velocity_window`` steps ``[..., 2]``."""
-        disp = step_velocities(positions, valid)[..., -self.velocity_window:, :]
-        both = valid[..., -self.velocity_window:].clone()
-        both[..., 1:] &= valid[..., -self.velocity_window:-1]
-        if positions.shape[-2] >= self.velocity_window + 1:
-            both[..., 0] &= valid[..., -self.velocity_window - 1]
-        w = both.to(positions.dtype)[..., None]
-        return (disp * w).sum(-2) / w.sum(-2).clamp_min(1.0) / self.dt
-
     def forward(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         require_keys(batch, ("agent_positions", "agent_valid", "agent_mask"), type(self).__name__)
         positions, valid = batch["agent_positions"], batch["agent_valid"]
-        vel = self._velocity(positions, valid)  # [B, A, 2] agent frame, m/s
+        vel = recent_velocity(positions, valid, self.velocity_window, self.dt)  # [B, A, 2] agent frame, m/s
         speed = vel.norm(dim=-1)
         last = positions[..., -1, :]
         state = torch.cat([last, vel, speed[..., None], torch.atan2(vel[..., 1], vel[..., 0])[..., None]], dim=-1)
         focal_state = self.focal_head_in(state[:, 0])
         scene = self.scene_pool(state, batch["agent_mask"])
-
-        v0 = vel[:, 0]  # [B, 2]
-        heading0 = torch.atan2(v0[:, 1], v0[:, 0])[:, None, None]  # [B, 1, 1]
-        t = torch.arange(1, self.num_future_steps + 1, device=v0.device, dtype=v0.dtype) * self.dt  # [T]
-        omega = self.yaw_rates[None, :, None]
-        speed_k = speed[:, 0, None, None] * self.speed_factors[None, :, None]  # [B, K, 1]
-        # exact integral of a constant-speed, constant-turn-rate motion (limit omega -> 0 is CV)
-        small = omega.abs() < 1e-6
-        safe = torch.where(small, torch.ones_like(omega), omega)
-        dx = torch.where(small, t * torch.cos(heading0), (torch.sin(heading0 + safe * t) - torch.sin(heading0)) / safe)
-        dy = torch.where(small, t * torch.sin(heading0), (torch.cos(heading0) - torch.cos(heading0 + safe * t)) / safe)
-        traj = last[:, 0, None, None, :] + speed_k[..., None] * torch.stack([dx, dy], dim=-1)
-        logits = self.mode_head(self.log_probabilities.expand(v0.shape[0], -1))
+        traj = ctrv_rollout(last[:, 0], vel[:, 0], self.speed_factors, self.yaw_rates, self.num_future_steps, self.dt)
+        logits = self.mode_head(self.log_probabilities.expand(traj.shape[0], -1))
         return {"trajectories": traj, "logits": logits, "focal_embedding": focal_state,
                 "scene_embedding": scene}
 

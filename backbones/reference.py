@@ -4,8 +4,13 @@ Agents (focal + neighbours) are encoded from their flattened histories, lane and
 crossing polylines by a PointNet; a small Transformer lets every agent attend to all
 agents and polylines; the focal token goes through ``focal_head_in`` (the 128-d focal
 latent), agent tokens are averaged by ``scene_pool`` (the scene latent), and K learned
-mode queries decode K trajectories of T steps and K mode logits. Training: winner-takes-
-all Huber regression on the mode with the lowest ADE + cross-entropy on that mode.
+mode queries decode K trajectories of T steps and K mode logits. Each mode's trajectory
+is a learned residual on a kinematic prior: a constant-speed, constant-turn-rate rollout
+of the focal agent's recent velocity with a per-mode speed factor and yaw rate (the
+residual head starts at zero, so training starts from K distinct plausible modes
+instead of K identical ones, which WTA training would have to break apart first).
+Training: winner-takes-all Huber regression on the mode with the lowest ADE +
+cross-entropy on that mode.
 
 Hook paths for :class:`tracs_plugins.lightning.BackboneWrapper`:
 ``focal_head_in`` -> ``[B, D]``, ``scene_pool`` -> ``[B, D]``, ``mode_head`` -> ``[B, K]``.
@@ -13,14 +18,21 @@ Hook paths for :class:`tracs_plugins.lightning.BackboneWrapper`:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from backbones.common import MaskedMeanPool, future_in_agent_frame, require_keys, step_velocities
+from backbones.common import (
+    MaskedMeanPool,
+    ctrv_rollout,
+    future_in_agent_frame,
+    recent_velocity,
+    require_keys,
+    step_velocities,
+)
 
 __all__ = ["ReferenceForecaster", "wta_loss", "HOOKS"]
 
@@ -107,6 +119,11 @@ class ReferenceForecaster(nn.Module):
         num_agent_types, num_lane_types: embedding sizes (AV2 object types, polyline kinds).
         position_scale: metres per unit of the network's inputs and outputs.
         classification_weight: weight of the mode cross-entropy in the loss.
+        dt: seconds per step (AV2: 0.1), for the kinematic prior.
+        prior_speed_factors, prior_yaw_rates: the prior of each mode (K entries each;
+            default for K = 6: speeds x(1, 0.7, 1.3, 1, 1, 0.3), yaw rates (0, 0, 0, 0.2,
+            -0.2, 0) rad/s; other K: speeds spread over 0.3..1.3, no turn).
+        velocity_window: observed steps averaged for the prior's velocity.
 
     Example:
         >>> model = ReferenceForecaster(num_future_steps=60)
@@ -129,6 +146,10 @@ class ReferenceForecaster(nn.Module):
         num_lane_types: int = 4,
         position_scale: float = 10.0,
         classification_weight: float = 1.0,
+        dt: float = 0.1,
+        prior_speed_factors: Sequence[float] | None = None,
+        prior_yaw_rates: Sequence[float] | None = None,
+        velocity_window: int = 5,
     ) -> None:
         super().__init__()
         if num_modes < 1 or num_future_steps < 1:
@@ -150,6 +171,13 @@ class ReferenceForecaster(nn.Module):
         self.mode_mlp = _mlp([hidden_dim, hidden_dim, hidden_dim])
         self.traj_head = _mlp([hidden_dim, 2 * hidden_dim, num_future_steps * 2])
         self.mode_head = ModeHead(hidden_dim)
+        nn.init.zeros_(self.traj_head[-1].weight)  # start exactly at the kinematic prior
+        nn.init.zeros_(self.traj_head[-1].bias)
+        speeds, yaws = _prior(num_modes, prior_speed_factors, prior_yaw_rates)
+        self.register_buffer("prior_speed_factors", speeds)
+        self.register_buffer("prior_yaw_rates", yaws)
+        self.dt = dt
+        self.velocity_window = velocity_window
 
     def forward(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         """``trajectories`` ``[B, K, T, 2]`` (agent frame, metres) and ``logits`` ``[B, K]``."""
@@ -170,7 +198,11 @@ class ReferenceForecaster(nn.Module):
         scene = self.scene_pool(tokens[:, :num_agents], batch["agent_mask"])
         focal = self.focal_head_in(torch.cat([tokens[:, 0], agents[:, 0]], dim=-1))
         modes = self.mode_mlp(focal[:, None, :] + self.mode_queries[None])
-        traj = self.traj_head(modes).view(*modes.shape[:2], self.num_future_steps, 2) * self.position_scale
+        vel = recent_velocity(positions[:, 0], batch["agent_valid"][:, 0], self.velocity_window, self.dt)
+        prior = ctrv_rollout(positions[:, 0, -1], vel, self.prior_speed_factors, self.prior_yaw_rates,
+                             self.num_future_steps, self.dt)
+        residual = self.traj_head(modes).view(*modes.shape[:2], self.num_future_steps, 2) * self.position_scale
+        traj = prior + residual
         return {"trajectories": traj, "logits": self.mode_head(modes), "focal_embedding": focal,
                 "scene_embedding": scene}
 
@@ -178,6 +210,17 @@ class ReferenceForecaster(nn.Module):
         """Winner-takes-all loss against the batch's ``future`` (see :func:`wta_loss`)."""
         return wta_loss(output["trajectories"], output["logits"], future_in_agent_frame(batch),
                         batch["future_valid"], self.classification_weight, self.position_scale)
+
+
+def _prior(k: int, speeds: Sequence[float] | None, yaws: Sequence[float] | None) -> tuple[torch.Tensor, torch.Tensor]:
+    if speeds is None:
+        speeds = (1.0, 0.7, 1.3, 1.0, 1.0, 0.3) if k == 6 else torch.linspace(0.3, 1.3, k).tolist()
+    if yaws is None:
+        yaws = (0.0, 0.0, 0.0, 0.2, -0.2, 0.0) if k == 6 else [0.0] * k
+    if len(speeds) != k or len(yaws) != k:
+        raise ValueError(f"Expected {k} `prior_speed_factors` and `prior_yaw_rates` (one per mode) but got "
+                         f"{len(speeds)} and {len(yaws)}")
+    return torch.tensor(list(speeds), dtype=torch.float), torch.tensor(list(yaws), dtype=torch.float)
 
 
 def wta_loss(trajectories: torch.Tensor, logits: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,

@@ -15,7 +15,7 @@ backbone:                     # model.backbone of the LightningCLI configs
 hooks: {focal_embedding: focal_head_in, scene_embedding: scene_pool, mode_logits: mode_head}
 
 fit:                          # a brief training of the reference backbone
-  max_epochs: 6
+  max_epochs: 4
   batch_size: 32
   learning_rate: 0.001
   weight_decay: 0.0001

@@ -129,14 +129,17 @@ def trust_gate():  # noqa: ANN201 - TrustGate
 
 
 def run(dirs_by_batch: list[list[Path]], forecasts: list, workers: int, max_pending: int) -> tuple[float, dict]:
-    """Seconds for the whole pipeline over all batches (pool start-up excluded, as in a long test)."""
+    """Seconds for the whole pipeline over all batches (pool start-up excluded, as in a long test).
+
+    Inline runs also record this process's CPU seconds in ``metrics["_cpu_s"]``: on a shared
+    machine wall time counts the other jobs too, CPU time (nearly) does not."""
     spec = ScoringSpec((str(RULES),))
     post = TraCSPostProcessor(gate=trust_gate(), ks=(1, 6))
     with ScoringPool(spec, workers) as pool:
         if workers:  # warm the workers (imports, rule compilation): a one-off cost per run
             list(pool._executor.map(_noop, range(workers)))  # type: ignore[union-attr]
             pool.submit(forecasts[0][0], scenario_dirs=dirs_by_batch[0]).result()
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         pending, parts = [], []
         for dirs, (forecast, truth) in zip(dirs_by_batch, forecasts, strict=True):
             pending.append((pool.submit(forecast, scenario_dirs=dirs), forecast, truth))
@@ -146,26 +149,31 @@ def run(dirs_by_batch: list[list[Path]], forecasts: list, workers: int, max_pend
         for fut, f, t in pending:
             parts.append(post.finish(f, t, fut.result()))
         metrics = aggregate_metrics(ScenarioResults.concat(parts).deduplicated())
-        return time.perf_counter() - start, metrics
+        elapsed = time.perf_counter() - start
+        if workers == 0:
+            metrics["_cpu_s"] = time.process_time() - cpu_start
+        return elapsed, metrics
 
 
 def _noop(_: int) -> None:
     return None
 
 
-def bench(root: Path, label: str, args: argparse.Namespace) -> tuple[float, int]:
-    """Inline and pooled runs on one data root; returns (best seconds per scenario, workers of the best)."""
+def bench(root: Path, label: str, args: argparse.Namespace) -> tuple[float, int, float]:
+    """Inline and pooled runs on one data root: (best wall s/scenario, its workers, inline CPU s/scenario)."""
     dirs = sorted(p for p in (root / "test").iterdir() if p.is_dir())[: args.num_scenarios]
     n = len(dirs)
     print(f"[{label}] {n} scenarios from {root}")
     forecasts = make_forecasts(dirs, args.batch_size)
     dirs_by_batch = [dirs[i : i + args.batch_size] for i in range(0, n, args.batch_size)]
     t_inline, m_inline = run(dirs_by_batch, forecasts, workers=0, max_pending=1)
-    print(f"[{label}] inline (1 process): {t_inline:.2f} s, {n / t_inline:.1f} scenarios/s")
+    cpu = m_inline.pop("_cpu_s")
+    print(f"[{label}] inline (1 process): {t_inline:.2f} s wall, {n / t_inline:.1f} scenarios/s; "
+          f"{1000 * cpu / n:.1f} ms CPU per scenario")
     best, best_workers = t_inline, 0
     if args.workers > 0:
         t_pool, m_pool = run(dirs_by_batch, forecasts, workers=args.workers, max_pending=2 * args.workers)
-        same = all(np.isclose(m_inline[k], m_pool[k], equal_nan=True) for k in m_inline)
+        same = all(np.isclose(m_inline[k], m_pool[k], equal_nan=True) for k in m_inline)  # pool: no _cpu_s
         print(f"[{label}] {args.workers} scoring processes: {t_pool:.2f} s, {n / t_pool:.1f} scenarios/s "
               f"(x{t_inline / t_pool:.2f} vs inline; metrics identical: {same})")
         if t_pool < best:
@@ -174,7 +182,7 @@ def bench(root: Path, label: str, args: argparse.Namespace) -> tuple[float, int]
           f"+TraCS {m_inline['tracs/bMinADE1/overall']:.4f} (gate rate {m_inline['gate_rate/overall']:.2f})")
     print(f"[{label}] projected {AV2_TEST:,} scenarios: {AV2_TEST * best / n / 60:.1f} min "
           f"(x{t_inline / best:.2f} vs the inline baseline)")
-    return best / n, best_workers
+    return best / n, best_workers, cpu / n
 
 
 def main() -> int:
@@ -195,17 +203,23 @@ def main() -> int:
     else:
         root, source = generated_root(args.num_scenarios)
     print(f"data 1: {source}")
-    per_gen, _ = bench(root, "generated", args)
+    per_gen, _, cpu_gen = bench(root, "generated", args)
     if args.skip_real:
-        print(f"projected time for {AV2_TEST:,} scenarios: {AV2_TEST * per_gen / 60:.1f} min (bar 10 min)")
+        print(f"projected time for {AV2_TEST:,} scenarios: {AV2_TEST * per_gen / 60:.1f} min measured wall "
+              f"({AV2_TEST * cpu_gen / 60:.1f} min from CPU time on 1 core; bar 10 min)")
         return 0
     real = replicated_root(args.num_scenarios)
     print("data 2: the real AV2 scenario (its local AV2 map) replicated under new ids: AV2-sized maps, "
           "whereas a generated scenario carries its whole SUMO network as the map")
-    per_real, workers = bench(real, "real AV2 map", args)
+    per_real, workers, cpu_real = bench(real, "real AV2 map", args)
     shutil.rmtree(real.parent, ignore_errors=True)
-    print(f"projected time for {AV2_TEST:,} AV2 test scenarios: {AV2_TEST * per_real / 60:.1f} min with "
-          f"AV2-sized maps ({1 / per_real:.1f} scenarios/s, {workers} scoring processes; bar 10 min); "
+    cores = max(1, min(args.workers, os.cpu_count() or 1))
+    print(f"CPU-time view (what an idle machine would take): {AV2_TEST * cpu_real / 60:.1f} min on 1 core, "
+          f"{AV2_TEST * cpu_real / 60 / cores:.1f} min on {cores} scoring processes (AV2-sized maps); "
+          f"generated maps {AV2_TEST * cpu_gen / 60:.1f} min on 1 core")
+    print(f"projected time for {AV2_TEST:,} AV2 test scenarios: {AV2_TEST * per_real / 60:.1f} min measured wall "
+          f"with AV2-sized maps ({1 / per_real:.1f} scenarios/s, {workers} scoring processes, this load; bar 10 min; "
+          f"{AV2_TEST * cpu_real / 60 / cores:.1f} min from CPU time on {cores} processes); "
           f"{AV2_TEST * per_gen / 60:.1f} min at the generated scenarios' rate")
     return 0
 

@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 import torch
 
-from tracs_plugins.resin import GroundingLimits, ResinEvaluationError, ResinGroundingError, compile_program, load_rules
+from tracs_plugins.resin import (
+    GroundingLimits,
+    ResinEvaluationError,
+    ResinGroundingError,
+    compile_program,
+    load_rules,
+)
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import AGENT_CLASSES, SourceKind
 
@@ -170,8 +176,9 @@ def test_decision_diagram_limit() -> None:
     lines = [f"x{i} <- source(\"/x/{i}\", Probability)." for i in range(40)]
     lines += [f"pair{i} if x{i} and x{i + 20}." for i in range(20)]
     lines += [f"landscape if pair{i}." for i in range(20)]
-    with pytest.raises(ResinGroundingError, match="max_nodes"):
-        compile_program("\n".join(lines), limits=GroundingLimits(max_nodes=100))
+    with pytest.raises(ResinGroundingError, match="max_nodes") as info:
+        compile_program("\n".join(lines), "pairs.resin", limits=GroundingLimits(max_nodes=100))
+    assert str(info.value).startswith("pairs.resin: error: the compiled decision diagram exceeds 100 nodes")
 
 
 def test_import_does_not_pull_in_torch() -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from resin_strategies import point_values, programs
 
 from tracs_plugins.resin import compile_program, load_rules, parse_program
 from tracs_plugins.resin.checker import analyse
@@ -15,13 +16,11 @@ from tracs_plugins.resin.reference import brute_force_probability
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import SourceKind
 
-from resin_strategies import point_values, programs
-
 RULES = Path(__file__).resolve().parents[2] / "configs" / "rules"
 PAPER = ["pedestrians", "cyclists", "motorcyclists", "buses", "lanes", "vehicles", "safety_distances"]
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(programs(), point_values())
 def test_random_stratified_programs_match_brute_force(text: str, values: dict) -> None:
     compiled = compile_program(text)

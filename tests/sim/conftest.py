@@ -55,4 +55,4 @@ def episode(tmp_path_factory: pytest.TempPathFactory) -> EpisodeData:
     plan = {a.id: a for a in agents}
     agent_class = np.array([plan[i].cls for i in traj.agent_ids], dtype=object)
     violation = np.array([plan[i].violation for i in traj.agent_ids], dtype=object)
-    return EpisodeData(net, plan, traj, agent_class, violation, LocationTable.build(net, traj.locations), cfg)
+    return EpisodeData(net, plan, traj, agent_class, violation, LocationTable.build(net, traj.locations, traj.num_steps, traj.dt), cfg)

@@ -81,6 +81,7 @@ def test_av2_visualisation_renders(sim_root: Path, tmp_path: Path, monkeypatch: 
 def test_manifest_counts(sim_root: Path) -> None:
     m = _manifest(sim_root)
     assert m["splits"] == {"train": 12, "val": 4, "test": 4}
+    assert {e["kind"] for e in m["episodes"]} == {"grid", "spider", "rand"}
     for split, n in m["splits"].items():
         assert sum(m["focal_class_counts"][split].values()) == n
         assert len(list((sim_root / split).iterdir())) == n
@@ -133,14 +134,16 @@ def test_resume_skips_finished_work_and_restores_missing(sim_root: Path, tmp_pat
     monkeypatch.setattr(dataset, "run_episode", boom)
     generate_dataset(tiny_config(root), progress=False)  # every episode has its record: nothing reruns
     monkeypatch.undo()
-    victim = _folders(root)[0]
-    shutil.rmtree(victim)
-    episode = _manifest(root)["scenarios"][victim.name]["episode"]
-    (root / ".sim" / "episodes" / f"episode_{episode:05d}.json").unlink()
+    victims = _folders(root)[:2]
+    shutil.rmtree(victims[0])  # a deleted folder: its episode reruns although its record exists
+    episode = _manifest(root)["scenarios"][victims[1].name]["episode"]
+    (root / ".sim" / "episodes" / f"episode_{episode:05d}.json").unlink()  # an interrupted episode
     generate_dataset(tiny_config(root), progress=False)
     after = _read_all(root)
-    pd.testing.assert_frame_equal(before[victim.name][0], after[victim.name][0])
-    assert before[victim.name][1] == after[victim.name][1]
+    assert after.keys() == before.keys()
+    for victim in victims:
+        pd.testing.assert_frame_equal(before[victim.name][0], after[victim.name][0])
+        assert before[victim.name][1] == after[victim.name][1]
 
 
 def test_other_config_in_same_root_is_refused(sim_root: Path, tmp_path: Path) -> None:
@@ -172,3 +175,18 @@ def test_fast_writer_matches_av2_serializer(episode, tmp_path: Path) -> None:
 
         assert pq.read_schema(tmp_path / "fast" / "scenario_sid.parquet").remove_metadata() == pq.read_schema(
             tmp_path / "av2" / "scenario_sid.parquet").remove_metadata()
+
+
+def test_user_network_file(tmp_path: Path) -> None:
+    from tracs_plugins.scene import load_scene
+    from tracs_plugins.sim.config import NetworkConfig
+    from tracs_plugins.sim.network import build_network
+
+    net = build_network(NetworkConfig(), "spider", 5, tmp_path / "net")
+    cfg = tiny_config(tmp_path / "out", num_scenarios=3, scenarios_per_episode=3, splits={"train": 1},
+                      network={"net_file": str(net)})
+    root = generate_dataset(cfg, progress=False)
+    m = _manifest(root)
+    assert m["num_scenarios"] == 3 and {s["network"] for s in m["scenarios"].values()} == {"user"}
+    for folder in (root / "train").iterdir():
+        assert load_scene(folder).num_steps == 110

@@ -67,3 +67,11 @@ def test_cli_generate_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[s
     rc = main(["generate", "--out", str(tmp_path / "bad"), "--config", str(yaml_path), "--no-progress"])
     assert rc == 2
     assert "violations.speeding" in capsys.readouterr().err
+
+
+def test_cli_render(sim_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = next((sim_root / "train").iterdir())
+    assert main(["render", str(folder), "--out", str(tmp_path / "f.png"), "--annotate"]) == 0
+    assert (tmp_path / "f.png").stat().st_size > 5000
+    assert main(["render", str(tmp_path), "--out", str(tmp_path / "g.png")]) == 2
+    assert "no `scenario_<id>.parquet`" in capsys.readouterr().err

@@ -59,3 +59,22 @@ def test_hull_contains_all_points(pts: list[tuple[float, float]]) -> None:
 def test_dedupe_drops_zero_length_segments() -> None:
     line = np.array([[0, 0], [0, 0], [1, 0], [1, 0.0000001], [2, 0]], dtype=float)
     assert dedupe(line).tolist() == [[0, 0], [1, 0], [2, 0]]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 40), min_size=1, max_size=6), st.integers(0, 30), st.data())
+def test_signal_replay_matches_step_by_step_reference(durations: list[int], offset: int, data) -> None:
+    from tracs_plugins.sim.netmodel import TlsProgram
+
+    states = [data.draw(st.text(alphabet="rGy", min_size=3, max_size=3)) for _ in durations]
+    program = TlsProgram(float(offset), np.array(durations, dtype=float), states)
+    times = np.arange(0, 3 * sum(durations), 0.5)
+    for link in range(3):
+        expected = []
+        for t in times:  # brute force: walk the phases from the start of the cycle
+            pos, p = (t - offset) % sum(durations), 0
+            while pos >= durations[p]:
+                pos -= durations[p]
+                p += 1
+            expected.append(states[p][link] == "r")
+        assert program.red(link, times).tolist() == expected

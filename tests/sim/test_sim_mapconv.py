@@ -136,3 +136,12 @@ def test_av2_loads_and_crop_resolves_references(junction, tmp_path: Path) -> Non
     static = ArgoverseStaticMap.from_json(path)
     assert set(static.vector_lane_segments) == ids
     assert {ls.lane_type.value for ls in static.vector_lane_segments.values()} == {"BIKE", "BUS", "VEHICLE"}
+
+
+def test_signal_programs_are_read(junction) -> None:
+    net, _, _ = junction
+    assert set(net.tls) == {"C"}
+    crossings = {k for k in net.controlled if net.edges.get(k) is not None and net.edges[k].function == "crossing"}
+    vias = {k for k in net.controlled if k in net.lanes and net.lanes[k].function == "internal"}
+    assert crossings and vias
+    assert all(tl == "C" for tl, _ in net.controlled.values())

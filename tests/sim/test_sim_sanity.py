@@ -98,7 +98,8 @@ def test_injected_violation_rates_match_config(episode) -> None:
 def test_injected_violations_show_up_in_the_states(episode) -> None:
     everyone = np.arange(len(episode.traj.agent_ids))
     measured = observed_violations(episode.traj, episode.table, everyone, episode.agent_class, slice(None))
-    floor = {"speeding": 0.5, "bus_lane": 0.3, "cyclist_off_bike_lane": 0.5}
+    # not every violator meets the occasion (a red light on its way, a bus lane on its route)
+    floor = {"speeding": 0.5, "bus_lane": 0.3, "cyclist_off_bike_lane": 0.5, "red_light": 0.15, "jaywalking": 0.1}
     for name in MEASURED:
         hit = np.array([name in measured.get(a, ()) for a in everyone])
         applicable = np.isin(episode.agent_class, VIOLATIONS[name])
@@ -108,7 +109,7 @@ def test_injected_violations_show_up_in_the_states(episode) -> None:
 
 
 def test_red_light_and_jaywalking_agents_wait_less(episode) -> None:
-    """Not measurable per state (no signal state in FCD): checked statistically on waiting time."""
+    """The mechanism's side effect, independent of the signal replay: violators wait less."""
     traj = episode.traj
     stopped = (np.nan_to_num(traj.speed) < 0.1) & traj.valid
 

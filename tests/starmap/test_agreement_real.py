@@ -104,10 +104,19 @@ def test_kinematics_agree_with_reference(setup) -> None:
 
 
 def test_agents_come_from_history_only(real_scene) -> None:
+    """Exactly the non-focal tracks of a known class seen in the last observed second are agents."""
+    from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
+
+    h_last = real_scene.num_history_steps - 1
+    expected = {c: 0 for c in AGENT_FEATURES}
+    for track in real_scene.scenario.tracks:
+        cls = AV2_OBJECT_TYPE_TO_CLASS.get(track.object_type.value)
+        seen = [int(s.timestep) for s in track.object_states if int(s.timestep) <= h_last]
+        if track.track_id != real_scene.scenario.focal_track_id and cls and seen:
+            expected[cls] += int(h_last - max(seen) <= CONFIG.agent_max_staleness_steps)
     feats = StarMap(CONFIG).features(real_scene)
-    total = sum(len(v) for v in feats.agents.last_position.values())
-    assert total > 0
-    assert set(feats.agents.last_position) == set(AGENT_FEATURES)
+    assert {c: len(v) for c, v in feats.agents.last_position.items()} == expected
+    assert sum(expected.values()) > 0
 
 
 @pytest.mark.parametrize(

@@ -9,20 +9,20 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracs_plugins.trust.targets import candidate_ade, optimal_weights, weight_grid
+from tracs_plugins.trust.targets import TIE_TOLERANCE, candidate_ade, optimal_weights, weight_grid
 
 
 def reference_w_star(p_bb, p_tr, ade, grid):
     k = len(p_bb)
-    best_w, best_cost = None, math.inf
+    costs = []
     for w in grid:
         logits = [math.log(a) + w * (math.log(b) - math.log(1 / k)) for a, b in zip(p_bb, p_tr, strict=True)]
         m = max(logits)
         z = [math.exp(x - m) for x in logits]
-        cost = sum(zi / sum(z) * e for zi, e in zip(z, ade, strict=True))
-        if cost < best_cost - 1e-12:  # first minimum wins ties
-            best_w, best_cost = w, cost
-    return best_w
+        costs.append(sum(zi / sum(z) * e for zi, e in zip(z, ade, strict=True)))
+    best = min(costs)
+    # the first weight within the tie tolerance of the minimum
+    return next(w for w, c in zip(grid, costs, strict=True) if c <= best + TIE_TOLERANCE * max(1.0, abs(best)))
 
 
 def test_grid_is_uniform_with_both_ends():

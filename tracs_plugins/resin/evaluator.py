@@ -95,7 +95,7 @@ class Evaluator:
         out: dict[str, Any] = {}
         for key, kind in required.items():
             value = sources[key]
-            is_normal = isinstance(value, tuple) and len(value) == 2 and not hasattr(value, "shape")
+            is_normal = isinstance(value, Normal)
             if kind is SourceKind.DENSITY:
                 if not is_normal:
                     raise ResinEvaluationError(Diagnostic(
@@ -160,24 +160,26 @@ class Evaluator:
         threads = threads or min(len(os.sched_getaffinity(0)), 8)
         threads = max(1, min(threads, len(starts)))
         size = min(chunk_size, n)
-        per_worker = [(starts[i::threads]) for i in range(threads)]
+        per = -(-len(starts) // threads)
+        per_worker = [starts[i * per:(i + 1) * per] for i in range(threads) if starts[i * per:(i + 1) * per]]
 
         def work(chunk_starts: list[int]) -> None:
             registers: list[np.ndarray] = []
+            if validate:  # one pass over the worker's whole block: two reductions per input, not per chunk
+                lo, hi = chunk_starts[0], min(chunk_starts[-1] + size, n)
+                self.validate({k: _slice(v, lo, hi) for k, v in env.items()})
             for start in chunk_starts:
                 stop = min(start + size, n)
                 chunk = {k: _slice(v, start, stop) for k, v in env.items()}
-                if validate:
-                    self.validate_chunk(chunk, start)
                 self.run_chunk(target, chunk, ctx_keys, registers, size, out[start:stop], dtype)
 
         if len(starts) == 1 or "torch" not in sys.modules:
             if threads == 1:
                 work(starts)
                 return out.reshape(shape)
-        # Worker threads even for threads == 1: torch kernels (used for Normal CDFs once torch is
-        # imported) fork their OpenMP team when called from the main thread, which costs
-        # milliseconds per call on a busy machine; from other threads they run inline.
+        # Chunks run on worker threads even for threads == 1: once torch is imported, Normal CDFs
+        # use its erfc kernel, which was measured up to 100x slower when called from the main
+        # thread on a busy machine (OpenMP team contention); from pool threads it runs inline.
         with ThreadPoolExecutor(threads) as pool:
             for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
                 future.result()
@@ -196,26 +198,28 @@ class Evaluator:
         if len(present) == 1:
             out[...] = results[0]
             return
-        for code, value in zip(present, results, strict=True):
-            np.copyto(out, value, where=codes == code)
+        lookup = np.zeros(int(max(present)) + 1, dtype=np.intp)
+        lookup[list(present)] = np.arange(len(present))
+        choices = [np.broadcast_to(np.asarray(r, dtype=out.dtype), out.shape) for r in results]
+        np.choose(lookup.take(codes), choices, out=out)
 
-    def validate_chunk(self, chunk: dict[str, Any], offset: int) -> None:
-        for key, value in chunk.items():
+    def validate(self, env: dict[str, Any]) -> None:
+        """Range checks by min/max reductions (NaN propagates through both, so it fails too)."""
+        for key, value in env.items():
             kind = self.diagram.sources[key]
             if kind is SourceKind.DENSITY:
-                _, std = value
-                if not np.all(np.isfinite(value.mean)) or not np.min(std) >= 0:
-                    self._bad(key, "Normal parameters must be finite with std >= 0", value.mean, std, offset)
+                lo, hi = np.min(value.mean), np.max(value.mean)
+                if not (np.isfinite(lo) and np.isfinite(hi) and np.min(value.std) >= 0):
+                    self._bad(key, "Normal parameters must be finite with std >= 0")
             elif kind is SourceKind.NUMBER:
                 if np.isnan(np.min(value)):
-                    self._bad(key, "numbers must not be NaN", value, None, offset)
+                    self._bad(key, "numbers must not be NaN")
             else:
                 lo, hi = np.min(value), np.max(value)
                 if not (lo >= 0 and hi <= 1):
-                    self._bad(key, f"probabilities must lie in [0, 1] (got min {lo:g}, max {hi:g})", value, None,
-                              offset)
+                    self._bad(key, f"probabilities must lie in [0, 1] (got min {lo:g}, max {hi:g})")
 
-    def _bad(self, key: str, what: str, a: Any, b: Any, offset: int) -> None:
+    def _bad(self, key: str, what: str) -> None:
         raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {what}", path=self.path,
                                               code="invalid-values",
                                               hint="check the StaR Map output for this atom, or pass validate=False"))
@@ -229,7 +233,7 @@ def _slice(value: Any, start: int, stop: int) -> Any:
 
 def _context_codes(chunk: dict[str, Any], ctx_keys: list[str], m: int) -> tuple[Any, tuple[int, ...]]:
     """Agent-class code per point (bit i = context atom i) and the codes present; (_GENERAL,) if fractional."""
-    if not ctx_keys:
+    if not ctx_keys or len(ctx_keys) > 8:  # more than 8 context atoms: no specialisation
         return None, (_GENERAL,)
     scalar = all(np.ndim(chunk[k]) == 0 for k in ctx_keys)
     if scalar:
@@ -240,13 +244,19 @@ def _context_codes(chunk: dict[str, Any], ctx_keys: list[str], m: int) -> tuple[
                 return None, (_GENERAL,)
             code |= int(v) << i
         return None, (code,)
-    codes = np.zeros(m, dtype=np.int16)
+    codes = np.zeros(m, dtype=np.uint8)
     for i, key in enumerate(ctx_keys):
         v = chunk[key]
-        one = v == 1
-        if np.ndim(v) and not np.all(one | (v == 0)):
+        if np.ndim(v) == 0:
+            if float(v) not in (0.0, 1.0):
+                return None, (_GENERAL,)
+            if float(v) == 1.0:
+                codes += np.uint8(1 << i)
+            continue
+        one = np.equal(v, 1)
+        if np.count_nonzero(one) + np.count_nonzero(np.equal(v, 0)) != m:  # some value is fractional
             return None, (_GENERAL,)
-        codes += np.left_shift(one, i, dtype=np.int16) if np.ndim(v) else (int(one) << i)
+        codes += one.view(np.uint8) << np.uint8(i)
     counts = np.bincount(codes, minlength=1 << len(ctx_keys))
     present = tuple(int(c) for c in np.flatnonzero(counts))
     return codes, present

@@ -27,7 +27,7 @@ from tracs_plugins.vocabulary import SourceKind
 
 from .checker import DEFAULT_TARGET, DEFAULT_TOPIC, CheckedProgram, analyse
 from .compiler import CompiledDiagram, compile_ground
-from .errors import Diagnostic, ResinError, ResinEvaluationError
+from .errors import Diagnostic, ResinError, ResinEvaluationError, ResinGroundingError
 from .evaluator import DEFAULT_CHUNK, Evaluator
 from .grounder import GroundingLimits, ground_program
 from .parser import parse_program
@@ -111,7 +111,10 @@ class CompiledProgram:
 
 def _compile_checked(checked: CheckedProgram, limits: GroundingLimits) -> CompiledProgram:
     ground = ground_program(checked, limits)
-    diagram = compile_ground(checked, ground, limits)
+    try:
+        diagram = compile_ground(checked, ground, limits)
+    except ResinGroundingError as exc:  # the diagram manager does not know the file: add it
+        raise ResinGroundingError([replace(d, path=d.path or checked.program.path) for d in exc.diagnostics]) from exc
     targets = [key for key, _ in checked.targets]
     return CompiledProgram(targets, dict(checked.targets), diagram.required_atoms(),
                            [d for d in checked.diagnostics if not d.is_error], checked, diagram,

@@ -3,6 +3,7 @@
 Example::
 
     tracs sim generate --out data/sim --num-scenarios 1000 --seed 0 [--config configs/sim/default.yaml]
+    tracs sim render data/sim/train/<scenario_id> --out scene.png [--annotate] [--video]
 """
 
 from __future__ import annotations
@@ -29,11 +30,35 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--writer", choices=("fast", "av2"), default=None, help="parquet writer (same table)")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     g.add_argument("-v", "--verbose", action="store_true")
+    r = sub.add_parser("render", help="draw one scenario folder with av2's visualisation (PNG frame or MP4)")
+    r.add_argument("scenario_dir", type=Path)
+    r.add_argument("--out", required=True, type=Path, help="output .png (or .mp4 with --video)")
+    r.add_argument("--timestep", type=int, default=None, help="frame to draw (default: the last)")
+    r.add_argument("--annotate", action="store_true", help="tint bus/bike lanes, crossings and solid marks")
+    r.add_argument("--video", action="store_true", help="av2's visualize_scenario: an MP4 of every step (slow)")
     return p
+
+
+def _render(args: argparse.Namespace) -> int:
+    from tracs_plugins.scene import SceneError
+    from tracs_plugins.sim.viz import render_frame, render_video
+
+    try:
+        if args.video:
+            out = render_video(args.scenario_dir, args.out)
+        else:
+            out = render_frame(args.scenario_dir, args.out, timestep=args.timestep, annotate=args.annotate)
+    except SceneError as exc:
+        print(f"tracs sim render: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0
 
 
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
+    if args.command == "render":
+        return _render(args)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     from tracs_plugins.sim.config import SimConfig
     from tracs_plugins.sim.dataset import MANIFEST_NAME, generate_dataset

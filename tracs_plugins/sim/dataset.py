@@ -28,6 +28,7 @@ from tracs_plugins.sim.config import SimConfig
 from tracs_plugins.sim.episode import EpisodeSpec, run_episode
 from tracs_plugins.sim.errors import DemandError, SimError
 from tracs_plugins.sim.netmodel import read_network
+from tracs_plugins.sim.scenario import is_complete
 
 __all__ = ["generate_dataset", "plan_episodes", "config_hash", "MANIFEST_NAME"]
 
@@ -105,9 +106,12 @@ def _run(cfg: SimConfig, specs: list[EpisodeSpec], records: dict[int, dict[str, 
     todo = []
     for spec in specs:
         path = _record_path(Path(cfg.root), spec.index)
-        if path.is_file():
-            records[spec.index] = json.loads(path.read_text(encoding="utf-8"))
-        else:
+        record = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+        if record is not None and all(
+            is_complete(Path(cfg.root) / s["split"] / sid, sid) for sid, s in record["scenarios"].items()
+        ):
+            records[spec.index] = record
+        else:  # never run, or folders deleted since: rerun (complete folders are skipped inside)
             todo.append(spec)
     if not todo:
         return

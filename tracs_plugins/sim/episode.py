@@ -62,7 +62,7 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
     plan = {a.id: a for a in agents}
     agent_class = np.array([plan[i].cls for i in traj.agent_ids], dtype=object)
     violation = np.array([plan[i].violation for i in traj.agent_ids], dtype=object)
-    table = LocationTable.build(net, traj.locations)
+    table = LocationTable.build(net, traj.locations, traj.num_steps, traj.dt)
     first_step = int(round(cfg.demand.warmup_s / cfg.window.dt))
     candidates = candidate_windows(traj, agent_class, cfg.window, first_step)
     windows = select_windows(candidates, spec.quota, cfg.window, rng)

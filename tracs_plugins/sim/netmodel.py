@@ -17,7 +17,7 @@ import numpy as np
 
 from tracs_plugins.sim.errors import NetworkError
 
-__all__ = ["Lane", "Edge", "Junction", "RoadNetwork", "read_network", "lane_kind", "ROAD_CLASSES"]
+__all__ = ["Lane", "Edge", "Junction", "TlsProgram", "RoadNetwork", "read_network", "lane_kind", "ROAD_CLASSES"]
 
 #: vClasses that make a lane a road lane (a sidewalk allows none of them).
 ROAD_CLASSES = frozenset({"passenger", "bus", "bicycle", "motorcycle", "moped", "taxi", "delivery", "truck",
@@ -98,6 +98,23 @@ class Junction:
 
 
 @dataclass
+class TlsProgram:
+    """A fixed-time traffic-light program: phase durations (s) and link state strings."""
+
+    offset: float
+    durations: np.ndarray  # [P]
+    states: list[str]  # [P], one character per link index ('r' red, 'y' yellow, 'G'/'g' green, ...)
+
+    def red(self, link: int, times: np.ndarray) -> np.ndarray:
+        """Whether ``link`` shows red at each of ``times`` (seconds, vectorised)."""
+        cycle = float(self.durations.sum())
+        ends = np.cumsum(self.durations)
+        phase = np.searchsorted(ends, np.mod(times - self.offset, cycle), side="right")
+        red_by_phase = np.array([st[link] == "r" if link < len(st) else False for st in self.states])
+        return red_by_phase[np.minimum(phase, len(self.states) - 1)]
+
+
+@dataclass
 class RoadNetwork:
     """Everything the bridge needs from a ``.net.xml``."""
 
@@ -107,6 +124,9 @@ class RoadNetwork:
     junctions: dict[str, Junction]
     successors: dict[str, list[str]]  # lane id -> lane ids reachable next (via internal lanes)
     crossings: list[str]  # lane ids of pedestrian crossings
+    tls: dict[str, TlsProgram] = field(default_factory=dict)
+    #: signal-controlled entries: internal lane id (vehicles) or crossing edge id (pedestrians) -> (tl, link)
+    controlled: dict[str, tuple[str, int]] = field(default_factory=dict)
 
     def lane_kinds(self) -> set[str]:
         return {k for lane in self.lanes.values() if (k := lane.kind) is not None}
@@ -137,6 +157,8 @@ def read_network(path: str | Path) -> RoadNetwork:
     junctions: dict[str, Junction] = {}
     successors: dict[str, list[str]] = {}
     crossings: list[str] = []
+    tls: dict[str, TlsProgram] = {}
+    controlled: dict[str, tuple[str, int]] = {}
     for el in root:
         if el.tag == "edge":
             eid = el.get("id", "")
@@ -170,6 +192,18 @@ def read_network(path: str | Path) -> RoadNetwork:
             via = el.get("via")
             dst = via if via else f"{el.get('to')}_{el.get('toLane')}"
             successors.setdefault(src, []).append(dst)
+            if el.get("tl") is not None and el.get("linkIndex") is not None:
+                target = via if via else str(el.get("to"))  # crossings: pedestrians report the edge
+                controlled[target] = (str(el.get("tl")), int(el.get("linkIndex", "0")))
+        elif el.tag == "tlLogic" and el.get("type", "static") == "static":
+            phases = [ph for ph in el if ph.tag == "phase"]
+            if phases:
+                tls[el.get("id", "")] = TlsProgram(
+                    float(el.get("offset", "0")),
+                    np.array([float(ph.get("duration", "0")) for ph in phases]),
+                    [ph.get("state", "") for ph in phases],
+                )
     if not lanes:
         raise NetworkError(f"{path}: the network has no lanes")
-    return RoadNetwork(path, lanes, edges, junctions, successors, crossings)
+    controlled = {k: v for k, v in controlled.items() if v[0] in tls}  # actuated programs are not replayed
+    return RoadNetwork(path, lanes, edges, junctions, successors, crossings, tls, controlled)

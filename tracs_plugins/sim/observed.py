@@ -4,10 +4,11 @@ Measured from the lane/edge each agent occupies (SUMO FCD) and its speed:
 
 * ``speeding``: faster than 1.1 x the lane's limit for at least 1 s;
 * ``bus_lane``: a non-bus agent on a bus-only lane for at least 0.5 s;
-* ``cyclist_off_bike_lane``: a cyclist in a general lane of a street that has a bike lane, >= 0.5 s.
-
-``red_light`` and ``jaywalking`` need the signal state at the moment of crossing, which
-the FCD does not carry; they are reported as injected only.
+* ``cyclist_off_bike_lane``: a cyclist in a general lane of a street that has a bike lane, >= 0.5 s;
+* ``red_light`` (vehicles, motorcyclists, cyclists, buses) and ``jaywalking`` (pedestrians):
+  entering a signal-controlled junction lane or crossing while its signal is red, the
+  fixed-time programs of the network replayed for every step (red in the step before
+  the entry and in the step of it, so a change of phase during the step does not count).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from tracs_plugins.sim.simulate import Trajectories
 __all__ = ["LocationTable", "observed_violations", "MEASURED", "KIND_CODES"]
 
 KIND_CODES = {"VEHICLE": 0, "BUS": 1, "BIKE": 2, "sidewalk": 3, "crossing": 4, "walkingarea": 5}
-MEASURED: tuple[str, ...] = ("speeding", "bus_lane", "cyclist_off_bike_lane")
+MEASURED: tuple[str, ...] = ("speeding", "bus_lane", "red_light", "cyclist_off_bike_lane", "jaywalking")
 SPEED_TOLERANCE = 1.1
 MIN_SPEEDING_S = 1.0
 MIN_LANE_S = 0.5
@@ -35,9 +36,11 @@ class LocationTable:
     kind: np.ndarray  # [L] int (-1 unknown)
     limit: np.ndarray  # [L] m/s (inf where none)
     has_bike_lane: np.ndarray  # [L] bool
+    signal: np.ndarray  # [L] row of ``red`` for signal-controlled entries, -1 elsewhere
+    red: np.ndarray  # [K, S] the controlled entry shows red at episode step s
 
     @classmethod
-    def build(cls, net: RoadNetwork, locations: np.ndarray) -> LocationTable:
+    def build(cls, net: RoadNetwork, locations: np.ndarray, num_steps: int = 0, dt: float = 0.1) -> LocationTable:
         kind = np.full(len(locations), -1, dtype=np.int64)
         limit = np.full(len(locations), np.inf)
         bike = np.zeros(len(locations), dtype=bool)
@@ -54,7 +57,16 @@ class LocationTable:
             edge = net.edges.get(name)  # pedestrians report edges
             if edge is not None and edge.function in by_function:
                 kind[i] = KIND_CODES[by_function[edge.function]]
-        return cls(kind, limit, bike)
+        signal = np.full(len(locations), -1, dtype=np.int64)
+        rows: list[np.ndarray] = []
+        times = np.arange(num_steps) * dt
+        for i, name in enumerate(locations.tolist()):
+            link = net.controlled.get(name)
+            if link is not None:
+                signal[i] = len(rows)
+                rows.append(net.tls[link[0]].red(link[1], times))
+        red = np.stack(rows) if rows else np.zeros((0, num_steps), dtype=bool)
+        return cls(kind, limit, bike, signal, red)
 
 
 def observed_violations(
@@ -77,6 +89,20 @@ def observed_violations(
             (cls == "cyclist") & (kind == KIND_CODES["VEHICLE"]) & table.has_bike_lane[safe] & present
         ).sum(axis=1) * dt >= MIN_LANE_S,
     }
+    # entries into a signal-controlled lane/crossing while it shows red (before and at the entry)
+    step_ids = np.arange(traj.num_steps)[steps]
+    entered = np.zeros_like(present)
+    entered[:, 1:] = present[:, 1:] & present[:, :-1] & (loc[:, 1:] != loc[:, :-1])
+    sig = np.where(present, table.signal[safe], -1)
+    on_red = np.zeros_like(present)
+    hit_rows, hit_cols = np.nonzero(entered & (sig >= 0))
+    if len(hit_rows):
+        s_now = step_ids[hit_cols]
+        k = sig[hit_rows, hit_cols]
+        on_red[hit_rows, hit_cols] = table.red[k, s_now] & table.red[k, np.maximum(s_now - 1, 0)]
+    ran = on_red.any(axis=1)
+    flags["red_light"] = (cls != "pedestrian")[:, 0] & ran
+    flags["jaywalking"] = (cls == "pedestrian")[:, 0] & ran
     out: dict[int, list[str]] = {}
     for name in MEASURED:
         for a in agents[flags[name]].tolist():

@@ -164,6 +164,10 @@ def _train(config: TrustConfig, inputs: TrustInputs, features: torch.Tensor, tar
         warnings.filterwarnings("ignore", message=".*does not have many workers.*")
         warnings.filterwarnings("ignore", message=".*number of training batches.*")
         trainer.fit(module, datamodule=datamodule)
+    if config.wandb:  # close the run so a second fit in this process starts its own
+        import wandb
+
+        wandb.finish()
     return trainer, checkpoint
 
 

@@ -126,6 +126,7 @@ def run_fit(
         "w_star_at_0": float((fit.targets == 0).float().mean()),
         "w_star_at_1": float((fit.targets == 1).float().mean()),
         "internal_sweep_best": fit.sweep.best(config.policy, config.select_by),
+        "gate_rate_test": float(sum(r["w_binary"] > 0 for r in evaluation.scenarios) / max(1, len(test))),
         "test": {m: {k: v for k, v in evaluation.metrics[m].items() if k.startswith(("bMinADE", "bMinFDE"))}
                  for m in evaluation.metrics},
         "files": sorted(str(p) for p in files),

@@ -5,7 +5,9 @@ grid of 1000 values over [0, 1]. The fused distributions of all grid points are
 computed at once, ``[B, G, K]``, in scenario chunks that bound memory; the fusion is
 the project's eq. 4 (:func:`tracs_plugins.scoring.fuse_logits`), so targets and the
 gate use exactly the same pool. Ties (e.g. uninformative TraCS scores, where every w gives
-the same expected ADE) resolve to the smallest w, i.e. towards not fusing.
+the same expected ADE, or a backbone so confident that fusion cannot move it) resolve
+to the smallest w, i.e. towards not fusing; costs within a relative 1e-9 of the
+minimum count as ties, so float rounding does not decide them.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ import torch
 
 from tracs_plugins.trust.features import TrustInputError
 
-__all__ = ["DEFAULT_GRID_SIZE", "weight_grid", "candidate_ade", "expected_ade", "optimal_weights"]
+__all__ = ["DEFAULT_GRID_SIZE", "TIE_TOLERANCE", "weight_grid", "candidate_ade", "expected_ade", "optimal_weights"]
 
 #: The paper's grid size.
 DEFAULT_GRID_SIZE = 1000
+#: Expected ADEs within this relative distance of the minimum count as ties.
+TIE_TOLERANCE = 1e-9
 
 
 def weight_grid(grid_size: int = DEFAULT_GRID_SIZE, dtype: torch.dtype = torch.float64) -> torch.Tensor:
@@ -107,5 +111,8 @@ def optimal_weights(
     for start in range(0, pb.shape[0], chunk_size):
         sl = slice(start, start + chunk_size)
         cost = _expected_from_terms(a[sl], c[sl], ade[sl], grid)
-        out[sl] = grid[cost.argmin(-1)]  # argmin returns the first minimum: ties -> smallest w
+        # ties (within float64 noise of the minimum) go to the smallest w
+        best = cost.amin(-1, keepdim=True)
+        near = cost <= best + TIE_TOLERANCE * best.abs().clamp_min(1.0)
+        out[sl] = grid[near.to(torch.int8).argmax(-1)]  # first True
     return out.float()
