@@ -3,7 +3,7 @@
 # Data: generate with `tracs sim generate --out data/sim --num-scenarios 3000 --seed 0`.
 seed_everything: 0
 trainer:
-  max_epochs: 30
+  max_epochs: 10
   accelerator: auto
   devices: 1
   log_every_n_steps: 20

@@ -75,7 +75,8 @@ def bench_ours(program, sources: dict, n: int, repeats: int, threads: int | None
     return n / wall, n / cpu
 
 
-def bench_pyresin(text: str, sources: dict, m: int, reference: np.ndarray) -> tuple[float, float] | None:
+def bench_pyresin(text: str, sources: dict, m: int, reference: np.ndarray) -> tuple[float, float, float] | None:
+    """(points per wall-clock second, points per CPU-second, max |difference| to ours) on ``m`` points."""
     try:
         from resin import Resin
     except ImportError:
@@ -86,18 +87,18 @@ def bench_pyresin(text: str, sources: dict, m: int, reference: np.ndarray) -> tu
     engine = Resin.compile(to_pyresin_dialect(text), value_size=m)
     circuit = engine.get_reactive_circuit()
     writers = {k: engine.make_writer(lookup(k).topic) for k in sub}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for key, value in sub.items():
         if isinstance(value, Normal):
             writers[key].write("normal", [value.mean, value.std])
         else:
             writers[key].write(value)
-    t_write = time.perf_counter() - t0
+    t_write, c_write = time.perf_counter() - t0, time.process_time() - c0
     time.sleep(0.5)  # writers deliver asynchronously; delivery latency is not counted
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = circuit.full_update()["/landscape"]
-    elapsed = t_write + time.perf_counter() - t0
-    return m / elapsed, float(np.max(np.abs(result - reference[:m])))
+    elapsed, cpu = t_write + time.perf_counter() - t0, c_write + time.process_time() - c0
+    return m / elapsed, m / cpu, float(np.max(np.abs(result - reference[:m])))
 
 
 def main() -> None:
@@ -130,9 +131,10 @@ def main() -> None:
         print("pyresin not installed: no ratio")
         print(f"{ours:.0f} points/s")
         return
-    theirs, diff = measured
-    print(f"pyresin 0.2.0 batched (value_size={min(args.pyresin_points, args.points):,}): {theirs:,.0f} points/s; "
-          f"max |difference| to ours {diff:.1e}")
+    theirs, theirs_cpu, diff = measured
+    print(f"pyresin 0.2.0 batched (value_size={min(args.pyresin_points, args.points):,}): {theirs:,.0f} points/s "
+          f"({theirs_cpu:,.0f} points per CPU-second); max |difference| to ours {diff:.1e}")
+    print(f"speed-up per CPU-second: {ours_cpu / theirs_cpu:,.0f}x")
     print(f"speed-up vs pyresin 0.2.0: {ours / theirs:,.0f}x")
 
 

@@ -1,6 +1,6 @@
 """Train the reference backbone and compare it with constant velocity on held-out scenarios.
 
-    .venv/bin/python tools/compare_baseline.py --data data/sim --epochs 12
+    .venv/bin/python tools/compare_baseline.py --data data/sim --epochs 10
 
 Fits ``backbones.reference.ReferenceForecaster`` on ``<data>/train`` (best epoch by
 val brier-minFDE6), then tests it and ``ConstantVelocityForecaster`` on ``<data>/test``
@@ -40,7 +40,7 @@ def _trainer(out: Path, epochs: int = 1, callbacks: list | None = None) -> pl.Tr
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=Path("data/sim"))
-    parser.add_argument("--epochs", type=int, default=12)
+    parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--train-subset", type=int, default=None)
     parser.add_argument("--test-subset", type=int, default=None)

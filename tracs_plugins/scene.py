@@ -140,9 +140,10 @@ def load_scene(scenario_dir: str | Path, num_history_steps: int = DEFAULT_HISTOR
     except Exception as exc:
         raise SceneError(f"{map_path}: av2 cannot load this map ({type(exc).__name__}: {exc})") from exc
     scene = Scene(scenario, static_map, map_json, Path(scenario_dir), num_history_steps)
-    if scene.num_steps <= num_history_steps:
+    if scene.num_steps < num_history_steps:
+        # AV2's test split holds only the observed steps; fewer than that is not AV2.
         raise SceneError(
-            f"{parquet}: {scene.num_steps} timesteps, expected more than the {num_history_steps} observed steps"
+            f"{parquet}: {scene.num_steps} timesteps, expected at least the {num_history_steps} observed steps"
         )
     _ = scene.focal_track  # fail now, not deep inside a relation
     return scene

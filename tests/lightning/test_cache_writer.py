@@ -113,3 +113,19 @@ def test_sigkill_half_way_then_resume(synthetic_root: Path, tmp_path: Path) -> N
         assert (cache / name).stat().st_ino == stat[0] and (cache / name).stat().st_mtime_ns == stat[1]
     assert len(cached_ids) == 8 and not list(cache.glob(".chunk_*"))
     assert read_manifest(cache)["complete"] is True
+
+
+def test_ddp_predict_matches_one_process(synthetic_root: Path, tmp_path: Path) -> None:
+    single = tmp_path / "single"
+    _predict(synthetic_root, single)
+    ddp = tmp_path / "ddp"
+    script = Path(__file__).with_name("ddp_predict_run.py")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, str(script), str(synthetic_root), str(ddp)], env=env, cwd=tmp_path,
+                          capture_output=True, timeout=300)
+    assert done.returncode == 0, done.stderr.decode()[-3000:]
+    a, b = load_cache(single), load_cache(ddp)
+    assert a.forecast.scenario_id == b.forecast.scenario_id  # chunks interleave ranks back into split order
+    torch.testing.assert_close(a.forecast.trajectories, b.forecast.trajectories)
+    manifest = read_manifest(ddp)
+    assert manifest["complete"] is True and manifest["num_chunks"] == 3

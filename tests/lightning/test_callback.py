@@ -153,12 +153,17 @@ def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, rules
     cb = TraCSCallback(rules=str(rules_file), w=1.0)
     wandb_logger = WandbLogger(save_dir=str(tmp_path), offline=True, project="tracs-test")
     loggers = [CSVLogger(tmp_path / "logs", name="csv"), wandb_logger]
-    _trainer(tmp_path, cb, loggers).test(ToyForecaster(), datamodule=dm, verbose=False)
+    from backbones.reference import HOOKS, ReferenceForecaster
+    from tracs_plugins.lightning.wrapper import BackboneWrapper
+
+    model = BackboneWrapper(ReferenceForecaster(hidden_dim=32), hooks=HOOKS)  # the real wrapper, untrained
+    _trainer(tmp_path, cb, loggers).test(model, datamodule=dm, verbose=False)
     import wandb
 
     wandb.finish()
     assert cb.output_path is not None and (cb.output_path / "metrics.json").is_file()
     assert cb.metrics["count/overall"] == 1.0
+    assert math.isfinite(cb.metrics["tracs/bMinADE1/overall"]) and len(cb.results["p_fused"][0]) == 6
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert runs, f"no offline wandb run under {tmp_path / 'wandb'}"
     assert any(p.suffix == ".wandb" for p in runs[0].iterdir())
@@ -297,3 +302,20 @@ def test_trust_gate_decides_per_scenario(tmp_path: Path, synthetic_root: Path, r
     assert TrustGate.from_checkpoint(ckpt).theta == 0.5  # the override did not touch the file
     info = json.loads((tmp_path / "out0.0" / "run_info.json").read_text())
     assert info["theta"] == 0.0 and info["trust_checkpoint"] == str(ckpt)
+
+
+def test_split_without_ground_truth(tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer) -> None:
+    """AV2's real test split has no futures: scores, gates and the submission, but no metrics."""
+
+    class NoTruth(ToyForecaster):
+        def test_step(self, batch, batch_idx):  # noqa: ANN001, ANN201
+            out = super().test_step(batch, batch_idx)
+            return {**out, "truth": None}
+
+    out = tmp_path / "o"
+    cb = TraCSCallback(rules=str(rules_file), w=1.0, output_dir=str(out), write_submission=True)
+    _trainer(tmp_path, cb).test(NoTruth(), datamodule=AV2DataModule(synthetic_root, batch_size=4), verbose=False)
+    assert cb.metrics["count/overall"] == len(cb.results)
+    assert not any(k.startswith(("base/", "tracs/")) for k in cb.metrics)
+    assert (out / "submission.parquet").is_file() and not (out / "table1.md").exists()
+    assert list((out / "plots").glob("*.png")) == []

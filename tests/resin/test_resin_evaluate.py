@@ -185,3 +185,25 @@ def test_import_does_not_pull_in_torch() -> None:
     code = "import sys, tracs_plugins.resin as r; r.load_rules(sys.argv[1]); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code, str(PED)], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_pickle_roundtrip_and_concurrent_plans() -> None:
+    import pickle
+
+    prog = load_rules(RULES / "all.resin")
+    rng = np.random.default_rng(5)
+    n = 4000
+    src = _random_sources(prog.required_atoms, n, rng, rng.integers(0, 5, n))
+    fresh = pickle.loads(pickle.dumps(load_rules(RULES / "all.resin")))
+    # a fresh program builds its plans inside the worker threads, concurrently
+    np.testing.assert_allclose(fresh.evaluate(src, chunk_size=64, threads=4), prog.evaluate(src, threads=1),
+                               atol=1e-15)
+
+
+def test_constant_targets_keep_the_shape_of_the_inputs() -> None:
+    prog = compile_program("x.\nlandscape if x.")
+    assert prog.required_atoms == {}
+    out = prog.evaluate({"speed": np.zeros((6, 60))})
+    assert out.shape == (6, 60) and np.all(out == 1.0)
+    tout = prog.evaluate({"speed": torch.zeros(2, 3)})
+    assert isinstance(tout, torch.Tensor) and tout.shape == (2, 3)

@@ -162,3 +162,32 @@ def test_probabilistic_clause_instances_are_independent() -> None:
     # two independent ground clauses: 1 - (1 - 0.5)^2 given a
     assert prog.probability({"a": 1.0}) == pytest.approx(0.75)
     assert prog.probability({"a": 0.4}) == pytest.approx(0.4 * 0.75)
+
+
+def test_circuit_equals_diagram_weighted_count() -> None:
+    """The arithmetic tape (Abel form, complements, conjunct products) computes the diagram's count."""
+    from math import erfc, sqrt
+
+    prog = load_rules(RULES / "all.resin")
+    diagram = prog.diagram
+    rng = random.Random(11)
+    for _ in range(20):
+        values = _random_point(prog.required_atoms, rng)
+        for key, v in values.items():  # std > 0: interval weights from the CDF
+            if isinstance(v, Normal):
+                values[key] = Normal(v.mean, max(v.std, 0.2))
+        weights = []
+        for var in diagram.variables:
+            if var.key not in values and var.role != "clause":
+                weights.append([0.5] * var.arity)  # simplified away: does not matter
+            elif var.role == "interval":
+                v = values[var.key]
+                cum = [0.5 * erfc(-(t - v.mean) / v.std / sqrt(2)) if isinstance(v, Normal)
+                       else float(v <= t if inclusive else v < t) for t, inclusive in var.cuts]
+                cum = [0.0] + cum + [1.0]
+                weights.append([cum[i + 1] - cum[i] for i in range(len(cum) - 1)])
+            else:
+                p = values[var.key] if var.key in values else var.probability
+                weights.append([1.0 - p, p])
+        want = diagram.mdd.probability(diagram.roots["landscape"], weights)
+        assert prog.probability(values) == pytest.approx(want, abs=1e-12)

@@ -23,7 +23,12 @@ __all__ = [
     "HookPathError",
     "LatentHooks",
     "PredictionCacheWriter",
+    "ScenarioResults",
+    "ScoringSpec",
     "TraCSCallback",
+    "TraCSPostProcessor",
+    "existing_chunks",
+    "load_scene_fast",
     "collate_scenarios",
     "extract_features",
     "to_global",
@@ -48,7 +53,12 @@ _EXPORTS: dict[str, str] = {
     "HookPathError": "tracs_plugins.lightning.hooks",
     "LatentHooks": "tracs_plugins.lightning.hooks",
     "PredictionCacheWriter": "tracs_plugins.lightning.cache_writer",
+    "existing_chunks": "tracs_plugins.lightning.cache_writer",
     "TraCSCallback": "tracs_plugins.lightning.callback",
+    "TraCSPostProcessor": "tracs_plugins.lightning.postprocess",
+    "ScoringSpec": "tracs_plugins.lightning.postprocess",
+    "ScenarioResults": "tracs_plugins.lightning.results",
+    "load_scene_fast": "tracs_plugins.lightning.scene_loader",
 }
 
 

@@ -179,9 +179,10 @@ class TraCSCallback(Callback):
                 "TraCSCallback: no trust_checkpoint and no w given, fusing every scenario with w=1 (ungated); "
                 "fit a gate with `tracs trust fit` for reportable numbers"
             )
-        # trust features from the focal agent's last observed position, as `tracs trust fit` computes them
+        # trust features measured as the head was fitted (`tracs trust fit`: from the last observed position)
+        use_origin = True if gate is None else bool(getattr(gate, "use_focal_origin", True))
         self._post = TraCSPostProcessor(gate=gate, w=1.0 if self.w is None else self.w, ks=self.ks,
-                                        use_focal_origin=True)
+                                        use_focal_origin=use_origin)
         spec = ScoringSpec(self.rules, self.starmap, self.eps, self._history_steps(trainer))
         self._pool = ScoringPool(spec, self.scoring_workers)
         self._pending.clear()
@@ -189,6 +190,14 @@ class TraCSCallback(Callback):
 
     @override
     def teardown(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
+
+    @override
+    def on_exception(self, trainer: pl.Trainer, pl_module: pl.LightningModule, exception: BaseException) -> None:
+        """Stop the scoring processes (queued batches are cancelled) so an interrupted run exits promptly."""
+        self._pending.clear()
         if self._pool is not None:
             self._pool.close()
             self._pool = None

@@ -102,6 +102,8 @@ def main(argv: list[str]) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch_geometric")
     # the `tracs` console script passes sys.argv[1:] on as `args`; that is intended here
     warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
+    # W&B creates its folder inside the run folder before the CSV logger writes metrics.csv there
+    warnings.filterwarnings("ignore", message=r"Experiment logs directory .* exists and is not empty")
     from tracs_plugins.lightning.datamodule import AV2DataModule
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 

@@ -49,7 +49,7 @@ class AV2ScenarioDataset(Dataset):
         config: what an item holds.
         cache_dir: optional folder for preprocessed items (one ``.pt`` per scenario,
             written atomically, keyed by the feature settings); ``None`` computes every
-            item on the fly (about 10 ms a scenario).
+            item on the fly (10-16 ms a scenario).
     """
 
     def __init__(

@@ -145,6 +145,12 @@ def _trainer(**kwargs: Any) -> Any:
     return pl.Trainer(accelerator="cpu", devices=1, enable_model_summary=False, callbacks=callbacks, **kwargs)
 
 
+def _completed(trainer: Any, stage: str) -> None:
+    """Lightning turns Ctrl-C into a graceful stop and returns: never record such a stage as done."""
+    if getattr(trainer, "interrupted", False):
+        raise DemoError(f"{stage}: interrupted; run `tracs demo` again to resume from here")
+
+
 def stage_data(cfg: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     from tracs_plugins.sim import SimConfig, generate_dataset
 
@@ -186,6 +192,7 @@ def stage_fit(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str,
                        default_root_dir=str(run_dir / "fit"))
     last = ckpt_dir / "last.ckpt"
     trainer.fit(model, datamodule=dm, ckpt_path=str(last) if last.exists() else None)  # resumes an interrupted fit
+    _completed(trainer, "fit")
     best = checkpoint.best_model_path or str(last)
     if not best or not Path(best).exists():
         raise DemoError(f"fit: no checkpoint was written under {ckpt_dir}; check the training log above")
@@ -205,6 +212,7 @@ def stage_predict(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[
         trainer = _trainer(logger=False, callbacks=[PredictionCacheWriter(cache)],
                            default_root_dir=str(run_dir / "predict"))
         trainer.predict(model, datamodule=dm, return_predictions=False)
+        _completed(trainer, "predict")
         out[f"{split}_cache"] = str(cache)
     return out
 
@@ -238,6 +246,7 @@ def stage_test(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str
     trainer = _trainer(logger=_loggers(cfg, run_dir, "test"), callbacks=[callback],
                        default_root_dir=str(run_dir / "test"))
     trainer.test(model, datamodule=dm, verbose=False)
+    _completed(trainer, "test")
     return {"output_dir": str(out_dir), "num_scenarios": int(callback.metrics.get("count/overall", 0))}
 
 

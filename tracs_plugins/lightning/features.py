@@ -4,7 +4,8 @@ The reference backbone (and any backbone that wants the same inputs) reads these
 tensors. They are built from the very files :func:`tracs_plugins.scene.load_scene`
 reads (``scenario_<id>.parquet`` and ``log_map_archive_*.json``) but straight from
 the parquet table and the map JSON: av2's object model builds one Python object per
-state, which is ~30x slower than the column arrays used here (0.7 s vs 20 ms a scenario).
+state; the column arrays used here take ~9 ms for the real AV2 scenario against ~35 ms
+for ``load_scene`` (16 vs 46 ms on the larger SUMO maps), and need no av2 objects.
 
 Frames: everything model-facing is in the focal agent's frame at the last observed
 step (origin = focal position, x axis = focal heading); ``origin`` and ``rotation``

@@ -283,10 +283,8 @@ class TraCSPostProcessor:
         ).float()
         latents = trust_latents(forecast.focal_embedding.detach().cpu(), forecast.scene_embedding.detach().cpu())
         with torch.no_grad():
-            trust = self.gate.trust(features, latents) if hasattr(self.gate, "trust") else None
-            w = self.gate.gate(features, latents)
-        w = torch.as_tensor(w).detach().cpu().double().reshape(b)
-        trust = torch.full((b,), float("nan")) if trust is None else torch.as_tensor(trust).detach().cpu()
+            trust = torch.as_tensor(self.gate.trust(features, latents)).detach().cpu().reshape(b)
+            w = torch.as_tensor(self.gate.gate(trust)).detach().cpu().double().reshape(b)  # theta + policy
         return trust.double().reshape(b), w
 
     def finish(self, forecast: Forecast, truth: GroundTruth | None, batch: SymbolicBatch) -> ScenarioResults:

@@ -1,7 +1,8 @@
 """NumPy backend: executes a :class:`Tape` on one chunk of flat arrays with ``out=`` buffers.
 
-Chunks (default 2**14 points, below torch's parallel grain size) keep every register in cache; the caller runs chunks on
-a thread pool (NumPy and SciPy ufuncs release the GIL), so one evaluation uses all cores.
+Chunks (default 2**16 points, measured best here) keep the registers near the cache; the
+caller runs chunks on a thread pool (NumPy and SciPy ufuncs release the GIL), so one
+evaluation uses all cores.
 """
 
 from __future__ import annotations

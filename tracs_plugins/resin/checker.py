@@ -15,6 +15,7 @@ from tracs_plugins import vocabulary as voc
 from tracs_plugins.vocabulary import SourceKind
 
 from .errors import Diagnostic, DiagnosticSink, ResinCheckError
+from .graphs import shortest_path, strongly_connected
 from .syntax import Atom, Clause, Comparison, Literal, Program, Span
 
 __all__ = ["BoundSource", "CheckedProgram", "check_program", "analyse", "DEFAULT_TARGET", "DEFAULT_TOPIC"]
@@ -195,13 +196,13 @@ class _Checker:
             for item in clause.body:
                 if isinstance(item, Literal) and item.atom.signature in self.heads:
                     graph[clause.head.signature].append((item.atom.signature, item.negated, item.span))
-        comp = _scc(list(graph), lambda s: [t for t, _, _ in graph[s]])
+        comp = strongly_connected(list(graph), lambda s: [t for t, _, _ in graph[s]])
         reported: set[tuple[str, int]] = set()
         for src, edges in graph.items():
             for dst, negated, span in edges:
                 if negated and comp[src] == comp[dst] and comp[src] not in reported:
                     reported.add(comp[src])  # one error per cycle, at its first negative literal
-                    path = _path(graph, dst, src) or [dst, src]
+                    path = shortest_path(graph, dst, src) or [dst, src]
                     cycle = " -> ".join([_sig(src), "not " + _sig(dst)] + [_sig(p) for p in path[1:]])
                     self.err(f"non-stratified negation: '{_sig(src)}' depends on 'not {_sig(dst)}' inside a "
                              f"cycle ({cycle})", span,
@@ -256,69 +257,6 @@ def _unifies(head: Atom, atom: Atom) -> bool:
 
 def _sig(sig: tuple[str, int]) -> str:
     return sig[0] if sig[1] == 0 else f"{sig[0]}/{sig[1]}"
-
-
-def _path(graph, start, goal):
-    """Shortest dependency path start -> ... -> goal (for the cycle in an error message)."""
-    prev = {start: None}
-    queue = [start]
-    for node in queue:
-        if node == goal:
-            out = []
-            while node is not None:
-                out.append(node)
-                node = prev[node]
-            return out[::-1]
-        for nxt, _, _ in graph.get(node, []):
-            if nxt not in prev:
-                prev[nxt] = node
-                queue.append(nxt)
-    return None
-
-
-def _scc(nodes, succ) -> dict:
-    """Tarjan's strongly connected components (iterative); returns node -> component id."""
-    index: dict = {}
-    low: dict = {}
-    comp: dict = {}
-    stack: list = []
-    on_stack: set = set()
-    counter = 0
-    for root in nodes:
-        if root in index:
-            continue
-        work = [(root, iter(succ(root)))]
-        index[root] = low[root] = counter
-        counter += 1
-        stack.append(root)
-        on_stack.add(root)
-        while work:
-            node, it = work[-1]
-            advanced = False
-            for nxt in it:
-                if nxt not in index:
-                    index[nxt] = low[nxt] = counter
-                    counter += 1
-                    stack.append(nxt)
-                    on_stack.add(nxt)
-                    work.append((nxt, iter(succ(nxt))))
-                    advanced = True
-                    break
-                if nxt in on_stack:
-                    low[node] = min(low[node], index[nxt])
-            if advanced:
-                continue
-            work.pop()
-            if work:
-                low[work[-1][0]] = min(low[work[-1][0]], low[node])
-            if low[node] == index[node]:
-                while True:
-                    member = stack.pop()
-                    on_stack.discard(member)
-                    comp[member] = node
-                    if member == node:
-                        break
-    return comp
 
 
 def check_program(program: Program) -> list[Diagnostic]:

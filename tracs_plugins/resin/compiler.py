@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 from tracs_plugins import vocabulary as voc
 from tracs_plugins.vocabulary import SourceKind
 
-from .checker import CheckedProgram, _scc
+from .checker import CheckedProgram
 from .errors import Diagnostic, ResinGroundingError
+from .graphs import strongly_connected
 from .grounder import GroundingLimits, GroundProgram
 from .mdd import FALSE, MDD, TRUE, deep_recursion
 
@@ -202,7 +203,7 @@ class _Compiler:
             nxt = [abs(lit) for body in self.rules.get(atom, []) + self.choices.get(atom, []) for lit in body]
             deps[atom] = nxt
             stack.extend(n for n in nxt if n not in deps)
-        comp = _scc(list(deps), lambda a: deps.get(a, ()))
+        comp = strongly_connected(list(deps), lambda a: deps.get(a, ()))
         groups: dict[int, list[int]] = {}
         for atom, c in comp.items():
             groups.setdefault(c, []).append(atom)

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Mapping
+import threading
+from collections.abc import Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -23,12 +25,12 @@ from tracs_plugins.vocabulary import SourceKind
 
 from .circuit import DiagramArithmetic, Expressions, Tape
 from .compiler import CompiledDiagram
-from .errors import Diagnostic, ResinEvaluationError
+from .errors import Diagnostic, ResinEvaluationError, ResinGroundingError
 from .grounder import GroundingLimits
 
 __all__ = ["Evaluator", "DEFAULT_CHUNK"]
 
-DEFAULT_CHUNK = 1 << 14
+DEFAULT_CHUNK = 1 << 16
 _GENERAL = -1  # plan key for "no specialisation"
 
 
@@ -47,6 +49,7 @@ class Evaluator:
         self.arith = DiagramArithmetic(diagram, self.exprs)
         self._plans: dict[tuple[str, tuple[int, ...]], Tape] = {}
         self._roots: dict[tuple[str, int], int] = {}
+        self._lock = threading.Lock()
         self.required: dict[str, dict[str, SourceKind]] = {}
         self.context: dict[str, list[int]] = {}  # target -> context variables it depends on
         for target, root in diagram.roots.items():
@@ -68,13 +71,30 @@ class Evaluator:
             self._roots[key] = found
         return found
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_lock")  # plans are rebuilt lazily after unpickling (e.g. in DataLoader workers)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     def plan(self, target: str, codes: tuple[int, ...]) -> Tape:
+        key = (target, codes)
+        tape = self._plans.get(key)
+        if tape is not None:
+            return tape
+        with self._lock:  # worker threads may ask for the same new plan; building mutates shared tables
+            return self._build_plan(target, codes)
+
+    def _build_plan(self, target: str, codes: tuple[int, ...]) -> Tape:
         key = (target, codes)
         tape = self._plans.get(key)
         if tape is None:
             tape = Tape.build(self.exprs, [self.root_expr(target, c) for c in codes])
             if tape.size > self.limits.max_circuit_ops:
-                raise ResinEvaluationError(Diagnostic(
+                raise ResinGroundingError(Diagnostic(
                     f"the circuit for '{target}' has {tape.size} operations, more than "
                     f"{self.limits.max_circuit_ops}", path=self.path, code="circuit-limit",
                     hint="split the program into smaller targets or raise GroundingLimits.max_circuit_ops"))
@@ -118,11 +138,33 @@ class Evaluator:
                  chunk_size: int = DEFAULT_CHUNK, threads: int | None = None) -> Any:
         values = self.check_inputs(target, sources)
         leaves = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))]
-        if any(_is_torch(x) for x in leaves):
+        given = [x for v in sources.values() for x in (v if isinstance(v, Normal) else (v,))]
+        if not any(_is_torch(x) for x in leaves) and any(_is_torch(x) for x in given):
+            # torch in -> torch out even when the target needs none of the tensors given
+            import torch
+
+            device = next(x for x in given if _is_torch(x)).device
+            result = torch.as_tensor(self.evaluate_numpy(target, values, validate, chunk_size, threads),
+                                     device=device)
+        elif any(_is_torch(x) for x in leaves):
             from .evaluate_torch import evaluate_torch
 
-            return evaluate_torch(self, target, values, validate, chunk_size, threads)
-        return self.evaluate_numpy(target, values, validate, chunk_size, threads)
+            result = evaluate_torch(self, target, values, validate, chunk_size, threads)
+        else:
+            result = self.evaluate_numpy(target, values, validate, chunk_size, threads)
+        # A target that needs few (or no) atoms still answers in the shape of all given sources.
+        shape = _common_shape(sources)
+        if shape is not None and tuple(result.shape) != shape:
+            try:
+                if _is_torch(result):
+                    import torch
+
+                    result = torch.broadcast_to(result, shape)
+                else:
+                    result = np.broadcast_to(result, shape).copy()
+            except (ValueError, RuntimeError):
+                pass  # extra, unrelated arrays: keep the shape of the required ones
+        return result
 
     def evaluate_numpy(self, target: str, values: dict[str, Any], validate: bool, chunk_size: int,
                        threads: int | None) -> np.ndarray:
@@ -145,8 +187,8 @@ class Evaluator:
         n = int(np.prod(shape, dtype=np.int64))
 
         def flat(x: np.ndarray) -> Any:
-            if x.size == 1:
-                return x.reshape(()).astype(dtype if np.issubdtype(x.dtype, np.floating) else x.dtype)[()]
+            if x.size == 1:  # numpy scalars (not Python floats): they keep .min()/.max() and the dtype
+                return x.reshape(()).astype(dtype if x.dtype.kind == "f" else x.dtype)[()]
             if x.size == n:
                 return x.reshape(-1)
             return np.broadcast_to(x, shape).reshape(-1)
@@ -167,20 +209,21 @@ class Evaluator:
             registers: list[np.ndarray] = []
             if validate:  # one pass over the worker's whole block: two reductions per input, not per chunk
                 lo, hi = chunk_starts[0], min(chunk_starts[-1] + size, n)
-                self.validate({k: _slice(v, lo, hi) for k, v in env.items()})
+                self.validate(env if (lo, hi) == (0, n) else {k: _slice(v, lo, hi) for k, v in env.items()})
             for start in chunk_starts:
                 stop = min(start + size, n)
-                chunk = {k: _slice(v, start, stop) for k, v in env.items()}
+                chunk = env if (start, stop) == (0, n) else {k: _slice(v, start, stop) for k, v in env.items()}
                 self.run_chunk(target, chunk, ctx_keys, registers, size, out[start:stop], dtype)
 
-        if len(starts) == 1 or "torch" not in sys.modules:
-            if threads == 1:
+        if len(per_worker) == 1:
+            with _torch_intra_op_threads(1):
                 work(starts)
-                return out.reshape(shape)
-        # Chunks run on worker threads even for threads == 1: once torch is imported, Normal CDFs
-        # use its erfc kernel, which was measured up to 100x slower when called from the main
-        # thread on a busy machine (OpenMP team contention); from pool threads it runs inline.
-        with ThreadPoolExecutor(threads) as pool:
+            return out.reshape(shape)
+        # Once torch is imported, Normal CDFs use its erfc kernel. This pool is the parallelism,
+        # so torch's intra-op (OpenMP) team is set to one thread meanwhile, then restored: its
+        # spinning workers otherwise compete with the pool (measured on 2 cores: 1 worker with
+        # torch's 2 threads ran 0.3 M points per CPU-second, with 1 thread 10 M).
+        with _torch_intra_op_threads(1), ThreadPoolExecutor(threads) as pool:
             for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
                 future.result()
         return out.reshape(shape)
@@ -208,14 +251,14 @@ class Evaluator:
         for key, value in env.items():
             kind = self.diagram.sources[key]
             if kind is SourceKind.DENSITY:
-                lo, hi = np.min(value.mean), np.max(value.mean)
-                if not (np.isfinite(lo) and np.isfinite(hi) and np.min(value.std) >= 0):
+                mean, std = value
+                if not (np.isfinite(mean.min()) and np.isfinite(mean.max()) and std.min() >= 0):
                     self._bad(key, "Normal parameters must be finite with std >= 0")
             elif kind is SourceKind.NUMBER:
-                if np.isnan(np.min(value)):
+                if np.isnan(value.min()):
                     self._bad(key, "numbers must not be NaN")
             else:
-                lo, hi = np.min(value), np.max(value)
+                lo, hi = value.min(), value.max()
                 if not (lo >= 0 and hi <= 1):
                     self._bad(key, f"probabilities must lie in [0, 1] (got min {lo:g}, max {hi:g})")
 
@@ -223,6 +266,32 @@ class Evaluator:
         raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {what}", path=self.path,
                                               code="invalid-values",
                                               hint="check the StaR Map output for this atom, or pass validate=False"))
+
+
+@contextmanager
+def _torch_intra_op_threads(n: int) -> Iterator[None]:
+    """Set torch's intra-op threads to ``n`` for the block if torch is imported; restore after."""
+    torch = sys.modules.get("torch")
+    old = torch.get_num_threads() if torch is not None else n
+    if old != n:
+        torch.set_num_threads(n)  # type: ignore[union-attr]
+    try:
+        yield
+    finally:
+        if old != n:
+            torch.set_num_threads(old)  # type: ignore[union-attr]
+
+
+def _common_shape(sources: Mapping[str, Any]) -> tuple[int, ...] | None:
+    """Broadcast shape of every given source value, or None if they do not broadcast."""
+    shapes = []
+    for value in sources.values():
+        x = value.mean if isinstance(value, Normal) else value
+        shapes.append(tuple(getattr(x, "shape", np.shape(x))))
+    try:
+        return tuple(np.broadcast_shapes(*shapes)) if shapes else None
+    except ValueError:
+        return None
 
 
 def _slice(value: Any, start: int, stop: int) -> Any:

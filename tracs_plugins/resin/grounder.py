@@ -15,7 +15,7 @@ from tracs_plugins import vocabulary as voc
 
 from .checker import CheckedProgram
 from .errors import Diagnostic, ResinGroundingError
-from .syntax import Atom, Clause, Comparison
+from .syntax import Clause, Comparison
 
 __all__ = ["GroundProgram", "GroundingLimits", "ground_program"]
 
@@ -158,7 +158,3 @@ def ground_program(checked: CheckedProgram, limits: GroundingLimits | None = Non
                                              code="clingo")) from exc
     return ground
 
-
-def atom_text(atom: Atom) -> str:
-    """The symbol text clingo prints for ``atom`` (same as its Resin key)."""
-    return atom.key

@@ -132,7 +132,10 @@ def _run(cfg: SimConfig, specs: list[EpisodeSpec], records: dict[int, dict[str, 
                 if bar is not None:
                     bar.advance(task)
         else:
-            with mp.get_context("spawn").Pool(workers) as pool:  # safe next to threads (torch)
+            # fork where the platform has it (as torch's DataLoader does): no re-import of the
+            # caller's __main__, so scripts without a main guard work; spawn elsewhere
+            method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+            with mp.get_context(method).Pool(workers) as pool:
                 for rec in pool.imap_unordered(_worker, [(cfg, s) for s in todo]):
                     records[rec["index"]] = rec
                     if bar is not None:
