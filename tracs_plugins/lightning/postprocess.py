@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
-import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -233,11 +232,6 @@ class ScoringPool:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def default_workers() -> int:
-    """One scoring process per core beyond the one the training loop uses (at least 1)."""
-    return max(1, (os.cpu_count() or 2) - 1)
 
 
 class TraCSPostProcessor:

@@ -9,6 +9,7 @@ Columns of :class:`ScenarioResults`:
 
 - ``scenario_id``, ``track_id``, ``agent_class`` (class name): one value per row;
 - ``p_base``, ``p_symbolic``, ``p_fused``: ``[N, K]`` mode probabilities;
+- ``min_point_probability``: ``[N, K]`` the least compliant state's P(C) per mode;
 - ``trust`` (the trust head's score, NaN with a fixed ``w``) and ``gate`` (the ``w``
   passed to the fusion);
 - ``base_<metric>`` / ``tracs_<metric>`` per-scenario metric values, e.g.
@@ -21,7 +22,7 @@ import io
 import json
 import logging
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,31 +33,17 @@ from tracs_plugins.cache import atomic_write_bytes, atomic_write_text
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = [
-    "ID_COLUMNS",
-    "PROBABILITY_COLUMNS",
-    "METRIC_NAMES",
     "ScenarioResults",
     "aggregate_metrics",
-    "metric_columns",
     "write_metrics_files",
+    "write_run_outputs",
     "write_submission",
 ]
 
 logger = logging.getLogger(__name__)
 
-#: One string per row.
-ID_COLUMNS: tuple[str, ...] = ("scenario_id", "track_id", "agent_class")
-#: ``[N, K]`` probabilities per row.
-PROBABILITY_COLUMNS: tuple[str, ...] = ("p_base", "p_symbolic", "p_fused")
-#: Metric names as the AV2 tables (and ``ForecastMetrics``) spell them, without the ``k``.
-METRIC_NAMES: tuple[str, ...] = ("minADE", "minFDE", "MR", "bMinADE", "bMinFDE")
 #: The two arms of the comparison (Table 1's Base and +TraCS columns).
 ARMS: tuple[str, ...] = ("base", "tracs")
-
-
-def metric_columns(ks: Iterable[int]) -> list[str]:
-    """Per-scenario metric names for every ``k``: ``minADE1 ... bMinFDE6``."""
-    return [f"{name}{k}" for k in ks for name in METRIC_NAMES]
 
 
 @dataclass
