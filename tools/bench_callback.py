@@ -12,8 +12,8 @@ Data: generated scenarios (``tracs_plugins.sim``; written once under
 under new ids, and the output says so.
 
 Runs inline (one process) as the baseline, then with ``--workers`` scoring processes,
-on the generated data and on the real AV2 scenario replicated (AV2-sized local map; a
-generated scenario carries its whole SUMO network as its map, several times larger).
+on the generated data and on the real AV2 scenario replicated (its AV2 local map; generated
+maps are cropped around the focal agent's window like AV2's, ``window.map_around: focal``).
 Prints the projected time for the AV2 test split (24,984 scenarios) as the last line.
 
     .venv/bin/python tools/bench_callback.py [--num-scenarios 200] [--workers 2] [--batch-size 32]
@@ -41,7 +41,7 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 from tracs_plugins.contracts import Forecast, GroundTruth  # noqa: E402
 from tracs_plugins.lightning.postprocess import ScoringPool, ScoringSpec, TraCSPostProcessor  # noqa: E402
 from tracs_plugins.lightning.results import ScenarioResults, aggregate_metrics  # noqa: E402
-from tracs_plugins.lightning.scene_loader import load_scene_fast  # noqa: E402
+from tracs_plugins.scene import load_scene  # noqa: E402
 from tracs_plugins.vocabulary import AGENT_CLASSES  # noqa: E402
 
 AV2_TEST = 24_984
@@ -50,7 +50,7 @@ RULES = REPO / "configs" / "rules" / "all.resin"
 
 def generated_root(n: int) -> tuple[Path, str]:
     """A root with a ``test/`` split of ``n`` generated scenarios (cached), and where it came from."""
-    root = REPO / "runs" / "bench_callback_data" / f"n{n}"
+    root = REPO / "runs" / "bench_callback_data" / f"n{n}-focal"  # maps cropped around the focal agent
     if (root / "test").is_dir() and len(list((root / "test").iterdir())) >= n:
         return root, f"generated scenarios (tracs sim, cached in {root})"
     try:
@@ -89,7 +89,7 @@ def make_forecasts(dirs: list[Path], batch_size: int, seed: int = 0) -> list[tup
     turns = np.array([0.0, 0.0, -0.02, 0.02, 0.0, 0.0])  # rad per step
     rows = []
     for d in dirs:
-        scene = load_scene_fast(d)
+        scene = load_scene(d)
         hist = scene.focal_history
         fut = scene.focal_future
         v = hist[-1] - hist[-2]
@@ -209,8 +209,7 @@ def main() -> int:
               f"({AV2_TEST * cpu_gen / 60:.1f} min from CPU time on 1 core; bar 10 min)")
         return 0
     real = replicated_root(args.num_scenarios)
-    print("data 2: the real AV2 scenario (its local AV2 map) replicated under new ids: AV2-sized maps, "
-          "whereas a generated scenario carries its whole SUMO network as the map")
+    print("data 2: the real AV2 scenario (its local AV2 map) replicated under new ids")
     per_real, workers, cpu_real = bench(real, "real AV2 map", args)
     shutil.rmtree(real.parent, ignore_errors=True)
     cores = max(1, min(args.workers, os.cpu_count() or 1))

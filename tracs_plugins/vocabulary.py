@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 
-class SourceKind(str, Enum):
+class SourceKind(str, Enum):  # noqa: UP042 (StrEnum would change str() of members in messages)
     """How a source's values enter the distribution semantics."""
 
     PROBABILITY = "Probability"  # Bernoulli(p): a boolean atom true with probability p

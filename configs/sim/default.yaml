@@ -38,5 +38,6 @@ window:
   scored_radius_m: 30
   fragment_max_steps: 30
   map_margin_m: 40
+  map_around: focal            # map crop around: focal (AV2-like local map) | tracks (every track, larger)
   min_focal_path_m: 2.0
   max_windows_per_agent: 2

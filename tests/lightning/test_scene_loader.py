@@ -1,18 +1,26 @@
-"""The fast scene loader builds exactly the av2 objects ``load_scene`` builds."""
+"""``load_scene``'s own decoders build exactly the av2 objects av2's loaders build."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from av2.datasets.motion_forecasting.scenario_serialization import load_argoverse_scenario_parquet
+from av2.map.map_api import ArgoverseStaticMap
 
 from tracs_plugins.lightning.scene_loader import load_scene_fast
-from tracs_plugins.scene import SceneError, load_scene
+from tracs_plugins.scene import (
+    SceneError,
+    find_scenario_files,
+    load_scene,
+    read_scenario_parquet,
+    static_map_from_json,
+)
 
 
-def _assert_same(a, b) -> None:  # noqa: ANN001
-    sa, sb = a.scenario, b.scenario
+def _assert_same_scenario(sa, sb) -> None:  # noqa: ANN001
     assert (sa.scenario_id, sa.focal_track_id, sa.city_name, sa.map_id, sa.slice_id) == (
         sb.scenario_id, sb.focal_track_id, sb.city_name, sb.map_id, sb.slice_id)
     np.testing.assert_array_equal(sa.timestamps_ns, sb.timestamps_ns)
@@ -20,26 +28,63 @@ def _assert_same(a, b) -> None:  # noqa: ANN001
     for ta, tb in zip(sa.tracks, sb.tracks, strict=True):
         assert (ta.object_type, ta.category) == (tb.object_type, tb.category)
         assert ta.object_states == tb.object_states
-    assert a.map_json == b.map_json and a.num_history_steps == b.num_history_steps
-    np.testing.assert_array_equal(a.focal_positions, b.focal_positions)
-    assert a.focal_class == b.focal_class
 
 
-def test_equal_to_load_scene_on_the_real_scenario(real_scenario_dir: Path) -> None:
-    _assert_same(load_scene(real_scenario_dir), load_scene_fast(real_scenario_dir))
+def _assert_same_map(ma, mb) -> None:  # noqa: ANN001
+    assert ma.log_id == mb.log_id
+    for name in ("vector_drivable_areas", "vector_lane_segments", "vector_pedestrian_crossings"):
+        da, db = getattr(ma, name), getattr(mb, name)
+        assert list(da) == list(db), name
+        for key in da:
+            fa, fb = vars(da[key]), vars(db[key])
+            assert fa.keys() == fb.keys()
+            for field, va in fa.items():
+                vb = fb[field]
+                if hasattr(va, "xyz"):  # Polyline boundaries and crossing edges
+                    np.testing.assert_array_equal(va.xyz, vb.xyz)
+                elif isinstance(va, np.ndarray):
+                    np.testing.assert_array_equal(va, vb)
+                else:
+                    assert va == vb, (name, key, field)
+    assert (ma.raster_drivable_area_layer, ma.raster_roi_layer, ma.raster_ground_height_layer) == (
+        mb.raster_drivable_area_layer, mb.raster_roi_layer, mb.raster_ground_height_layer)
 
 
-def test_equal_to_load_scene_on_synthetic_scenarios(synthetic_root: Path) -> None:
+def _assert_equal_to_av2(scenario_dir: Path) -> None:
+    parquet, map_path = find_scenario_files(scenario_dir)
+    scene = load_scene(scenario_dir)
+    _assert_same_scenario(scene.scenario, load_argoverse_scenario_parquet(parquet))
+    _assert_same_map(scene.static_map, ArgoverseStaticMap.from_json(map_path))
+    assert scene.map_json == json.loads(map_path.read_text())
+
+
+def test_equal_to_av2_on_the_real_scenario(real_scenario_dir: Path) -> None:
+    _assert_equal_to_av2(real_scenario_dir)
+
+
+def test_equal_to_av2_on_synthetic_scenarios(synthetic_root: Path) -> None:
     for d in sorted((synthetic_root / "test").iterdir())[:4]:
-        _assert_same(load_scene(d), load_scene_fast(d))
+        _assert_equal_to_av2(d)
 
 
-def test_same_errors(tmp_path: Path, real_scenario_dir: Path) -> None:
+def test_static_map_equal_to_av2_on_the_dummy_map(dummy_map_dir: Path) -> None:
+    path = next(dummy_map_dir.glob("log_map_archive_*.json"))
+    _assert_same_map(static_map_from_json(json.loads(path.read_text()), path), ArgoverseStaticMap.from_json(path))
+
+
+def test_deprecated_alias_is_the_loader(real_scenario_dir: Path) -> None:
+    assert load_scene_fast is load_scene
+    _assert_same_scenario(
+        read_scenario_parquet(find_scenario_files(real_scenario_dir)[0]), load_scene(real_scenario_dir).scenario
+    )
+
+
+def test_errors_name_the_file(tmp_path: Path) -> None:
     bad = tmp_path / "s"
     bad.mkdir()
     (bad / "scenario_x.parquet").write_bytes(b"junk")
     with pytest.raises(SceneError, match="map"):
-        load_scene_fast(bad)  # no map file: named before the parquet is read
+        load_scene(bad)  # no map file: named before the parquet is read
     (bad / "log_map_archive_x.json").write_text("{}")
     with pytest.raises(SceneError, match="not an AV2 scenario parquet"):
-        load_scene_fast(bad)
+        load_scene(bad)

@@ -72,3 +72,25 @@ def test_track_categories_follow_av2_semantics(seed: int) -> None:
     kept, cat = track_categories(_traj(valid, x, np.zeros((5, s))), Window(0, 0, "vehicle"), cfg)
     got = dict(zip(kept.tolist(), cat.tolist(), strict=True))
     assert got == {0: 3, 1: 2, 2: 1, 3: 0}
+
+
+def test_map_crop_around_focal_or_tracks() -> None:
+    """``map_around: focal`` crops to the focal window + margin (AV2-like); ``tracks`` to every kept track."""
+    from tracs_plugins.sim.config import SimConfigError
+    from tracs_plugins.sim.episode import map_bbox
+
+    steps = 12
+    valid = np.ones((3, steps), dtype=bool)
+    t = np.arange(steps, dtype=float)
+    x = np.stack([t, t + 50.0, t - 70.0])  # focal 0..11, others 50 m east and 70 m west
+    y = np.stack([np.zeros(steps), np.full(steps, 5.0), np.full(steps, -30.0)])
+    traj = _traj(valid, x, y)
+    window, kept, span = Window(focal=0, start=2, cls="vehicle"), np.array([0, 1, 2]), slice(2, 8)
+    focal = map_bbox(traj, window, kept, span, WindowConfig(history_steps=3, future_steps=3, map_margin_m=10))
+    assert focal == (2.0 - 10, -10.0, 7.0 + 10, 10.0)
+    tracks = map_bbox(
+        traj, window, kept, span, WindowConfig(history_steps=3, future_steps=3, map_margin_m=10, map_around="tracks")
+    )
+    assert tracks == (2.0 - 70 - 10, -30.0 - 10, 7.0 + 50 + 10, 5.0 + 10)
+    with pytest.raises(SimConfigError, match="map_around"):
+        WindowConfig(map_around="everything")

@@ -115,10 +115,10 @@ class SymbolicStage:
         self.scorer = _make_scorer(spec) if scorer is None else scorer
 
     def load_scenes(self, scenario_dirs: Sequence[str | Path]) -> list[Any]:
-        """Scenes via the fast loader (same objects as ``load_scene``, ~8x less decoding time)."""
-        from tracs_plugins.lightning.scene_loader import load_scene_fast
+        """Scenes of the batch's folders (:func:`tracs_plugins.scene.load_scene`)."""
+        from tracs_plugins.scene import load_scene
 
-        return [load_scene_fast(d, self.spec.num_history_steps) for d in scenario_dirs]
+        return [load_scene(d, self.spec.num_history_steps) for d in scenario_dirs]
 
     def run(self, scenes: Sequence[Any], forecast: Forecast) -> SymbolicBatch:
         scores = self.scorer.score(list(scenes), forecast, w=None)

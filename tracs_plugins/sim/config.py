@@ -197,6 +197,10 @@ class ViolationConfig:
         return float(getattr(self, name))
 
 
+#: What the per-scenario map crop is centred on (``WindowConfig.map_around``).
+MAP_AROUND = ("focal", "tracks")
+
+
 @dataclass
 class WindowConfig:
     """How scenarios are cut from an episode (AV2 defaults: 50 observed + 60 future at 10 Hz).
@@ -206,7 +210,10 @@ class WindowConfig:
         track_radius_m: agents within this distance of the focal agent at some step become tracks.
         scored_radius_m: fully observed agents within this distance at the last observed step are scored.
         fragment_max_steps: tracks observed for fewer steps are track fragments.
-        map_margin_m: map elements within this margin around all tracks' bounding box are kept.
+        map_margin_m: map elements within this margin around the ``map_around`` bounding box are kept.
+        map_around: ``"focal"`` (default, like AV2's local maps: the focal agent's positions over
+            the window) or ``"tracks"`` (every kept track's positions; maps several times larger,
+            which makes the StaR Map's static preparation several times slower).
         min_focal_path_m: the focal agent must travel at least this far in the window.
         max_windows_per_agent: how many (non-overlapping) windows one agent may be focal in.
     """
@@ -219,6 +226,7 @@ class WindowConfig:
     scored_radius_m: float = 30.0
     fragment_max_steps: int = 30
     map_margin_m: float = 40.0
+    map_around: str = "focal"
     min_focal_path_m: float = 2.0
     max_windows_per_agent: int = 2
 
@@ -235,6 +243,8 @@ class WindowConfig:
         self.focal_mix = {c: w / total for c, w in weights.items()}
         for name in ("track_radius_m", "scored_radius_m", "map_margin_m"):
             _positive(f"window.{name}", getattr(self, name))
+        if self.map_around not in MAP_AROUND:
+            raise SimConfigError(f"Expected `window.map_around` to be one of {list(MAP_AROUND)} but got {self.map_around!r}")
         _positive("window.min_focal_path_m", self.min_focal_path_m, strict=False)
         if int(self.max_windows_per_agent) < 1:
             raise SimConfigError(f"Expected `window.max_windows_per_agent` >= 1 but got {self.max_windows_per_agent!r}")

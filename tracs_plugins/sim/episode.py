@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from tracs_plugins.sim.checks import check_network
-from tracs_plugins.sim.config import VIOLATIONS, SimConfig
+from tracs_plugins.sim.config import VIOLATIONS, SimConfig, WindowConfig
 from tracs_plugins.sim.demand import plan_demand, write_routes
 from tracs_plugins.sim.mapconv import AV2Map
 from tracs_plugins.sim.netmodel import read_network
@@ -20,7 +20,7 @@ from tracs_plugins.sim.network import build_network
 from tracs_plugins.sim.observed import MEASURED, LocationTable, observed_violations
 from tracs_plugins.sim.scenario import build_scenario, is_complete, scenario_table, write_scenario
 from tracs_plugins.sim.simulate import read_fcd, run_sumo
-from tracs_plugins.sim.windows import candidate_windows, select_windows, track_categories
+from tracs_plugins.sim.windows import Window, candidate_windows, select_windows, track_categories
 
 __all__ = ["EpisodeSpec", "run_episode", "scenario_id"]
 
@@ -43,6 +43,14 @@ class EpisodeSpec:
 def scenario_id(master_seed: int, episode: int, k: int) -> str:
     """Deterministic, unique within a seed: ``sumo-s<seed>-e<episode>-<k>``."""
     return f"sumo-s{master_seed}-e{episode:05d}-{k:03d}"
+
+
+def map_bbox(traj: Any, window: Window, kept: np.ndarray, steps: slice, cfg: WindowConfig) -> tuple[float, float, float, float]:
+    """The scenario's map crop: the focal (or every kept track's) window positions grown by the margin."""
+    rows = np.array([window.focal]) if cfg.map_around == "focal" else kept
+    xs, ys = traj.x[rows, steps], traj.y[rows, steps]
+    m = cfg.map_margin_m
+    return (float(np.nanmin(xs) - m), float(np.nanmin(ys) - m), float(np.nanmax(xs) + m), float(np.nanmax(ys) + m))
 
 
 def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = None) -> dict[str, Any]:
@@ -68,7 +76,6 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
     windows = select_windows(candidates, spec.quota, cfg.window, rng)
     split_dir = root / spec.split
     scenarios: dict[str, dict[str, Any]] = {}
-    margin = cfg.window.map_margin_m
     for k, window in enumerate(windows):
         sid = scenario_id(cfg.seed, spec.index, k)
         kept, cats = track_categories(traj, window, cfg.window)
@@ -77,9 +84,7 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
         if not is_complete(directory, sid):
             make = scenario_table if cfg.writer == "fast" else build_scenario
             payload = make(traj, window, kept, cats, agent_class, cfg.window, sid, cfg.city_name)
-            xs, ys = traj.x[kept, steps], traj.y[kept, steps]
-            bbox = (np.nanmin(xs) - margin, np.nanmin(ys) - margin, np.nanmax(xs) + margin, np.nanmax(ys) + margin)
-            write_scenario(directory, sid, payload, av2_map, bbox)
+            write_scenario(directory, sid, payload, av2_map, map_bbox(traj, window, kept, steps, cfg.window))
         observed = observed_violations(traj, table, kept, agent_class, steps)
         ids = traj.agent_ids
         scenarios[sid] = {

@@ -135,6 +135,14 @@ class StarMapConfig:
 
     @property
     def key(self) -> str:
-        """A short digest of every setting, used to cache per-scene preprocessing."""
-        text = json.dumps(self.to_dict(), sort_keys=True)
-        return hashlib.sha1(text.encode()).hexdigest()[:16]
+        """A short digest of every setting, used to cache per-scene preprocessing.
+
+        Computed once per config object (it is asked for on every scene); the config is
+        frozen and its dicts are completed in ``__post_init__`` and never changed after.
+        """
+        cached = self.__dict__.get("_key")
+        if cached is None:
+            text = json.dumps(self.to_dict(), sort_keys=True)
+            cached = hashlib.sha1(text.encode()).hexdigest()[:16]
+            object.__setattr__(self, "_key", cached)
+        return cached
