@@ -14,6 +14,9 @@ under new ids, and the output says so.
 Runs inline (one process) as the baseline, then with ``--workers`` scoring processes,
 on the generated data and on the real AV2 scenario replicated (its AV2 local map; generated
 maps are cropped around the focal agent's window like AV2's, ``window.map_around: focal``).
+Each copy's map JSON gets a distinct ``bench_copy`` key, so the StaR Map's map-digest
+cache never hits between copies (as with real AV2, where no two scenarios share a map
+file); generated scenarios do share some map files, and that reuse is measured.
 Prints the projected time for the AV2 test split (24,984 scenarios) as the last line.
 
     .venv/bin/python tools/bench_callback.py [--num-scenarios 200] [--workers 2] [--batch-size 32]
@@ -22,6 +25,7 @@ Prints the projected time for the AV2 test split (24,984 scenarios) as the last 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import shutil
@@ -70,7 +74,7 @@ def replicated_root(n: int) -> Path:
     shared = Path(os.environ.get("TRACS_SHARED_AV2", REPO.parent / "shared" / "data" / "av2"))
     src = sorted((shared / "forecasting_scenarios").iterdir())[0]
     parquet = next(src.glob("scenario_*.parquet"))
-    map_json = next(src.glob("log_map_archive_*.json"))
+    map_json = json.loads(next(src.glob("log_map_archive_*.json")).read_text())
     df = pd.read_parquet(parquet)
     root = Path(tempfile.mkdtemp(prefix="bench_callback_")) / "root"
     for i in range(n):
@@ -78,7 +82,9 @@ def replicated_root(n: int) -> Path:
         d = root / "test" / sid
         d.mkdir(parents=True)
         df.assign(scenario_id=sid).to_parquet(d / f"scenario_{sid}.parquet")
-        shutil.copy(map_json, d / f"log_map_archive_{sid}.json")
+        # a distinct extra key per copy: real AV2 scenarios never share a map file, so the
+        # StaR Map's map-digest cache must not hit between the copies either
+        (d / f"log_map_archive_{sid}.json").write_text(json.dumps({**map_json, "bench_copy": i}))
     return root
 
 

@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 from tests.starmap import reference as ref  # noqa: E402
 from tracs_plugins.scene import load_scene  # noqa: E402
 from tracs_plugins.starmap import StarMap, StarMapConfig  # noqa: E402
+from tracs_plugins.starmap.features import clear_map_cache  # noqa: E402
 from tracs_plugins.vocabulary import atom_key, lookup  # noqa: E402
 
 # Used only when tracs_plugins.resin cannot be imported: the atoms of appendix A.2's listings.
@@ -110,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def cold() -> None:
         scene._cache.clear()
+        clear_map_cache()  # else the map-digest LRU hands back this very map's features
         smap.sources(scene, traj, atoms)
 
     cold_ms, cold_cpu = median_ms(cold, max(3, args.repeats // 3))

@@ -17,7 +17,11 @@ with pyarrow, orders them by track with one argsort and builds the *same* av2 ob
 
 from __future__ import annotations
 
+import gc
+import hashlib
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -81,6 +85,26 @@ class Scene:
     directory: Path
     num_history_steps: int = DEFAULT_HISTORY_STEPS
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+    _map_digest: tuple[str, Any, Any] | None = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def map_digest(self) -> str | None:
+        """A digest of the map file's bytes while ``static_map``/``map_json`` are the loaded objects.
+
+        Work that depends only on the map (the StaR Map's static features) is shared by
+        scenes with the same digest. None when unknown, and as soon as either map object
+        is replaced (``dataclasses.replace``, assignment), so an edited copy never reuses
+        the original map's work. (Editing the loaded objects *in place* is not detected:
+        replace them instead.)
+        """
+        if self._map_digest is None:
+            return None
+        digest, static_map, map_json = self._map_digest
+        return digest if static_map is self.static_map and map_json is self.map_json else None
+
+    def set_map_digest(self, digest: str | None) -> None:
+        """Declare ``digest`` the identity of the current ``static_map``/``map_json`` (None: unknown)."""
+        self._map_digest = None if digest is None else (str(digest), self.static_map, self.map_json)
 
     @property
     def scenario_id(self) -> str:
@@ -210,17 +234,36 @@ def static_map_from_json(map_json: dict[str, Any], map_path: Path) -> Any:
     )
 
 
+@contextmanager
+def _gc_paused() -> Iterator[None]:
+    """No cyclic GC while decoding: a scene is ~10^5 new, acyclic objects, whose allocation
+    would trigger full collections that re-scan the whole (large, long-lived) heap of a
+    scoring process, ~15% of its CPU time. Reference counting still frees everything."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def load_scene(scenario_dir: str | Path, num_history_steps: int = DEFAULT_HISTORY_STEPS) -> Scene:
     """Load one AV2 scenario folder; every failure names the file and what to do."""
     parquet, map_path = find_scenario_files(scenario_dir)
+    with _gc_paused():
+        return _load_scene(scenario_dir, parquet, map_path, num_history_steps)
+
+
+def _load_scene(scenario_dir: str | Path, parquet: Path, map_path: Path, num_history_steps: int) -> Scene:
     try:
         scenario = read_scenario_parquet(Path(parquet))
     except Exception as exc:  # pyarrow/av2 raise KeyError/ArrowInvalid/... for foreign files
         raise SceneError(f"{parquet}: not an AV2 scenario parquet ({type(exc).__name__}: {exc})") from exc
     try:
-        with open(map_path, encoding="utf-8") as fh:
-            map_json = json.load(fh)
-    except (OSError, json.JSONDecodeError) as exc:
+        raw = Path(map_path).read_bytes()
+        map_json = json.loads(raw)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise SceneError(f"{map_path}: cannot read the map JSON ({exc})") from exc
     missing = {"lane_segments", "drivable_areas", "pedestrian_crossings"} - set(map_json)
     if missing:
@@ -230,6 +273,7 @@ def load_scene(scenario_dir: str | Path, num_history_steps: int = DEFAULT_HISTOR
     except Exception as exc:
         raise SceneError(f"{map_path}: av2 cannot load this map ({type(exc).__name__}: {exc})") from exc
     scene = Scene(scenario, static_map, map_json, Path(scenario_dir), num_history_steps)
+    scene.set_map_digest(hashlib.blake2b(raw, digest_size=16).hexdigest())
     if scene.num_steps < num_history_steps:
         # AV2's test split holds only the observed steps; fewer than that is not AV2.
         raise SceneError(

@@ -17,6 +17,8 @@ network:
   bus_lane_fraction: 0.5
   solid_line_fraction: 0.25    # multi-lane streets where lane changes are banned (solid lines)
   traffic_light_fraction: 0.6
+  midblock_crossing_fraction: 0.5  # straight streets with sidewalks >= midblock_min_length_m that get an
+  midblock_min_length_m: 60        # unmarked mid-block crossing (only jaywalking_midblock pedestrians use it)
 demand:
   agents_per_minute: 150
   mix: {vehicle: 0.34, bus: 0.12, cyclist: 0.16, motorcyclist: 0.13, pedestrian: 0.25}
@@ -28,7 +30,8 @@ violations:                    # share of the applicable agents; each agent brea
   bus_lane: 0.1                # vehicles, motorcyclists
   red_light: 0.05              # vehicles, motorcyclists, cyclists
   cyclist_off_bike_lane: 0.15  # cyclists
-  jaywalking: 0.15             # pedestrians
+  jaywalking: 0.15             # pedestrians: cross at red at signalled crossings
+  jaywalking_midblock: 0.1     # pedestrians: cross away from marked crossings
 window:
   history_steps: 50
   future_steps: 60

@@ -212,13 +212,43 @@ def test_state_key_and_state_dict_roundtrip(rules_file: Path) -> None:
 def test_worker_processes_give_the_inline_results(tmp_path: Path, synthetic_root: Path) -> None:
     dm = AV2DataModule(synthetic_root, batch_size=4)
     runs = {}
-    for workers in (0, 1):
+    for workers in (0, 1, 2):  # 2: every batch is split into one job per worker and gathered in order
         cb = TraCSCallback(rules=str(RULES), w=1.0, output_dir=str(tmp_path / f"w{workers}"), plots=False,
                            scoring_workers=workers)
         _trainer(tmp_path / f"t{workers}", cb).test(ToyForecaster(), datamodule=dm, verbose=False)
         runs[workers] = cb.results
-    np.testing.assert_array_equal(runs[0]["scenario_id"], runs[1]["scenario_id"])
-    np.testing.assert_allclose(runs[0]["p_fused"], runs[1]["p_fused"], rtol=1e-12)
+    for workers in (1, 2):
+        np.testing.assert_array_equal(runs[0]["scenario_id"], runs[workers]["scenario_id"])
+        np.testing.assert_allclose(runs[0]["p_fused"], runs[workers]["p_fused"], rtol=1e-12)
+
+
+def test_split_batch_parts_are_gathered_in_order_or_fail() -> None:
+    """A batch scored as several worker jobs comes back as one batch, rows in submission order."""
+    from concurrent.futures import Future
+
+    from tracs_plugins.lightning.postprocess import SymbolicBatch, _gather, _slice_arrays
+
+    def batch(rows: list[float]) -> SymbolicBatch:
+        r = np.asarray(rows)
+        return SymbolicBatch(np.stack([r, 1 - r], 1), np.stack([r, r], 1), np.stack([r, r], 1))
+
+    parts = [Future(), Future(), Future()]
+    out = _gather(parts)
+    parts[2].set_result(batch([0.5]))  # later parts may finish first
+    parts[0].set_result(batch([0.1, 0.2]))
+    assert not out.done()
+    parts[1].set_result(batch([0.3]))
+    np.testing.assert_array_equal(out.result().symbolic[:, 0], [0.1, 0.2, 0.3, 0.5])
+    failing = [Future(), Future()]
+    out = _gather(failing)
+    failing[0].set_result(batch([0.1]))
+    failing[1].set_exception(RuntimeError("worker died"))
+    with pytest.raises(RuntimeError, match="worker died"):
+        out.result()
+    arrays = {"scenario_id": ["a", "b", "c"], "trajectories": np.arange(3), "other_agents": (np.arange(3), np.arange(3))}
+    part = _slice_arrays(arrays, slice(1, 3))
+    assert part["scenario_id"] == ["b", "c"] and part["trajectories"].tolist() == [1, 2]
+    assert [a.tolist() for a in part["other_agents"]] == [[1, 2], [1, 2]]
 
 
 def test_yaml_form_through_lightning_cli(tmp_path: Path, synthetic_root: Path) -> None:

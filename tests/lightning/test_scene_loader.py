@@ -88,3 +88,25 @@ def test_errors_name_the_file(tmp_path: Path) -> None:
     (bad / "log_map_archive_x.json").write_text("{}")
     with pytest.raises(SceneError, match="not an AV2 scenario parquet"):
         load_scene(bad)
+
+
+def test_gc_state_is_restored(tmp_path: Path, real_scenario_dir: Path) -> None:
+    """Decoding pauses the cyclic GC; it is back on afterwards, also after a failure."""
+    import gc
+
+    assert gc.isenabled()
+    load_scene(real_scenario_dir)
+    assert gc.isenabled()
+    bad = tmp_path / "s"
+    bad.mkdir()
+    (bad / "scenario_x.parquet").write_bytes(b"junk")
+    (bad / "log_map_archive_x.json").write_text("{}")
+    with pytest.raises(SceneError):
+        load_scene(bad)
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        load_scene(real_scenario_dir)
+        assert not gc.isenabled()  # a caller's choice to keep it off is kept
+    finally:
+        gc.enable()

@@ -35,6 +35,7 @@ class EpisodeData:
 def episode(tmp_path_factory: pytest.TempPathFactory) -> EpisodeData:
     """One grid episode with raised violation rates, for the statistical sanity checks."""
     from tracs_plugins.sim.demand import plan_demand, write_routes
+    from tracs_plugins.sim.midblock import COMPLIANT_NET
     from tracs_plugins.sim.netmodel import read_network
     from tracs_plugins.sim.network import build_network
     from tracs_plugins.sim.observed import LocationTable
@@ -45,12 +46,12 @@ def episode(tmp_path_factory: pytest.TempPathFactory) -> EpisodeData:
         "demand": {"agents_per_minute": 200, "duration_s": 100, "warmup_s": 20},
         "network": {"bus_lane_fraction": 0.7, "bike_lane_fraction": 0.7},
         "violations": {"speeding": 0.2, "bus_lane": 0.2, "red_light": 0.1, "cyclist_off_bike_lane": 0.3,
-                       "jaywalking": 0.4},
+                       "jaywalking": 0.4, "jaywalking_midblock": 0.25},
     })
-    net = read_network(build_network(cfg.network, "grid", 3, work))
+    net = read_network(build_network(cfg.network, "grid", 3, work, midblock=True))
     agents = plan_demand(net, cfg.demand, cfg.violations, np.random.default_rng(3))
-    write_routes(work / "routes.rou.xml", agents, cfg.violations)
-    run_sumo(work / "net.net.xml", work / "routes.rou.xml", work / "fcd.parquet", 120.0, 0.1, 3)
+    routes = write_routes(work / "routes.rou.xml", agents, cfg.violations, work / COMPLIANT_NET, 3)
+    run_sumo(work / "net.net.xml", routes, work / "fcd.parquet", 120.0, 0.1, 3)
     traj = read_fcd(work / "fcd.parquet", 0.1)
     plan = {a.id: a for a in agents}
     agent_class = np.array([plan[i].cls for i in traj.agent_ids], dtype=object)

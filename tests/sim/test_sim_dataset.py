@@ -182,7 +182,7 @@ def test_user_network_file(tmp_path: Path) -> None:
     from tracs_plugins.sim.config import NetworkConfig
     from tracs_plugins.sim.network import build_network
 
-    net = build_network(NetworkConfig(), "spider", 5, tmp_path / "net")
+    net = build_network(NetworkConfig(), "spider", 5, tmp_path / "net", midblock=True)  # mid-block nodes kept
     cfg = tiny_config(tmp_path / "out", num_scenarios=3, scenarios_per_episode=3, splits={"train": 1},
                       network={"net_file": str(net)})
     root = generate_dataset(cfg, progress=False)

@@ -18,8 +18,10 @@ measures exactly what ``trainer.test`` runs.
 
 from __future__ import annotations
 
+import gc
 import logging
 import multiprocessing
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -89,6 +91,11 @@ class SymbolicBatch:
     origin: np.ndarray
     min_point_probability: np.ndarray
 
+    @classmethod
+    def concat(cls, parts: Sequence[SymbolicBatch]) -> SymbolicBatch:
+        """The parts' rows in order (a batch scored in several worker jobs)."""
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("symbolic", "origin", "min_point_probability")))
+
 
 def _starmap_config(starmap: Any) -> Any:
     if starmap is None or not isinstance(starmap, dict):
@@ -136,6 +143,12 @@ def _init_worker(spec: ScoringSpec) -> None:
     global _WORKER_STAGE
     torch.set_num_threads(1)  # one process per core; intra-op threads would oversubscribe
     _WORKER_STAGE = SymbolicStage(spec)
+    # Everything alive now (torch, av2, shapely, the compiled rules) lives as long as the
+    # worker: keep it out of the cyclic GC's scans. Decoding a scene allocates ~10^5 objects,
+    # which triggers full collections that would otherwise re-scan this heap each time
+    # (15-20% of a worker's CPU time, measured); values are unaffected.
+    gc.collect()
+    gc.freeze()
 
 
 def forecast_to_arrays(forecast: Forecast) -> dict[str, Any]:
@@ -168,6 +181,30 @@ def forecast_from_arrays(arrays: dict[str, Any]) -> Forecast:
         scene_embedding=torch.zeros(b, 0),
         other_agents=other,
     )
+
+
+def _slice_arrays(arrays: dict[str, Any], rows: slice) -> dict[str, Any]:
+    """Rows ``rows`` of :func:`forecast_to_arrays`' output (every entry is batch-first)."""
+    return {k: tuple(a[rows] for a in v) if isinstance(v, tuple) else v[rows] for k, v in arrays.items()}
+
+
+def _gather(parts: list[Future[SymbolicBatch]]) -> Future[SymbolicBatch]:
+    """One Future for a batch split into ``parts``: their rows in order, or the first error."""
+    out: Future[SymbolicBatch] = Future()
+    lock = threading.Lock()
+
+    def on_done(_: Future[SymbolicBatch]) -> None:
+        with lock:  # parts finish on the executor's thread(s): set the result once
+            if out.done() or not all(p.done() for p in parts):
+                return
+            try:
+                out.set_result(SymbolicBatch.concat([p.result() for p in parts]))
+            except BaseException as exc:  # a worker's error or a cancellation
+                out.set_exception(exc)
+
+    for part in parts:
+        part.add_done_callback(on_done)
+    return out
 
 
 def _worker_job(scenario_dirs: list[str], arrays: dict[str, Any]) -> SymbolicBatch:
@@ -206,7 +243,15 @@ class ScoringPool:
         if self._executor is not None:
             if scenario_dirs is None:
                 raise ValueError("Expected `scenario_dirs` for pooled scoring (scenes are loaded in the workers)")
-            return self._executor.submit(_worker_job, [str(d) for d in scenario_dirs], forecast_to_arrays(forecast))
+            dirs, arrays = [str(d) for d in scenario_dirs], forecast_to_arrays(forecast)
+            # one job per worker and batch: every worker is busy on every batch, so a run of few
+            # batches does not leave a core idle at the end (scenarios are scored independently)
+            bounds = np.linspace(0, len(dirs), min(self.workers, max(len(dirs), 1)) + 1).round().astype(int)
+            parts = [
+                self._executor.submit(_worker_job, dirs[a:b], _slice_arrays(arrays, slice(a, b)))
+                for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True)
+            ]
+            return parts[0] if len(parts) == 1 else _gather(parts)
         assert self._inline is not None
         future: Future[SymbolicBatch] = Future()
         try:

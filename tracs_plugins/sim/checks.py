@@ -25,6 +25,18 @@ def check_config(cfg: SimConfig) -> None:
             f"impossible demand: demand.agents_per_minute={cfg.demand.agents_per_minute:g} over "
             f"demand.duration_s={cfg.demand.duration_s:g} inserts no agent; raise either"
         )
+    rate = cfg.violations.jaywalking_midblock
+    if rate > 0:
+        horizon = cfg.demand.warmup_s + cfg.demand.duration_s
+        expected = cfg.demand.agents_per_minute * horizon / 60.0 * cfg.demand.mix["pedestrian"] * rate
+        if expected < 1.0:
+            raise DemandError(
+                f"impossible demand: violations.jaywalking_midblock={rate:g} of the pedestrians "
+                f"(demand.mix.pedestrian={cfg.demand.mix['pedestrian']:.2f} of "
+                f"demand.agents_per_minute={cfg.demand.agents_per_minute:g} over {horizon:g} s) gives "
+                f"{expected:.2f} mid-block jaywalkers per episode, too few; raise demand.mix.pedestrian, "
+                "demand.agents_per_minute or the rate, or set violations.jaywalking_midblock: 0"
+            )
     window_s = cfg.window.num_steps * cfg.window.dt
     if cfg.demand.duration_s < window_s:
         raise DemandError(
@@ -70,4 +82,12 @@ def check_network(net: RoadNetwork, cfg: SimConfig) -> None:
         raise NetworkError(
             f"{where} has no pedestrian crossings, so violations.jaywalking cannot happen; "
             "set network.sidewalk_fraction > 0 (crossings are guessed from sidewalks) or violations.jaywalking: 0"
+        )
+    if v.jaywalking_midblock > 0 and not net.midblock_crossings:
+        raise NetworkError(
+            f"{where} has no mid-block crossings (nodes named `midblock<i>` with a crossing, built on straight "
+            f"generated streets with sidewalks), so violations.jaywalking_midblock={v.jaywalking_midblock:g} cannot "
+            "happen; use a generated network (network.net_file: null) with network.sidewalk_fraction > 0, "
+            "network.midblock_crossing_fraction > 0 and streets >= network.midblock_min_length_m, "
+            "or set violations.jaywalking_midblock: 0"
         )

@@ -35,6 +35,7 @@ VIOLATIONS: dict[str, tuple[str, ...]] = {
     "red_light": ("vehicle", "motorcyclist", "cyclist"),  # jmDriveAfterRedTime: runs red lights
     "cyclist_off_bike_lane": ("cyclist",),  # vClass moped: rides general lanes, never the bike lane
     "jaywalking": ("pedestrian",),  # crosses at red: jmDriveAfterRedTime on persons, no gap acceptance
+    "jaywalking_midblock": ("pedestrian",),  # crosses away from marked crossings (unmarked mid-block ones)
 }
 
 
@@ -87,6 +88,9 @@ class NetworkConfig:
         sidewalk_fraction / bike_lane_fraction / bus_lane_fraction: share of edges that get one.
         solid_line_fraction: share of multi-lane edges where changing between general lanes is forbidden.
         traffic_light_fraction: share of junctions (3+ legs) controlled by traffic lights.
+        midblock_crossing_fraction: share of the straight streets with sidewalks, at least
+            ``midblock_min_length_m`` long, that get an unmarked mid-block crossing (only built
+            when ``violations.jaywalking_midblock > 0``; only jaywalkers are routed over it).
     """
 
     kinds: tuple[str, ...] = ("grid", "spider", "rand")
@@ -110,6 +114,8 @@ class NetworkConfig:
     bus_lane_fraction: float = 0.5
     solid_line_fraction: float = 0.25
     traffic_light_fraction: float = 0.6
+    midblock_crossing_fraction: float = 0.5
+    midblock_min_length_m: float = 60.0
 
     def __post_init__(self) -> None:
         _coerce(self)
@@ -131,10 +137,10 @@ class NetworkConfig:
             if int(getattr(self, name)) < 2:
                 raise SimConfigError(f"Expected `network.{name}` to be an integer >= 2 but got {getattr(self, name)!r}")
         for name in ("block_length_m", "attach_length_m", "spider_radius_m", "lane_width_m", "sidewalk_width_m",
-                     "bike_lane_width_m", "bus_lane_width_m", "crossing_width_m"):
+                     "bike_lane_width_m", "bus_lane_width_m", "crossing_width_m", "midblock_min_length_m"):
             _positive(f"network.{name}", getattr(self, name))
         for name in ("sidewalk_fraction", "bike_lane_fraction", "bus_lane_fraction", "solid_line_fraction",
-                     "traffic_light_fraction"):
+                     "traffic_light_fraction", "midblock_crossing_fraction"):
             setattr(self, name, _fraction(f"network.{name}", getattr(self, name)))
 
 
@@ -177,6 +183,7 @@ class ViolationConfig:
         red_light: vehicles/motorcyclists/cyclists that run red lights.
         cyclist_off_bike_lane: cyclists riding in general lanes where a bike lane exists.
         jaywalking: pedestrians crossing against the signal without checking for gaps.
+        jaywalking_midblock: pedestrians crossing the street away from any marked crossing.
     """
 
     speeding: float = 0.1
@@ -185,6 +192,7 @@ class ViolationConfig:
     red_light: float = 0.05
     cyclist_off_bike_lane: float = 0.15
     jaywalking: float = 0.15
+    jaywalking_midblock: float = 0.1
 
     def __post_init__(self) -> None:
         _coerce(self)

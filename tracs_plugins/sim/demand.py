@@ -11,6 +11,10 @@ Non-compliance uses SUMO's own mechanisms (see docs/sim.md):
   lanes do not permit it, so it rides in the general lanes.
 * ``jaywalking``: pedestrians with ``jmDriveAfterRedTime`` (walk at red) and no gap
   acceptance (``jmCrossingGap`` 0, ``jmIgnoreFoeProb`` 1).
+* ``jaywalking_midblock``: pedestrians that start on a street split by an unmarked
+  mid-block crossing, walk over it (an explicit ``<walk>`` to the opposite half-edge) and
+  then continue on a person trip; every other pedestrian is routed by ``duarouter`` on the
+  network without mid-block crossings (``midblock.py``), so only jaywalkers use them.
 
 Each agent breaks at most one rule; the rates of one class must sum to at most 1.
 """
@@ -26,6 +30,7 @@ import numpy as np
 from tracs_plugins.cache import atomic_write_text
 from tracs_plugins.sim.config import VIOLATIONS, DemandConfig, ViolationConfig
 from tracs_plugins.sim.errors import DemandError
+from tracs_plugins.sim.midblock import route_persons
 from tracs_plugins.sim.netmodel import RoadNetwork
 
 __all__ = ["Agent", "plan_demand", "write_routes", "SUMO_CLASS", "ID_PREFIX", "check_rates"]
@@ -56,6 +61,7 @@ class Agent:
     depart: float
     origin: str
     destination: str
+    via: str = ""  # jaywalking_midblock: the half-edge across the street, reached over the mid-block crossing
 
     @property
     def vtype(self) -> str:
@@ -122,6 +128,7 @@ def plan_demand(
     edges_cache: dict[str, list[str]] = {}
     agents: list[Agent] = []
     counters = dict.fromkeys(classes, 0)
+    walks: list[tuple[str, str]] | None = None
     for i in range(n_total):
         cls = classes[drawn[i]]
         violation, acc = "", 0.0
@@ -142,19 +149,51 @@ def plan_demand(
         a = int(pick[i, 0] * len(edges))
         b = int(pick[i, 1] * (len(edges) - 1))
         b = b + 1 if b >= a else b  # origin != destination
-        agents.append(Agent(f"{ID_PREFIX[cls]}{counters[cls]}", cls, violation, float(departs[i]), edges[a], edges[b]))
+        origin, via = edges[a], ""
+        if violation == "jaywalking_midblock":
+            if walks is None:
+                walks = net.midblock_walks()
+            if not walks:
+                raise DemandError(
+                    f"impossible demand: violations.jaywalking_midblock={violations.jaywalking_midblock:g} needs streets "
+                    f"with mid-block crossings, but {net.path} has none; use a generated network "
+                    "(network.net_file: null) with network.midblock_crossing_fraction > 0, or set "
+                    "violations.jaywalking_midblock: 0"
+                )
+            origin, via = walks[int(pick[i, 0] * len(walks))]
+            if edges[b] == via:
+                b = (b + 1) % len(edges)
+        agents.append(Agent(f"{ID_PREFIX[cls]}{counters[cls]}", cls, violation, float(departs[i]), origin, edges[b], via))
         counters[cls] += 1
     return agents
 
 
-def write_routes(path: Path, agents: list[Agent], violations: ViolationConfig) -> None:
-    """The SUMO route file: vTypes, then trips and person trips sorted by departure."""
-    lines = ["<routes>"]
+def write_routes(path: Path, agents: list[Agent], violations: ViolationConfig, compliant_net: Path | None = None,
+                 seed: int = 0) -> list[Path]:
+    """The SUMO route file(s): vTypes, then trips and person trips sorted by departure.
+
+    With ``compliant_net`` (a network with mid-block crossings was built) every pedestrian
+    but the mid-block jaywalkers goes to ``<path>.persons.xml`` and is routed by
+    ``duarouter`` on that network (no mid-block crossings); returns the files for ``sumo -r``.
+    """
     used = sorted({(a.cls, a.violation) for a in agents})
-    lines += [_vtype_xml(c, v, violations) for c, v in used]
+    vtypes = [_vtype_xml(c, v, violations) for c, v in used]
+    lines = ["<routes>", *vtypes]
+    persons = ["<routes>", *vtypes]  # duarouter needs them; its rewritten copies are dropped (route_persons)
     for a in agents:
         dep = f"{a.depart:.1f}"
-        if a.cls == "pedestrian":
+        if a.via:
+            lines.append(
+                f'    <person id="{a.id}" type="{a.vtype}" depart="{dep}" departPos="random">'
+                f'<walk edges={quoteattr(f"{a.origin} {a.via}")} arrivalPos="random"/>'
+                f'<personTrip to={quoteattr(a.destination)} arrivalPos="random"/></person>'
+            )
+        elif a.cls == "pedestrian" and compliant_net is not None:
+            persons.append(
+                f'    <person id="{a.id}" type="{a.vtype}" depart="{dep}" departPos="random">'
+                f"<personTrip from={quoteattr(a.origin)} to={quoteattr(a.destination)} arrivalPos=\"random\"/></person>"
+            )
+        elif a.cls == "pedestrian":
             lines.append(
                 f'    <person id="{a.id}" type="{a.vtype}" depart="{dep}" departPos="random">'
                 f"<personTrip from={quoteattr(a.origin)} to={quoteattr(a.destination)} arrivalPos=\"random\"/></person>"
@@ -166,4 +205,9 @@ def write_routes(path: Path, agents: list[Agent], violations: ViolationConfig) -
             )
     lines.append("</routes>")
     atomic_write_text(path, "\n".join(lines) + "\n")
+    if compliant_net is None:
+        return [path]
+    trips = path.with_name(path.name + ".persons.xml")
+    atomic_write_text(trips, "\n".join([*persons, "</routes>"]) + "\n")
+    return [path, route_persons(compliant_net, trips, path.with_name(path.name + ".persons.rou.xml"), seed)]
 

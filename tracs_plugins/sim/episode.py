@@ -15,6 +15,7 @@ from tracs_plugins.sim.checks import check_network
 from tracs_plugins.sim.config import VIOLATIONS, SimConfig, WindowConfig
 from tracs_plugins.sim.demand import plan_demand, write_routes
 from tracs_plugins.sim.mapconv import AV2Map
+from tracs_plugins.sim.midblock import COMPLIANT_NET
 from tracs_plugins.sim.netmodel import read_network
 from tracs_plugins.sim.network import build_network
 from tracs_plugins.sim.observed import MEASURED, LocationTable, observed_violations
@@ -59,13 +60,16 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, spec.index, 1]))
     with tempfile.TemporaryDirectory(prefix=f"episode{spec.index:05d}_", dir=work_parent) as tmp:
         work = Path(tmp)
-        net = read_network(build_network(cfg.network, spec.kind, spec.seed, work))
+        midblock = cfg.violations.jaywalking_midblock > 0
+        net = read_network(build_network(cfg.network, spec.kind, spec.seed, work, midblock=midblock))
         check_network(net, cfg)
         av2_map = AV2Map(net)
         agents = plan_demand(net, cfg.demand, cfg.violations, rng)
-        write_routes(work / "routes.rou.xml", agents, cfg.violations)
+        compliant = work / COMPLIANT_NET
+        routes = write_routes(work / "routes.rou.xml", agents, cfg.violations,
+                              compliant if compliant.is_file() else None, spec.seed)
         end_s = cfg.demand.warmup_s + cfg.demand.duration_s
-        run_sumo(work / "net.net.xml", work / "routes.rou.xml", work / "fcd.parquet", end_s, cfg.window.dt, spec.seed)
+        run_sumo(work / "net.net.xml", routes, work / "fcd.parquet", end_s, cfg.window.dt, spec.seed)
         traj = read_fcd(work / "fcd.parquet", cfg.window.dt)
     plan = {a.id: a for a in agents}
     agent_class = np.array([plan[i].cls for i in traj.agent_ids], dtype=object)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from tracs_plugins.sim.errors import NetworkError
+from tracs_plugins.sim.midblock import is_midblock_node
 
 __all__ = ["Lane", "Edge", "Junction", "TlsProgram", "RoadNetwork", "read_network", "lane_kind", "ROAD_CLASSES"]
 
@@ -127,6 +128,15 @@ class RoadNetwork:
     tls: dict[str, TlsProgram] = field(default_factory=dict)
     #: signal-controlled entries: internal lane id (vehicles) or crossing edge id (pedestrians) -> (tl, link)
     controlled: dict[str, tuple[str, int]] = field(default_factory=dict)
+    #: lane ids of the unmarked mid-block crossings (not in ``crossings``: never exported to AV2)
+    midblock_crossings: list[str] = field(default_factory=list)
+
+    def midblock_walks(self) -> list[tuple[str, str]]:
+        """``(X->M, M->X)`` half-edge pairs on opposite sides of a street split by a mid-block node M."""
+        by_nodes = {(e.from_node, e.to_node): e.id for e in self.edges.values() if e.function == "normal"}
+        out = [(eid, by_nodes[(m, x)]) for (x, m), eid in by_nodes.items()
+               if is_midblock_node(m) and (m, x) in by_nodes]
+        return sorted(out)
 
     def lane_kinds(self) -> set[str]:
         return {k for lane in self.lanes.values() if (k := lane.kind) is not None}
@@ -157,6 +167,7 @@ def read_network(path: str | Path) -> RoadNetwork:
     junctions: dict[str, Junction] = {}
     successors: dict[str, list[str]] = {}
     crossings: list[str] = []
+    midblock: list[str] = []
     tls: dict[str, TlsProgram] = {}
     controlled: dict[str, tuple[str, int]] = {}
     for el in root:
@@ -180,7 +191,7 @@ def read_network(path: str | Path) -> RoadNetwork:
                 lanes[lid] = lane
                 edge.lanes.append(lid)
                 if function == "crossing":
-                    crossings.append(lid)
+                    (midblock if is_midblock_node(eid[1:]) else crossings).append(lid)
             edge.lanes.sort(key=lambda i: lanes[i].index)
             edges[eid] = edge
         elif el.tag == "junction":
@@ -206,4 +217,4 @@ def read_network(path: str | Path) -> RoadNetwork:
     if not lanes:
         raise NetworkError(f"{path}: the network has no lanes")
     controlled = {k: v for k, v in controlled.items() if v[0] in tls}  # actuated programs are not replayed
-    return RoadNetwork(path, lanes, edges, junctions, successors, crossings, tls, controlled)
+    return RoadNetwork(path, lanes, edges, junctions, successors, crossings, tls, controlled, midblock)

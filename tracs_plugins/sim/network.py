@@ -23,6 +23,13 @@ import numpy as np
 from tracs_plugins.sim.binaries import run_tool
 from tracs_plugins.sim.config import NetworkConfig
 from tracs_plugins.sim.errors import NetworkError
+from tracs_plugins.sim.midblock import (
+    COMPLIANT_NET,
+    has_midblock_crossings,
+    split_streets,
+    write_compliant_network,
+    write_crossing_file,
+)
 
 __all__ = ["build_network", "GENERAL_ALLOW", "BUS_LANE_ALLOW", "BIKE_LANE_ALLOW", "SIDEWALK_ALLOW"]
 
@@ -127,15 +134,20 @@ def _layout_edges(edges_xml: Path, nodes_xml: Path, cfg: NetworkConfig, rng: np.
     ntree.write(nodes_xml, encoding="utf-8", xml_declaration=True)
 
 
-def build_network(cfg: NetworkConfig, kind: str, seed: int, workdir: Path) -> Path:
+def build_network(cfg: NetworkConfig, kind: str, seed: int, workdir: Path, midblock: bool = False) -> Path:
     """Write ``<workdir>/net.net.xml`` for one episode and return its path.
 
     With ``cfg.net_file`` set the user's network is copied unchanged (``kind`` unused).
+    With ``midblock`` (``violations.jaywalking_midblock > 0``) a share of the streets gets an
+    unmarked mid-block crossing, and ``<workdir>/net.compliant.net.xml`` (the same network
+    without them) is written for routing compliant pedestrians (see ``midblock.py``).
     """
     workdir.mkdir(parents=True, exist_ok=True)
     out = workdir / "net.net.xml"
     if cfg.net_file is not None:
         shutil.copyfile(cfg.net_file, out)
+        if midblock and has_midblock_crossings(out):  # a network built here before, used as a user network
+            write_compliant_network(out, workdir / COMPLIANT_NET)
         return out
     prefix = workdir / "plain"
     run_tool("netgenerate", [*_netgenerate_args(kind, cfg, seed), "-o", str(workdir / "topology.net.xml"),
@@ -144,11 +156,26 @@ def build_network(cfg: NetworkConfig, kind: str, seed: int, workdir: Path) -> Pa
     if not nodes.is_file() or not edges.is_file():
         raise NetworkError(f"netgenerate wrote no plain files under {prefix}; check the `network` config")
     _layout_edges(edges, nodes, cfg, np.random.default_rng(seed))
+    splits: list[tuple[str, list[str]]] = []
+    if midblock:  # own stream: the layout above is the same with and without mid-block crossings;
+        # no eligible street -> no split, and check_network names the fields to change
+        splits = split_streets(edges, nodes, cfg.midblock_crossing_fraction, cfg.midblock_min_length_m,
+                               np.random.default_rng([seed, 7]))
+    extra: list[str] = []
+    if splits:
+        write_crossing_file(splits, cfg.crossing_width_m, workdir / "midblock.con.xml")
+        extra = ["--connection-files", str(workdir / "midblock.con.xml")]
+    _netconvert(nodes, edges, out, extra, cfg, seed)
+    if splits:
+        write_compliant_network(out, workdir / COMPLIANT_NET)
+    return out
+
+
+def _netconvert(nodes: Path, edges: Path, out: Path, extra: list[str], cfg: NetworkConfig, seed: int) -> None:
     run_tool("netconvert", [
-        "--node-files", str(nodes), "--edge-files", str(edges), "-o", str(out),
+        "--node-files", str(nodes), "--edge-files", str(edges), *extra, "-o", str(out),
         "--crossings.guess", "--walkingareas", "--default.crossing-width", str(cfg.crossing_width_m),
         "--tls.default-type", "static", "--tls.crossing-min.time", "6",
         "--no-turnarounds.except-deadend", "--junctions.corner-detail", "5",
         "--offset.disable-normalization", "--seed", str(seed), "--no-warnings",
     ])
-    return out

@@ -8,25 +8,38 @@ Measured from the lane/edge each agent occupies (SUMO FCD) and its speed:
 * ``red_light`` (vehicles, motorcyclists, cyclists, buses) and ``jaywalking`` (pedestrians):
   entering a signal-controlled junction lane or crossing while its signal is red, the
   fixed-time programs of the network replayed for every step (red in the step before
-  the entry and in the step of it, so a change of phase during the step does not count).
+  the entry and in the step of it, so a change of phase during the step does not count);
+* ``jaywalking_midblock``: a pedestrian position (x, y) over the drivable area (a road lane's
+  polygon, shrunk by ``ROAD_INSET_M``, less the sidewalks and walking areas), more than
+  ``MIDBLOCK_CLEARANCE_M`` from every junction (a mid-block split node is none) and from every
+  pedestrian crossing the AV2 map has, for at least 0.5 s. Geometric, from the states alone:
+  it does not look at which SUMO lane the pedestrian reports.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from tracs_plugins.sim.midblock import is_midblock_node
 from tracs_plugins.sim.netmodel import RoadNetwork
 from tracs_plugins.sim.simulate import Trajectories
 
-__all__ = ["LocationTable", "observed_violations", "MEASURED", "KIND_CODES"]
+__all__ = ["LocationTable", "observed_violations", "midblock_states", "MEASURED", "KIND_CODES",
+           "MIDBLOCK_CLEARANCE_M"]
 
 KIND_CODES = {"VEHICLE": 0, "BUS": 1, "BIKE": 2, "sidewalk": 3, "crossing": 4, "walkingarea": 5}
-MEASURED: tuple[str, ...] = ("speeding", "bus_lane", "red_light", "cyclist_off_bike_lane", "jaywalking")
+MEASURED: tuple[str, ...] = ("speeding", "bus_lane", "red_light", "cyclist_off_bike_lane", "jaywalking",
+                             "jaywalking_midblock")
 SPEED_TOLERANCE = 1.1
 MIN_SPEEDING_S = 1.0
 MIN_LANE_S = 0.5
+#: A pedestrian over the road this far from every exported crossing and junction is crossing mid-block.
+MIDBLOCK_CLEARANCE_M = 5.0
+#: Road polygons are shrunk by this much, so a pedestrian at the curb edge of a sidewalk is not "on the road".
+ROAD_INSET_M = 0.3
 
 
 @dataclass
@@ -38,6 +51,8 @@ class LocationTable:
     has_bike_lane: np.ndarray  # [L] bool
     signal: np.ndarray  # [L] row of ``red`` for signal-controlled entries, -1 elsewhere
     red: np.ndarray  # [K, S] the controlled entry shows red at episode step s
+    #: prepared shapely geometry where a pedestrian is crossing mid-block (see ``_midblock_area``), or None
+    midblock_area: Any = None
 
     @classmethod
     def build(cls, net: RoadNetwork, locations: np.ndarray, num_steps: int = 0, dt: float = 0.1) -> LocationTable:
@@ -66,7 +81,53 @@ class LocationTable:
                 signal[i] = len(rows)
                 rows.append(net.tls[link[0]].red(link[1], times))
         red = np.stack(rows) if rows else np.zeros((0, num_steps), dtype=bool)
-        return cls(kind, limit, bike, signal, red)
+        return cls(kind, limit, bike, signal, red, _midblock_area(net))
+
+
+def _midblock_area(net: RoadNetwork) -> Any:
+    """Road lanes (outline inset) less sidewalks, walking areas and the clearance around junctions and marked crossings.
+
+    One prepared polygon, so measuring is a single vectorised point-in-polygon test.
+    """
+    import shapely
+
+    def strips(ids: list[str], inset: float) -> Any:  # lanes fused first, then the outline inset
+        lanes = [net.lanes[i] for i in ids if len(net.lanes[i].shape) >= 2]
+        if not lanes:
+            return None
+        lines = np.array([shapely.LineString(ln.shape) for ln in lanes], dtype=object)  # per lane, once per episode
+        widths = np.array([ln.width for ln in lanes]) / 2.0 + 0.01  # overlap a hair: no seams between lanes
+        geom = shapely.union_all(shapely.buffer(lines, widths, cap_style="flat"))
+        return shapely.buffer(geom, -inset) if inset > 0 else geom
+
+    road = strips([i for i, ln in net.lanes.items() if ln.kind is not None], ROAD_INSET_M)
+    # where a sidewalk or a walking area overlaps a road lane (inner corners of sharp bends), it is still sidewalk
+    sidewalks = strips([i for i, ln in net.lanes.items() if ln.kind is None and ln.function == "normal"], 0.0)
+    areas = [shapely.Polygon(ln.shape).buffer(0) for ln in net.lanes.values()
+             if ln.function == "walkingarea" and len(ln.shape) >= 3]
+    # near a junction is not mid-block (SUMO's walking-area paths cut across its corners and around
+    # dead ends); the unmarked mid-block split nodes are not junctions of the street
+    junctions = [shapely.Polygon(j.shape).buffer(MIDBLOCK_CLEARANCE_M) for j in net.junctions.values()
+                 if len(j.shape) >= 3 and not is_midblock_node(j.id)]
+    marked = strips(list(net.crossings), 0.0)
+    near_marked = None if marked is None else shapely.buffer(marked, MIDBLOCK_CLEARANCE_M)
+    if road is None:
+        return None
+    excluded = shapely.union_all([g for g in (sidewalks, near_marked, *areas, *junctions) if g is not None])
+    area = shapely.difference(road, excluded) if not excluded.is_empty else road
+    shapely.prepare(area)
+    return area
+
+
+def midblock_states(table: LocationTable, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Which positions (any shape, NaN = absent) lie over the road away from junctions and marked crossings."""
+    import shapely
+
+    out = np.zeros(x.shape, dtype=bool)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if table.midblock_area is not None and ok.any():
+        out[ok] = shapely.contains_xy(table.midblock_area, x[ok], y[ok])
+    return out
 
 
 def observed_violations(
@@ -103,6 +164,13 @@ def observed_violations(
     ran = on_red.any(axis=1)
     flags["red_light"] = (cls != "pedestrian")[:, 0] & ran
     flags["jaywalking"] = (cls == "pedestrian")[:, 0] & ran
+    ped = (cls == "pedestrian")[:, 0]
+    midblock = np.zeros(len(agents), dtype=bool)
+    if ped.any():
+        rows = agents[ped]
+        over = midblock_states(table, traj.x[rows, steps], traj.y[rows, steps])
+        midblock[ped] = over.sum(axis=1) * dt >= MIN_LANE_S
+    flags["jaywalking_midblock"] = midblock
     out: dict[int, list[str]] = {}
     for name in MEASURED:
         for a in agents[flags[name]].tolist():

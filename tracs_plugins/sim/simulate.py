@@ -52,10 +52,11 @@ class Trajectories:
         return self.x.shape[1]
 
 
-def run_sumo(net: Path, routes: Path, fcd: Path, end_s: float, dt: float, seed: int) -> None:
+def run_sumo(net: Path, routes: Path | list[Path], fcd: Path, end_s: float, dt: float, seed: int) -> None:
     """Simulate ``end_s`` seconds at ``dt`` steps, writing FCD Parquet to ``fcd``."""
+    route_files = ",".join(str(r) for r in (routes if isinstance(routes, list) else [routes]))
     run_tool("sumo", [
-        "-n", str(net), "-r", str(routes), "--begin", "0", "--end", f"{end_s:.1f}",
+        "-n", str(net), "-r", route_files, "--begin", "0", "--end", f"{end_s:.1f}",
         "--step-length", f"{dt:g}", "--seed", str(seed), "--fcd-output", str(fcd),
         "--fcd-output.attributes", "x,y,angle,speed,lane,edge", "--output.column-header", "plain",
         "--pedestrian.model", "striping", "--ignore-route-errors", "--max-depart-delay", "10",

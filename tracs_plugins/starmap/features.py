@@ -2,11 +2,16 @@
 
 Built once per scene and cached on the :class:`~tracs_plugins.scene.Scene` (keyed by
 the config), so scoring six candidates, or re-scoring with other rules, reuses it.
+The map-only part (every feature type but ``focal_lane``, whose lane depends on the
+focal agent) is also kept in a small process-wide LRU keyed by the map file's digest
+(``Scene.map_digest``) and the config, so scenarios with byte-identical maps (generated
+scenarios of one SUMO episode often crop the same elements) prepare it once.
 """
 
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,11 +25,21 @@ from .config import StarMapConfig
 from .errors import StarMapError
 from .geometry import MapFeature
 
-__all__ = ["SceneFeatures", "mark_category"]
+__all__ = ["SceneFeatures", "mark_category", "MAP_CACHE_SIZE", "clear_map_cache"]
 
 log = logging.getLogger(__name__)
 
 _LANE_TYPES = {"VEHICLE": "vehicle", "BUS": "bus", "BIKE": "bike"}
+
+#: Maps whose static features the process keeps (LRU; about 1-5 MB each). AV2 scenarios
+#: each have their own map, so there this only costs the digest; 0 disables it.
+MAP_CACHE_SIZE = 16
+_MAP_CACHE: OrderedDict[tuple[str, str], _MapPart] = OrderedDict()
+
+
+def clear_map_cache() -> None:
+    """Forget every cached map (tests; or to free memory)."""
+    _MAP_CACHE.clear()
 
 
 def mark_category(mark: str, mixed: str = "both") -> tuple[str, ...]:
@@ -124,7 +139,45 @@ class SceneFeatures:
         )
 
 
+@dataclass(frozen=True)
+class _MapPart:
+    """What the static features of a map are built from, independent of the focal agent."""
+
+    features: dict[str, MapFeature]  # every feature type but focal_lane
+    lanes: dict[int, Any]  # av2 LaneSegments (successors of the focal lane)
+    centerline_of: dict[int, np.ndarray]
+    lane_poly_of: dict[int, Any]
+
+
 def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFeature], int | None]:
+    part = _map_part(scene, config)
+    feats = dict(part.features)  # a scene's own dict: callers may replace entries
+    lane_id, focal_lines = _focal_lane(scene, part.lanes, part.centerline_of, part.lane_poly_of, config)
+    feats["focal_lane"] = MapFeature.line("focal_lane", focal_lines, config.placement_std["focal_lane"])
+    assert set(feats) == set(MAP_FEATURES)
+    if not feats["focal_lane"].present:
+        log.info("scene %s: no focal lane; its relations take the documented defaults", scene.scenario_id)
+    return feats, lane_id
+
+
+def _map_part(scene: Any, config: StarMapConfig) -> _MapPart:
+    """The map-only features, from the LRU when a scene with the same map file was seen."""
+    digest = getattr(scene, "map_digest", None)
+    if digest is None or MAP_CACHE_SIZE <= 0:
+        return _build_map_part(scene, config)
+    key = (str(digest), config.key)
+    part = _MAP_CACHE.get(key)
+    if part is not None:
+        _MAP_CACHE.move_to_end(key)
+        return part
+    part = _build_map_part(scene, config)
+    _MAP_CACHE[key] = part
+    while len(_MAP_CACHE) > MAP_CACHE_SIZE:
+        _MAP_CACHE.popitem(last=False)
+    return part
+
+
+def _build_map_part(scene: Any, config: StarMapConfig) -> _MapPart:
     smap = scene.static_map
     std = config.placement_std
     lanes = dict(smap.vector_lane_segments)
@@ -204,9 +257,6 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
         "intersection": MapFeature.area("intersection", inter_polys, inter_centers, std["intersection"]),
         "crossing": MapFeature.area("crossing", crossings, crossing_mid, std["crossing"]),
     }
-    lane_id, focal_lines = _focal_lane(scene, lanes, centerline_of, lane_poly_of, config)
-    feats["focal_lane"] = MapFeature.line("focal_lane", focal_lines, std["focal_lane"])
-    assert set(feats) == set(MAP_FEATURES)
     absent = [n for n, f in feats.items() if not f.present]
     if absent:
         log.info(
@@ -214,7 +264,7 @@ def _static_features(scene: Any, config: StarMapConfig) -> tuple[dict[str, MapFe
             scene.scenario_id,
             absent,
         )
-    return feats, lane_id
+    return _MapPart(feats, lanes, centerline_of, lane_poly_of)
 
 
 def _focal_lane(
