@@ -12,7 +12,7 @@ Non-compliance uses SUMO's own mechanisms (see docs/sim.md):
 * ``jaywalking``: pedestrians with ``jmDriveAfterRedTime`` (walk at red) and no gap
   acceptance (``jmCrossingGap`` 0, ``jmIgnoreFoeProb`` 1).
 * ``jaywalking_midblock``: pedestrians that start on a street split by an unmarked
-  mid-block crossing, walk over it (an explicit ``<walk>`` to the opposite half-edge) and
+  mid-block crossing, near it, walk over it (an explicit ``<walk>`` to the opposite half-edge) and
   then continue on a person trip; every other pedestrian is routed by ``duarouter`` on the
   network without mid-block crossings (``midblock.py``), so only jaywalkers use them.
 
@@ -62,6 +62,7 @@ class Agent:
     origin: str
     destination: str
     via: str = ""  # jaywalking_midblock: the half-edge across the street, reached over the mid-block crossing
+    via_pos: tuple[float, float] = (0.0, 0.0)  # departPos on ``origin``, arrivalPos on ``via`` (metres)
 
     @property
     def vtype(self) -> str:
@@ -125,6 +126,7 @@ def plan_demand(
     departs = np.sort(rng.uniform(0.0, max(horizon - 5.0, 1.0), size=n_total))
     u = rng.random(n_total)
     pick = rng.random((n_total, 2))
+    near = rng.random((n_total, 2))  # mid-block jaywalkers: where on the two half-edges, near the mid node
     edges_cache: dict[str, list[str]] = {}
     agents: list[Agent] = []
     counters = dict.fromkeys(classes, 0)
@@ -149,7 +151,7 @@ def plan_demand(
         a = int(pick[i, 0] * len(edges))
         b = int(pick[i, 1] * (len(edges) - 1))
         b = b + 1 if b >= a else b  # origin != destination
-        origin, via = edges[a], ""
+        origin, via, via_pos = edges[a], "", (0.0, 0.0)
         if violation == "jaywalking_midblock":
             if walks is None:
                 walks = net.midblock_walks()
@@ -163,9 +165,18 @@ def plan_demand(
             origin, via = walks[int(pick[i, 0] * len(walks))]
             if edges[b] == via:
                 b = (b + 1) % len(edges)
-        agents.append(Agent(f"{ID_PREFIX[cls]}{counters[cls]}", cls, violation, float(departs[i]), origin, edges[b], via))
+            # both halves meet at the mid node M and at the far junction: start and end in the half
+            # next to M, so that the way over M (not the marked crossing at the far end) is the shorter
+            via_pos = ((0.55 + 0.4 * near[i, 0]) * _edge_length(net, origin), (0.05 + 0.4 * near[i, 1]) * _edge_length(net, via))
+        agents.append(Agent(f"{ID_PREFIX[cls]}{counters[cls]}", cls, violation, float(departs[i]), origin, edges[b], via,
+                            via_pos))
         counters[cls] += 1
     return agents
+
+
+def _edge_length(net: RoadNetwork, edge: str) -> float:
+    shape = net.lanes[net.edges[edge].lanes[0]].shape
+    return float(np.linalg.norm(np.diff(shape, axis=0), axis=1).sum())
 
 
 def write_routes(path: Path, agents: list[Agent], violations: ViolationConfig, compliant_net: Path | None = None,
@@ -184,8 +195,8 @@ def write_routes(path: Path, agents: list[Agent], violations: ViolationConfig, c
         dep = f"{a.depart:.1f}"
         if a.via:
             lines.append(
-                f'    <person id="{a.id}" type="{a.vtype}" depart="{dep}" departPos="random">'
-                f'<walk edges={quoteattr(f"{a.origin} {a.via}")} arrivalPos="random"/>'
+                f'    <person id="{a.id}" type="{a.vtype}" depart="{dep}" departPos="{a.via_pos[0]:.2f}">'
+                f'<walk edges={quoteattr(f"{a.origin} {a.via}")} arrivalPos="{a.via_pos[1]:.2f}"/>'
                 f'<personTrip to={quoteattr(a.destination)} arrivalPos="random"/></person>'
             )
         elif a.cls == "pedestrian" and compliant_net is not None:

@@ -39,7 +39,7 @@ MIN_LANE_S = 0.5
 #: A pedestrian over the road this far from every exported crossing and junction is crossing mid-block.
 MIDBLOCK_CLEARANCE_M = 5.0
 #: Road polygons are shrunk by this much, so a pedestrian at the curb edge of a sidewalk is not "on the road".
-ROAD_INSET_M = 0.3
+ROAD_INSET_M = 0.5  # a pedestrian's half-width (0.3 m) plus SUMO's lateral slack at walking-area edges
 
 
 @dataclass
