@@ -326,15 +326,9 @@ class SimConfig:
     @classmethod
     def from_yaml(cls, path: str | Path, **overrides: Any) -> SimConfig:
         """Load ``path`` (YAML) and apply top-level ``overrides`` (e.g. ``root``, ``num_scenarios``)."""
-        import yaml
+        from tracs_plugins.config_io import read_yaml_mapping
 
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise SimConfigError(f"{path}: cannot read the sim config ({exc})") from exc
-        if not isinstance(data, dict):
-            raise SimConfigError(f"{path}: expected a mapping at the top level but got {type(data).__name__}")
+        data = read_yaml_mapping(path, "sim config", SimConfigError)
         data.update({k: v for k, v in overrides.items() if v is not None})
         return cls.from_dict(data, source=str(path))
 

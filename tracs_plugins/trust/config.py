@@ -102,14 +102,8 @@ class TrustConfig:
     @classmethod
     def from_yaml(cls, path: str | Path, **overrides: Any) -> TrustConfig:
         """Settings from a YAML mapping (``configs/trust/*.yaml``), then ``overrides``."""
-        import yaml
+        from tracs_plugins.config_io import read_yaml_mapping
 
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: cannot read the trust config ({exc})") from exc
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: expected a mapping of trust settings, got {type(data).__name__}")
+        data = read_yaml_mapping(path, "trust config")
         data.update({k: v for k, v in overrides.items() if v is not None})
         return cls.from_dict(data, source=str(path))
