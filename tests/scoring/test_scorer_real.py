@@ -16,9 +16,6 @@ RULES = Path(__file__).resolve().parents[2] / "configs" / "rules" / "all.resin"
 
 @pytest.fixture(scope="module")
 def scorer() -> TraCSScorer:
-    pytest.importorskip("tracs_plugins.starmap.starmap")
-    if not RULES.exists():
-        pytest.skip(f"{RULES} not present")
     return TraCSScorer(RULES)
 
 
@@ -35,8 +32,7 @@ def nearest_vehicle(scene) -> np.ndarray:
                 d = float(np.linalg.norm(np.asarray(state.position) - focal))
                 if d < best_d:
                     best, best_d = np.asarray(state.position, dtype=np.float64), d
-    if best is None:
-        pytest.skip("no other vehicle observed at the last history step")
+    assert best is not None, "the shared scenario has other vehicles at the last observed step"
     return best
 
 
@@ -77,10 +73,7 @@ def test_real_scene_scores(scorer: TraCSScorer, real_scene) -> None:
 
 
 def test_several_rule_files_and_batch_rows_are_independent(real_scene) -> None:
-    pytest.importorskip("tracs_plugins.starmap.starmap")
     files = [RULES.parent / "vehicles.resin", RULES.parent / "safety_distances.resin"]
-    if not all(f.exists() for f in files):
-        pytest.skip("rule files not present")
     scorer = TraCSScorer(files)
     one = real_forecast(real_scene)
     two = Forecast(
@@ -98,7 +91,6 @@ def test_several_rule_files_and_batch_rows_are_independent(real_scene) -> None:
 
 
 def test_starmap_settings_as_mapping_and_other_agents(real_scene) -> None:
-    pytest.importorskip("tracs_plugins.starmap.starmap")
     from tracs_plugins.contracts import OtherAgentsForecast
 
     scorer = TraCSScorer(RULES, starmap={"num_samples": 8, "seed": 3})

@@ -175,7 +175,7 @@ def test_cli_writes_three_files(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 def test_callback_metrics_files_feed_the_table(tmp_path: Path) -> None:
     """The TraCS callback's metrics.json / metrics.csv (tracs_plugins.lightning.results)."""
-    results = pytest.importorskip("tracs_plugins.lightning.results")
+    from tracs_plugins.lightning import results
     flat, _ = paper_rows()
     metrics = {
         **flat["QCNet"],

@@ -49,8 +49,6 @@ def test_scene_dir_layouts(tmp_path):
 
 
 def test_real_scene_scored_once_then_reused(real_scene, real_scenario_dir, tmp_path, monkeypatch):
-    if not RULES.is_file():
-        pytest.skip("configs/rules/all.resin not present")
     traj = _fan(real_scene)
     t = traj.shape[2]
     fc = Forecast([real_scene.scenario_id], ["focal"], torch.tensor([0]), traj, torch.full((1, 6), 1 / 6),
