@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .compiler import CompiledDiagram
+from .graphs import post_order
 from .mdd import FALSE, TRUE
 
 __all__ = ["Expressions", "Tape", "Instruction"]
@@ -204,21 +205,9 @@ class Tape:
     @staticmethod
     def build(exprs: Expressions, roots: list[int]) -> Tape:
         nodes = exprs.nodes
-        order: list[int] = []
-        seen: set[int] = set()
-        for root in roots:  # iterative post-order over the expression DAG
-            stack = [(root, False)]
-            while stack:
-                n, done = stack.pop()
-                if done:
-                    order.append(n)
-                    continue
-                if n in seen:
-                    continue
-                seen.add(n)
-                stack.append((n, True))
-                if nodes[n][0] in ("add", "sub", "mul"):
-                    stack.extend((c, False) for c in (nodes[n][2], nodes[n][1]) if c not in seen)
+        order: list[int] = post_order(
+            roots, lambda n: (nodes[n][2], nodes[n][1]) if nodes[n][0] in ("add", "sub", "mul") else ()
+        )
         inputs: list[str] = []
         constants: list[float] = []
         computed = [n for n in order if nodes[n][0] in ("add", "sub", "mul", "cum")]

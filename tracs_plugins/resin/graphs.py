@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Hashable, Iterable
 
-__all__ = ["shortest_path", "strongly_connected"]
+__all__ = ["post_order", "shortest_path", "strongly_connected"]
 
 
 def shortest_path(graph: dict, start: Hashable, goal: Hashable) -> list | None:
@@ -68,3 +68,27 @@ def strongly_connected(nodes: Iterable[Hashable], succ: Callable[[Hashable], Ite
                     if member == node:
                         break
     return comp
+
+
+def post_order(
+    roots: Iterable[Hashable], children: Callable[[Hashable], Iterable[Hashable]], skip: Iterable[Hashable] = ()
+) -> list:
+    """Nodes reachable from ``roots``, children before parents, each once (iterative: DAGs
+    of circuits are deeper than Python's recursion limit). Nodes in ``skip`` are left out."""
+    order: list = []
+    seen = set(skip)
+    for root in roots:
+        if root in seen:
+            continue
+        stack = [(root, False)]
+        while stack:
+            n, done = stack.pop()
+            if done:
+                order.append(n)
+                continue
+            if n in seen:
+                continue
+            seen.add(n)
+            stack.append((n, True))
+            stack.extend((c, False) for c in children(n) if c not in seen)
+    return order

@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 from .errors import Diagnostic, ResinGroundingError
+from .graphs import post_order
 
 __all__ = ["MDD", "FALSE", "TRUE"]
 
@@ -127,23 +128,7 @@ class MDD:
 
     def reachable(self, *roots: int) -> list[int]:
         """Internal nodes reachable from ``roots``, children before parents."""
-        order: list[int] = []
-        seen: set[int] = {FALSE, TRUE}
-        for root in roots:
-            if root in seen:
-                continue
-            stack = [(root, False)]
-            while stack:
-                n, done = stack.pop()
-                if done:
-                    order.append(n)
-                    continue
-                if n in seen:
-                    continue
-                seen.add(n)
-                stack.append((n, True))
-                stack.extend((c, False) for c in self.children[n] if c not in seen)
-        return order
+        return post_order(roots, self.children.__getitem__, skip=(FALSE, TRUE))
 
     def conjuncts(self, u: int, max_nodes: int = 20_000) -> list[int]:
         """Split ``u`` into ``g_1 and g_2 and ...`` over disjoint, consecutive variable ranges.

@@ -91,23 +91,19 @@ class StarMapConfig:
     approach_metric: str = "geometry"
     follows_metric: str = "segment"
 
+    def _complete(self, name: str, allowed: tuple[str, ...], defaults: dict[str, float]) -> dict[str, float]:
+        """Fill a per-type mapping field with its defaults; unknown keys are an error naming the field."""
+        given = getattr(self, name)
+        unknown = set(given) - set(allowed)
+        if unknown:
+            raise ValueError(f"Expected `{name}` keys among {list(allowed)} but got unknown {sorted(unknown)}")
+        full = {**defaults, **given}
+        object.__setattr__(self, name, full)
+        return full
+
     def __post_init__(self) -> None:
-        unknown = set(self.placement_std) - set(MAP_FEATURES)
-        if unknown:
-            raise ValueError(
-                f"Expected `placement_std` keys among {list(MAP_FEATURES)} but got unknown {sorted(unknown)}"
-            )
-        full = dict(DEFAULT_PLACEMENT_STD)
-        full.update(self.placement_std)
-        object.__setattr__(self, "placement_std", full)
-        unknown = set(self.agent_radius) - set(AGENT_CLASSES)
-        if unknown:
-            raise ValueError(
-                f"Expected `agent_radius` keys among {list(AGENT_CLASSES)} but got unknown {sorted(unknown)}"
-            )
-        radius = dict(DEFAULT_AGENT_RADIUS)
-        radius.update(self.agent_radius)
-        object.__setattr__(self, "agent_radius", radius)
+        full = self._complete("placement_std", MAP_FEATURES, DEFAULT_PLACEMENT_STD)
+        radius = self._complete("agent_radius", AGENT_CLASSES, DEFAULT_AGENT_RADIUS)
         if any(v < 0 for v in full.values()) or any(v < 0 for v in radius.values()):
             raise ValueError("Expected non-negative `placement_std` and `agent_radius` values")
         if int(self.num_samples) < 1:
