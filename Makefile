@@ -27,4 +27,6 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check tracs_plugins backbones tools tests
 
 bench: $(STAMP)
+	# the anchors the benchmarks compare against (pyresin 0.2.0) are an optional extra
+	$(PY) -m pip install --quiet -e ".[bench]"
 	for b in tools/bench_*.py; do $(PY) $$b || exit 1; done

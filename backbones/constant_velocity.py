@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from backbones.common import MaskedMeanPool, ctrv_rollout, recent_velocity, require_keys
+from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS
 
 __all__ = ["ConstantVelocityForecaster", "HOOKS"]
 
@@ -47,8 +48,8 @@ class ConstantVelocityForecaster(nn.Module):
 
     def __init__(
         self,
-        num_future_steps: int = 60,
-        dt: float = 0.1,
+        num_future_steps: int = AV2_FUTURE_STEPS,
+        dt: float = AV2_DT,
         velocity_window: int = 5,
         speed_factors: Sequence[float] = (1.0, 0.7, 1.3, 1.0, 1.0, 0.3),
         yaw_rates: Sequence[float] = (0.0, 0.0, 0.0, 0.2, -0.2, 0.0),

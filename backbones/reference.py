@@ -33,6 +33,7 @@ from backbones.common import (
     require_keys,
     step_velocities,
 )
+from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
 
 __all__ = ["ReferenceForecaster", "wta_loss", "HOOKS"]
 
@@ -136,8 +137,8 @@ class ReferenceForecaster(nn.Module):
     def __init__(
         self,
         num_modes: int = 6,
-        num_future_steps: int = 60,
-        num_history_steps: int = 50,
+        num_future_steps: int = AV2_FUTURE_STEPS,
+        num_history_steps: int = AV2_HISTORY_STEPS,
         hidden_dim: int = 128,
         num_heads: int = 4,
         num_layers: int = 2,
@@ -146,7 +147,7 @@ class ReferenceForecaster(nn.Module):
         num_lane_types: int = 4,
         position_scale: float = 10.0,
         classification_weight: float = 1.0,
-        dt: float = 0.1,
+        dt: float = AV2_DT,
         prior_speed_factors: Sequence[float] | None = None,
         prior_yaw_rates: Sequence[float] | None = None,
         velocity_window: int = 5,

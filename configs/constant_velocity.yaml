@@ -8,8 +8,6 @@ model:
   backbone:
     class_path: backbones.constant_velocity.ConstantVelocityForecaster
     init_args:
-      num_future_steps: 60
-      dt: 0.1
       velocity_window: 5
   hooks:
     focal_embedding: focal_head_in
@@ -19,8 +17,9 @@ data:
   root: data/sim
   batch_size: 32
   num_workers: 1
-  num_history_steps: 50
+  num_history_steps: 50     # the time axis, stated once: linked to the backbone's arguments
   num_future_steps: 60
+  dt: 0.1
   cache_dir: data/feature_cache
 tracking:
   save_dir: runs

@@ -23,8 +23,6 @@ model:
     class_path: backbones.reference.ReferenceForecaster
     init_args:
       num_modes: 6
-      num_future_steps: 60
-      num_history_steps: 50
       hidden_dim: 128
   hooks:
     focal_embedding: focal_head_in
@@ -37,8 +35,9 @@ data:
   root: data/sim
   batch_size: 32
   num_workers: 1
-  num_history_steps: 50
+  num_history_steps: 50     # the time axis, stated once: linked to the backbone's arguments
   num_future_steps: 60
+  dt: 0.1
   cache_dir: data/feature_cache
 tracking:
   save_dir: runs

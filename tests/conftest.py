@@ -7,6 +7,7 @@ import warnings
 from pathlib import Path
 
 import pytest
+from synthetic_av2 import write_dataset  # tests/ is on sys.path (this conftest's folder)
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
@@ -44,3 +45,18 @@ def real_scene(real_scenario_dir: Path):
     from tracs_plugins.scene import load_scene
 
     return load_scene(real_scenario_dir)
+
+
+@pytest.fixture(scope="session")
+def synthetic_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``train`` 24, ``val`` 8, ``test`` 8 synthetic scenarios in the AV2 layout."""
+    return write_dataset(tmp_path_factory.mktemp("synthetic_av2"), {"train": 24, "val": 8, "test": 8}, seed=0)
+
+
+@pytest.fixture(scope="session")
+def real_root(tmp_path_factory: pytest.TempPathFactory, real_scenario_dir: Path) -> Path:
+    """An AV2 root whose ``test/`` split is the one real scenario (symlinked, never copied)."""
+    root = tmp_path_factory.mktemp("real_av2")
+    (root / "test").mkdir()
+    (root / "test" / real_scenario_dir.name).symlink_to(real_scenario_dir, target_is_directory=True)
+    return root

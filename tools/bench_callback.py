@@ -1,23 +1,29 @@
-"""Benchmark: TraCS post-processing alone (no backbone), scenarios per second.
+"""Benchmark: TraCS post-processing throughput with distinct maps and cold caches; the AV2 test-split projection.
 
-Times exactly what ``TraCSCallback`` runs per test batch: scene loading, StaR Map,
-compiled rules (``configs/rules/all.resin``), trajectory scores (eq. 3), trust features
-and gate (a 43+256-input trust head), fusion (eq. 4), Base and +TraCS metrics, and the
-final aggregation. Forecasts are made up front (K constant-velocity candidates with
-different speeds and turn rates, random logits and latents) and are not timed.
+What is timed is exactly what ``TraCSCallback`` runs per test batch, through the same
+objects (:class:`~tracs_plugins.pipeline.scoring_pool.ScoringPool` and
+:class:`~tracs_plugins.pipeline.postprocess.TraCSPostProcessor`): scene loading, StaR Map,
+the compiled rules (the shipped ``all.resin``), trajectory scores (eq. 3), trust features and
+gate (a 43+256-input trust head), fusion (eq. 4), Base and +TraCS metrics, and the final
+aggregation. Forecasts (K constant-velocity candidates with different speeds and turn
+rates, random logits and latents) are made before the timed window.
 
-Data: generated scenarios (``tracs_plugins.sim``; written once under
-``runs/bench_callback_data`` and reused), or ``--data-root`` (an AV2-layout root with a
-``test/`` split). Without SUMO, the real AV2 scenario of ``../shared`` is replicated
-under new ids, and the output says so.
+Protocol (the same for the inline baseline and for the scoring processes):
 
-Runs inline (one process) as the baseline, then with ``--workers`` scoring processes,
-on the generated data and on the real AV2 scenario replicated (its AV2 local map; generated
-maps are cropped around the focal agent's window like AV2's, ``window.map_around: focal``).
-Each copy's map JSON gets a distinct ``bench_copy`` key, so the StaR Map's map-digest
-cache never hits between copies (as with real AV2, where no two scenarios share a map
-file); generated scenarios do share some map files, and that reuse is measured.
-Prints the projected time for the AV2 test split (24,984 scenarios) as the last line.
+- Every scenario has its own map, as in AV2: each map JSON is rewritten with a distinct
+  extra key, so its digest is unique and the per-process map cache never hits (the
+  geometry is unchanged). Two data sets: generated scenarios (``tracs_plugins.sim``, maps
+  cropped around the focal agent like AV2's local maps) and the real AV2 scenario of
+  ``../shared`` (its AV2 map) replicated.
+- One-off start-up (spawning the processes, imports, compiling the rules, first use of
+  each code path) is timed separately, on warm-up scenarios that are not among the timed
+  ones; the timed scenarios are cold.
+- Inline (one process, what runs without ``scoring_workers``) is the baseline, measured in
+  the same run on the same scenarios.
+
+The projection for the AV2 test split is one-off start-up + 24,984 x the measured wall
+time per scenario; the last line is the projection with scoring processes and its ratio
+against inline.
 
     .venv/bin/python tools/bench_callback.py [--num-scenarios 200] [--workers 2] [--batch-size 32]
 """
@@ -42,50 +48,49 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
+from tracs_plugins.constants import AV2_TEST_SCENARIOS  # noqa: E402
 from tracs_plugins.contracts import Forecast, GroundTruth  # noqa: E402
-from tracs_plugins.lightning.postprocess import ScoringPool, ScoringSpec, TraCSPostProcessor  # noqa: E402
-from tracs_plugins.lightning.results import ScenarioResults, aggregate_metrics  # noqa: E402
-from tracs_plugins.scene import load_scene  # noqa: E402
+from tracs_plugins.pipeline.postprocess import TraCSPostProcessor  # noqa: E402
+from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics  # noqa: E402
+from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec  # noqa: E402
+from tracs_plugins.resources import resolve_rules  # noqa: E402
+from tracs_plugins.scene import find_scenario_files, load_scene  # noqa: E402
 from tracs_plugins.vocabulary import AGENT_CLASSES  # noqa: E402
 
-AV2_TEST = 24_984
-RULES = REPO / "configs" / "rules" / "all.resin"
 
+def generated_root(n: int) -> Path:
+    """A root with a ``test/`` split of at least ``n`` generated scenarios (made once, cached under runs/)."""
+    from tracs_plugins.sim import SimConfig, generate_dataset
 
-def generated_root(n: int) -> tuple[Path, str]:
-    """A root with a ``test/`` split of ``n`` generated scenarios (cached), and where it came from."""
-    root = REPO / "runs" / "bench_callback_data" / f"n{n}-focal"  # maps cropped around the focal agent
-    if (root / "test").is_dir() and len(list((root / "test").iterdir())) >= n:
-        return root, f"generated scenarios (tracs sim, cached in {root})"
-    try:
-        from tracs_plugins.sim import SimConfig, generate_dataset
-        from tracs_plugins.sim.errors import SimError
-
+    root = REPO / "runs" / "bench_callback_data" / f"n{n}-focal"
+    if not ((root / "test").is_dir() and len(list((root / "test").iterdir())) >= n):
         generate_dataset(SimConfig(root=str(root), num_scenarios=n, seed=0, splits={"test": 1.0}), progress=True)
-        return root, f"generated scenarios (tracs sim, seed 0, cached in {root})"
-    except (ImportError, SimError) as exc:
-        return replicated_root(n), f"the real AV2 scenario replicated {n}x (generator unavailable: {exc})"
+    return root
 
 
-def replicated_root(n: int) -> Path:
-    """The shared real scenario copied ``n`` times under new scenario ids (tmp folder)."""
+def distinct_maps(sources: list[Path], out: Path, copies: int | None = None) -> list[Path]:
+    """Scenario folders under ``out`` whose map JSONs all differ (a ``bench_copy`` key); parquets linked.
+
+    With ``copies``, the first source is replicated that many times under new scenario ids
+    (the real AV2 scenario); otherwise every source is taken once.
+    """
     import pandas as pd
 
-    shared = Path(os.environ.get("TRACS_SHARED_AV2", REPO.parent / "shared" / "data" / "av2"))
-    src = sorted((shared / "forecasting_scenarios").iterdir())[0]
-    parquet = next(src.glob("scenario_*.parquet"))
-    map_json = json.loads(next(src.glob("log_map_archive_*.json")).read_text())
-    df = pd.read_parquet(parquet)
-    root = Path(tempfile.mkdtemp(prefix="bench_callback_")) / "root"
-    for i in range(n):
-        sid = f"{src.name[:-6]}{i:06d}"
-        d = root / "test" / sid
+    dirs = []
+    items = [(sources[0], i) for i in range(copies)] if copies else [(s, i) for i, s in enumerate(sources)]
+    for src, i in items:
+        parquet, map_path = find_scenario_files(src)
+        sid = f"{src.name[:-8]}{i:08d}" if copies else src.name
+        d = out / sid
         d.mkdir(parents=True)
-        df.assign(scenario_id=sid).to_parquet(d / f"scenario_{sid}.parquet")
-        # a distinct extra key per copy: real AV2 scenarios never share a map file, so the
-        # StaR Map's map-digest cache must not hit between the copies either
-        (d / f"log_map_archive_{sid}.json").write_text(json.dumps({**map_json, "bench_copy": i}))
-    return root
+        if copies:
+            pd.read_parquet(parquet).assign(scenario_id=sid).to_parquet(d / f"scenario_{sid}.parquet")
+        else:
+            (d / parquet.name).symlink_to(parquet.resolve())
+        map_json = json.loads(map_path.read_text())
+        (d / map_path.name).write_text(json.dumps({**map_json, "bench_copy": f"{out.name}-{i}"}))
+        dirs.append(d)
+    return dirs
 
 
 def make_forecasts(dirs: list[Path], batch_size: int, seed: int = 0) -> list[tuple[Forecast, GroundTruth]]:
@@ -96,28 +101,26 @@ def make_forecasts(dirs: list[Path], batch_size: int, seed: int = 0) -> list[tup
     rows = []
     for d in dirs:
         scene = load_scene(d)
-        hist = scene.focal_history
-        fut = scene.focal_future
+        hist, fut = scene.focal_history, scene.focal_future
         v = hist[-1] - hist[-2]
         speed, heading = np.linalg.norm(v), np.arctan2(v[1], v[0])
         t = np.arange(1, fut.shape[0] + 1)
         ang = heading + turns[:, None] * t[None, :]
         step = speed * factors[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
-        traj = hist[-1] + np.cumsum(step, axis=1)
         cls = scene.focal_class
         rows.append((scene.scenario_id, str(scene.focal_track.track_id),
-                     AGENT_CLASSES.index(cls) if cls in AGENT_CLASSES else -1, traj, np.nan_to_num(fut)))
+                     AGENT_CLASSES.index(cls) if cls in AGENT_CLASSES else 0, hist[-1] + np.cumsum(step, axis=1),
+                     np.nan_to_num(fut)))
     out = []
     for i in range(0, len(rows), batch_size):
         chunk = rows[i : i + batch_size]
         b = len(chunk)
-        logits = torch.from_numpy(rng.normal(size=(b, 6)))
         forecast = Forecast(
             scenario_id=[r[0] for r in chunk],
             track_id=[r[1] for r in chunk],
-            agent_class=torch.tensor([max(r[2], 0) for r in chunk]),
+            agent_class=torch.tensor([r[2] for r in chunk]),
             trajectories=torch.from_numpy(np.stack([r[3] for r in chunk])).float(),
-            probabilities=torch.softmax(logits, -1).float(),
+            probabilities=torch.softmax(torch.from_numpy(rng.normal(size=(b, 6))), -1).float(),
             focal_embedding=torch.from_numpy(rng.normal(size=(b, 128))).float(),
             scene_embedding=torch.from_numpy(rng.normal(size=(b, 128))).float(),
         )
@@ -134,98 +137,121 @@ def trust_gate():  # noqa: ANN201 - TrustGate
     return TrustGate(TrustHead(latent_dim=128), theta=0.5)
 
 
-def run(dirs_by_batch: list[list[Path]], forecasts: list, workers: int, max_pending: int) -> tuple[float, dict]:
-    """Seconds for the whole pipeline over all batches (pool start-up excluded, as in a long test).
+def _stream(pool: ScoringPool, post: TraCSPostProcessor, batches: list, max_pending: int,
+            finish_cpu: list[float]) -> list[ScenarioResults]:
+    """The callback's loop: submit each batch, finish them in submission order, at most ``max_pending`` in flight.
 
-    Inline runs also record this process's CPU seconds in ``metrics["_cpu_s"]``: on a shared
-    machine wall time counts the other jobs too, CPU time (nearly) does not."""
-    spec = ScoringSpec((str(RULES),))
+    ``finish_cpu`` accumulates the CPU seconds of the cheap stage (gate, fusion, metrics) in this process.
+    """
+    pending, parts = [], []
+
+    def finish(fut, f, t) -> None:  # noqa: ANN001
+        symbolic = fut.result()
+        c = time.process_time()
+        parts.append(post.finish(f, t, symbolic))
+        finish_cpu[0] += time.process_time() - c
+
+    for dirs, (forecast, truth) in batches:
+        pending.append((pool.submit(forecast, scenario_dirs=dirs), forecast, truth))
+        while len(pending) > max_pending or (pending and pending[0][0].done()):
+            finish(*pending.pop(0))
+    for item in pending:
+        finish(*item)
+    return parts
+
+
+def run(warm: list, timed: list, workers: int) -> dict[str, float]:
+    """One configuration: one-off start-up (on ``warm``), then the cold ``timed`` batches."""
+    spec = ScoringSpec(resolve_rules("all"))
+    t0 = time.perf_counter()
     post = TraCSPostProcessor(gate=trust_gate(), ks=(1, 6))
     with ScoringPool(spec, workers) as pool:
-        if workers:  # warm the workers (imports, rule compilation): a one-off cost per run
-            list(pool._executor.map(_noop, range(workers)))  # type: ignore[union-attr]
-            pool.submit(forecasts[0][0], scenario_dirs=dirs_by_batch[0]).result()
+        _stream(pool, post, warm, max(1, 2 * workers), [0.0])  # processes up, rules compiled, code paths warm
+        startup = time.perf_counter() - t0
+        finish_cpu = [0.0]
         start, cpu_start = time.perf_counter(), time.process_time()
-        pending, parts = [], []
-        for dirs, (forecast, truth) in zip(dirs_by_batch, forecasts, strict=True):
-            pending.append((pool.submit(forecast, scenario_dirs=dirs), forecast, truth))
-            while len(pending) > max_pending or (pending and pending[0][0].done()):
-                fut, f, t = pending.pop(0)
-                parts.append(post.finish(f, t, fut.result()))
-        for fut, f, t in pending:
-            parts.append(post.finish(f, t, fut.result()))
+        parts = _stream(pool, post, timed, max(1, 2 * workers), finish_cpu)
         metrics = aggregate_metrics(ScenarioResults.concat(parts).deduplicated())
-        elapsed = time.perf_counter() - start
-        if workers == 0:
-            metrics["_cpu_s"] = time.process_time() - cpu_start
-        return elapsed, metrics
+        elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    n = sum(f.batch_size for _, (f, _) in timed)
+    return {"startup_s": startup, "wall_s": elapsed, "cpu_s": cpu, "finish_cpu_s": finish_cpu[0], "n": n,
+            "bMinADE1": metrics["tracs/bMinADE1/overall"]}
 
 
-def _noop(_: int) -> None:
-    return None
-
-
-def bench(root: Path, label: str, args: argparse.Namespace) -> tuple[float, int, float]:
-    """Inline and pooled runs on one data root: (best wall s/scenario, its workers, inline CPU s/scenario)."""
-    dirs = sorted(p for p in (root / "test").iterdir() if p.is_dir())[: args.num_scenarios]
-    n = len(dirs)
-    print(f"[{label}] {n} scenarios from {root}")
+def bench(label: str, dirs: list[Path], args: argparse.Namespace) -> dict[int, dict[str, float]]:
+    """Inline and pooled runs on the same scenarios: warm-up on the first ``--warmup``, timing on the rest."""
+    w = args.warmup
     forecasts = make_forecasts(dirs, args.batch_size)
-    dirs_by_batch = [dirs[i : i + args.batch_size] for i in range(0, n, args.batch_size)]
-    t_inline, m_inline = run(dirs_by_batch, forecasts, workers=0, max_pending=1)
-    cpu = m_inline.pop("_cpu_s")
-    print(f"[{label}] inline (1 process): {t_inline:.2f} s wall, {n / t_inline:.1f} scenarios/s; "
-          f"{1000 * cpu / n:.1f} ms CPU per scenario")
-    best, best_workers = t_inline, 0
-    if args.workers > 0:
-        t_pool, m_pool = run(dirs_by_batch, forecasts, workers=args.workers, max_pending=2 * args.workers)
-        same = all(np.isclose(m_inline[k], m_pool[k], equal_nan=True) for k in m_inline)  # pool: no _cpu_s
-        print(f"[{label}] {args.workers} scoring processes: {t_pool:.2f} s, {n / t_pool:.1f} scenarios/s "
-              f"(x{t_inline / t_pool:.2f} vs inline; metrics identical: {same})")
-        if t_pool < best:
-            best, best_workers = t_pool, args.workers
-    print(f"[{label}] bMinADE1 overall: base {m_inline['base/bMinADE1/overall']:.4f}, "
-          f"+TraCS {m_inline['tracs/bMinADE1/overall']:.4f} (gate rate {m_inline['gate_rate/overall']:.2f})")
-    print(f"[{label}] projected {AV2_TEST:,} scenarios: {AV2_TEST * best / n / 60:.1f} min "
-          f"(x{t_inline / best:.2f} vs the inline baseline)")
-    return best / n, best_workers, cpu / n
+    batches = [(dirs[i : i + args.batch_size], forecasts[i // args.batch_size])
+               for i in range(0, len(dirs), args.batch_size)]
+    warm_batches = max(1, w // args.batch_size)
+    warm, timed = batches[:warm_batches], batches[warm_batches:]
+    n = sum(f.batch_size for _, (f, _) in timed)
+    print(f"[{label}] {n} timed scenarios (distinct maps, cold caches) + {len(dirs) - n} warm-up scenarios")
+    out = {}
+    for workers in sorted({0, args.workers}):
+        r = run(warm, timed, workers)
+        out[workers] = r
+        per = r["wall_s"] / r["n"]
+        what = "inline (1 process)" if workers == 0 else f"{workers} scoring processes"
+        extra = (f"; {1000 * r['cpu_s'] / r['n']:.1f} ms CPU per scenario, of which gate + fusion + metrics "
+                 f"{1000 * r['finish_cpu_s'] / r['n']:.1f} ms" if workers == 0 else
+                 f"; the parent process spends {1000 * r['finish_cpu_s'] / r['n']:.1f} ms CPU per scenario on gate + "
+                 "fusion + metrics while the processes score")
+        print(f"[{label}] {what}: one-off start-up {r['startup_s']:.1f} s; {1000 * per:.1f} ms wall per scenario, "
+              f"{1 / per:.1f} scenarios/s{extra}")
+    if args.workers and not np.isclose(out[0]["bMinADE1"], out[args.workers]["bMinADE1"]):
+        raise SystemExit(f"[{label}] pooled and inline results differ: {out[0]['bMinADE1']} vs "
+                         f"{out[args.workers]['bMinADE1']}")
+    return out
+
+
+def projection(r: dict[str, float]) -> float:
+    """Minutes for the AV2 test split: one-off start-up + every scenario at the measured rate."""
+    return (r["startup_s"] + AV2_TEST_SCENARIOS * r["wall_s"] / r["n"]) / 60
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--data-root", type=Path, default=None, help="AV2-layout root with a test/ split")
-    parser.add_argument("--num-scenarios", type=int, default=64, help="scenarios per data set")
+    parser.add_argument("--num-scenarios", type=int, default=200, help="timed scenarios per data set")
+    parser.add_argument("--warmup", type=int, default=32, help="warm-up scenarios (not timed, not reused)")
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 2, help="scoring processes")
-    parser.add_argument("--skip-real", action="store_true", help="only the generated (or --data-root) data")
+    parser.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)), help="scoring processes")
+    parser.add_argument("--data-root", type=Path, default=None, help="AV2-layout root with a test/ split instead")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"machine: {os.cpu_count()} CPU cores, load average {load:.1f} when starting "
-          "(other jobs on the machine slow every figure down)")
-    if args.data_root is not None:
-        root, source = args.data_root, f"--data-root {args.data_root}"
-    else:
-        root, source = generated_root(args.num_scenarios)
-    print(f"data 1: {source}")
-    per_gen, _, cpu_gen = bench(root, "generated", args)
-    if args.skip_real:
-        print(f"projected time for {AV2_TEST:,} scenarios: {AV2_TEST * per_gen / 60:.1f} min measured wall "
-              f"({AV2_TEST * cpu_gen / 60:.1f} min from CPU time on 1 core; bar 10 min)")
-        return 0
-    real = replicated_root(args.num_scenarios)
-    print("data 2: the real AV2 scenario (its local AV2 map) replicated under new ids")
-    per_real, workers, cpu_real = bench(real, "real AV2 map", args)
-    shutil.rmtree(real.parent, ignore_errors=True)
-    cores = max(1, min(args.workers, os.cpu_count() or 1))
-    print(f"CPU-time view (what an idle machine would take): {AV2_TEST * cpu_real / 60:.1f} min on 1 core, "
-          f"{AV2_TEST * cpu_real / 60 / cores:.1f} min on {cores} scoring processes (AV2-sized maps); "
-          f"generated maps {AV2_TEST * cpu_gen / 60:.1f} min on 1 core")
-    print(f"projected time for {AV2_TEST:,} AV2 test scenarios: {AV2_TEST * per_real / 60:.1f} min measured wall "
-          f"with AV2-sized maps ({1 / per_real:.1f} scenarios/s, {workers} scoring processes, this load; bar 10 min; "
-          f"{AV2_TEST * cpu_real / 60 / cores:.1f} min from CPU time on {cores} processes); "
-          f"{AV2_TEST * per_gen / 60:.1f} min at the generated scenarios' rate")
+    print(f"machine: {len(os.sched_getaffinity(0))} CPU cores, load average {os.getloadavg()[0]:.1f} at the start")
+    total = args.num_scenarios + args.warmup
+    tmp = Path(tempfile.mkdtemp(prefix="bench_callback_"))
+    try:
+        if args.data_root is not None:
+            sources = sorted(p for p in (args.data_root / "test").iterdir() if p.is_dir())[:total]
+            label, note = "data-root", f"{args.data_root}"
+        else:
+            root = generated_root(total)
+            sources = sorted(p for p in (root / "test").iterdir() if p.is_dir())[:total]
+            label, note = "generated", f"generated scenarios (tracs sim, seed 0, {root})"
+        print(f"data 1: {note}, each map given its own digest")
+        first = bench(label, distinct_maps(sources, tmp / "d1"), args)
+        shared = Path(os.environ.get("TRACS_SHARED_AV2", REPO.parent / "shared" / "data" / "av2"))
+        real_src = sorted((shared / "forecasting_scenarios").iterdir())[:1] if shared.is_dir() else []
+        if not real_src:
+            print(f"no real AV2 scenario under {shared}: projection from data 1")
+            best = first
+        else:
+            print("data 2: the real AV2 scenario (its AV2 local map) replicated, each copy's map its own digest")
+            best = bench("real AV2 map", distinct_maps(real_src, tmp / "d2", copies=total), args)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    inline, pooled = best[0], best[args.workers]
+    print(f"projected {AV2_TEST_SCENARIOS:,} scenarios inline: {projection(inline):.1f} min "
+          f"({inline['startup_s']:.1f} s one-off start-up); CPU time {AV2_TEST_SCENARIOS * inline['cpu_s'] / inline['n'] / 60:.1f} "
+          "min on one core")
+    print(f"projected AV2 test split ({AV2_TEST_SCENARIOS:,} scenarios, {args.workers} scoring processes, "
+          f"AV2-sized maps, distinct maps, cold caches): {projection(pooled):.1f} min incl. "
+          f"{pooled['startup_s']:.1f} s one-off start-up; x{projection(inline) / projection(pooled):.2f} vs inline "
+          "(bar: < 10 min)")
     return 0
 
 

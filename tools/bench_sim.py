@@ -2,7 +2,7 @@
 
 Bar (issue #4): at least 1,000 scenarios in at most 5 minutes (>= 200 scenarios/min).
 
-    .venv/bin/python tools/bench_sim.py [--num-scenarios 1000] [--workers 0] [--config configs/sim/default.yaml]
+    .venv/bin/python tools/bench_sim.py [--num-scenarios 1000] [--workers 0] [--config my_sim.yaml]
 
 The last line is the key figure: ``scenarios/min: <rate>``.
 """
@@ -27,7 +27,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--num-scenarios", type=int, default=1000)
     p.add_argument("--workers", type=int, default=0, help="0: one per CPU core")
-    p.add_argument("--config", type=Path, default=REPO / "configs/sim/default.yaml")
+    p.add_argument("--config", type=Path, default=REPO / "tracs_plugins/resources/configs/sim/default.yaml")
     p.add_argument("--out", type=Path, default=None, help="keep the dataset here (default: a temp folder, deleted)")
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)

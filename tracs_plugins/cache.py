@@ -17,9 +17,8 @@ a resumed run skips every chunk already present.
 
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,13 +27,12 @@ from typing import Any
 import torch
 
 from tracs_plugins.contracts import Forecast, GroundTruth
+from tracs_plugins.files import atomic_write_bytes, atomic_write_text
 
 __all__ = [
     "CHUNK_KEYS",
     "CacheError",
     "CachedPredictions",
-    "atomic_write_bytes",
-    "atomic_write_text",
     "chunk_path",
     "chunk_from_forecast",
     "write_chunk",
@@ -61,26 +59,6 @@ CHUNK_KEYS: tuple[str, ...] = (
 
 class CacheError(ValueError):
     """A cache folder or chunk that cannot be used; the message names the file and the fix."""
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers see the old file or the new one, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def chunk_path(cache_dir: str | Path, index: int) -> Path:
@@ -111,8 +89,6 @@ def write_chunk(cache_dir: str | Path, index: int, chunk: dict[str, Any]) -> Pat
     missing = [k for k in CHUNK_KEYS if k not in chunk]
     if missing:
         raise CacheError(f"chunk {index}: missing keys {missing}; expected {list(CHUNK_KEYS)}")
-    import io
-
     buffer = io.BytesIO()
     torch.save(chunk, buffer)
     path = chunk_path(cache_dir, index)

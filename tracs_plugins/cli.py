@@ -18,7 +18,7 @@ COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("rules", "landscape"): ("tracs_plugins.starmap.landscape_cli", "draw P(target) over a scene"),
     ("starmap",): ("tracs_plugins.starmap.cli", "compute and draw Transitional StaR Map relations"),
     ("sim",): ("tracs_plugins.sim.cli", "generate AV2-format scenarios with Eclipse SUMO"),
-    ("trust",): ("tracs_plugins.trust.cli", "fit and evaluate the trust gate"),
+    ("trust",): ("tracs_plugins.lightning.trust_cli", "fit and evaluate the trust gate"),
     ("report",): ("tracs_plugins.reports.cli", "tables and plots from result files"),
     ("demo",): ("tracs_plugins.lightning.demo", "run the whole pipeline on the embedded default"),
     ("fit",): ("tracs_plugins.lightning.cli", "LightningCLI: train (reference backbone, trust head)"),

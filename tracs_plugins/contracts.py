@@ -118,6 +118,26 @@ class Forecast:
         """Class names of the focal agents (the contract's ``agent_type[B]``)."""
         return [class_name(i) for i in self.agent_class.tolist()]
 
+    def rows(self, start: int, stop: int) -> Forecast:
+        """Rows ``start:stop`` (views of the tensors; the caller's object is not changed)."""
+        sl = slice(start, stop)
+        other = None
+        if self.other_agents is not None:
+            oa = self.other_agents
+            other = OtherAgentsForecast(oa.positions[sl], oa.valid[sl], oa.agent_class[sl])
+        return replace(
+            self,
+            scenario_id=self.scenario_id[sl],
+            track_id=self.track_id[sl],
+            agent_class=self.agent_class[sl],
+            trajectories=self.trajectories[sl],
+            probabilities=self.probabilities[sl],
+            focal_embedding=self.focal_embedding[sl],
+            scene_embedding=self.scene_embedding[sl],
+            other_agents=other,
+            extras={},
+        )
+
     def to(self, device: torch.device | str) -> Forecast:
         """A copy with every tensor on ``device`` (the caller's object is not changed)."""
         moved = {}

@@ -4,22 +4,22 @@
 the layout of real AV2 and of the folders written by :mod:`tracs_plugins.sim`, so
 everything downstream runs on the same loader.
 
-Decoding is on the scoring hot path (once per test scenario), so it does not go through
-av2's own readers, which are the slowest step of post-processing: av2's
-``load_argoverse_scenario_parquet`` slices a pandas DataFrame per track and builds its
-``ObjectState`` objects row by row, and ``ArgoverseStaticMap.from_json`` parses the map
-JSON a second time. :func:`read_scenario_parquet` reads the same parquet columns once
-with pyarrow, orders them by track with one argsort and builds the *same* av2 objects
-(``ArgoverseScenario``/``Track``/``ObjectState``, tracks in av2's order), about 8x faster;
-:func:`static_map_from_json` builds ``ArgoverseStaticMap`` from the JSON parsed once.
-``tests/test_scene.py`` checks both equal av2's own loaders field by field.
+The files are read by :mod:`tracs_plugins.av2io` (the project's one AV2 reader, which
+the batch features use too). Decoding is on the scoring hot path (once per test
+scenario), so the av2 objects are not built by av2's own readers, the slowest step of
+post-processing: av2's ``load_argoverse_scenario_parquet`` slices a pandas DataFrame per
+track and builds its ``ObjectState`` objects row by row, and
+``ArgoverseStaticMap.from_json`` parses the map JSON a second time.
+:func:`scenario_from_table` builds the *same* av2 objects
+(``ArgoverseScenario``/``Track``/``ObjectState``, tracks in av2's order) from the
+column arrays, about 8x faster; :func:`static_map_from_json` builds
+``ArgoverseStaticMap`` from the JSON parsed once. ``tests/test_scene.py`` checks both
+equal av2's own loaders field by field.
 """
 
 from __future__ import annotations
 
 import gc
-import hashlib
-import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -29,6 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from tracs_plugins.av2io import (
+    ScenarioTable,
+    SceneError,
+    find_scenario_files,
+    read_map_file,
+    read_scenario_table,
+)
+from tracs_plugins.constants import AV2_HISTORY_STEPS
 from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
 
 __all__ = [
@@ -37,34 +45,9 @@ __all__ = [
     "load_scene",
     "find_scenario_files",
     "read_scenario_parquet",
+    "scenario_from_table",
     "static_map_from_json",
-    "DEFAULT_HISTORY_STEPS",
 ]
-
-#: AV2 motion forecasting: 5 s observed at 10 Hz (50 steps), 6 s predicted (60 steps).
-DEFAULT_HISTORY_STEPS = 50
-
-
-class SceneError(ValueError):
-    """A scenario folder that cannot be loaded; the message names the file and the fix."""
-
-
-def find_scenario_files(scenario_dir: str | Path) -> tuple[Path, Path]:
-    """The scenario parquet and map JSON of one scenario folder, with clear errors."""
-    scenario_dir = Path(scenario_dir)
-    if not scenario_dir.is_dir():
-        raise SceneError(f"{scenario_dir}: not a directory; expected an AV2 scenario folder")
-    parquets = sorted(scenario_dir.glob("scenario_*.parquet"))
-    if not parquets:
-        raise SceneError(
-            f"{scenario_dir}: no `scenario_<id>.parquet` file; is this an AV2 motion-forecasting scenario folder?"
-        )
-    maps = sorted(scenario_dir.glob("log_map_archive_*.json"))
-    if not maps:
-        raise SceneError(
-            f"{scenario_dir}: no `log_map_archive_*.json` map file; every AV2 scenario folder needs its map"
-        )
-    return parquets[0], maps[0]
 
 
 @dataclass
@@ -83,7 +66,7 @@ class Scene:
     static_map: Any
     map_json: dict[str, Any]
     directory: Path
-    num_history_steps: int = DEFAULT_HISTORY_STEPS
+    num_history_steps: int = AV2_HISTORY_STEPS
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
     _map_digest: tuple[str, Any, Any] | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -159,15 +142,8 @@ class Scene:
         return self.focal_positions[self.num_history_steps :]
 
 
-_COLUMNS = (
-    "track_id", "object_type", "object_category", "timestep", "position_x", "position_y",
-    "heading", "velocity_x", "velocity_y", "observed",
-)
-
-
-def read_scenario_parquet(path: Path) -> Any:
-    """The ``ArgoverseScenario`` of one parquet, equal to av2's loader's (same objects and order)."""
-    import pyarrow.parquet as pq
+def scenario_from_table(table: ScenarioTable) -> Any:
+    """The ``ArgoverseScenario`` of a :class:`ScenarioTable`, equal to av2's loader's (same objects, same order)."""
     from av2.datasets.motion_forecasting.data_schema import (
         ArgoverseScenario,
         ObjectState,
@@ -176,42 +152,31 @@ def read_scenario_parquet(path: Path) -> Any:
         TrackCategory,
     )
 
-    table = pq.read_table(path)
-    missing = [c for c in (*_COLUMNS, "scenario_id", "focal_track_id", "city") if c not in table.column_names]
-    if missing:
-        raise KeyError(f"columns {missing} missing")
-    track_id = np.asarray(table.column("track_id").to_pylist(), dtype=str)
-    order = np.argsort(track_id, kind="stable")  # av2 groups with pandas' sorted groupby
-    sorted_ids = track_id[order]
-    uniques, starts = np.unique(sorted_ids, return_index=True)
-    ends = np.append(starts[1:], len(sorted_ids))
-
-    def col(name: str) -> list[Any]:
-        return table.column(name).to_numpy(zero_copy_only=False)[order].tolist()
-
-    observed, timestep = col("observed"), col("timestep")
-    px, py, heading = col("position_x"), col("position_y"), col("heading")
-    vx, vy = col("velocity_x"), col("velocity_y")
-    object_type, category = col("object_type"), col("object_category")
-    positions, velocities = list(zip(px, py, strict=True)), list(zip(vx, vy, strict=True))
+    observed, timestep = table.observed.tolist(), table.timestep.tolist()
+    positions = list(zip(table.position[:, 0].tolist(), table.position[:, 1].tolist(), strict=True))
+    velocities = list(zip(table.velocity[:, 0].tolist(), table.velocity[:, 1].tolist(), strict=True))
+    heading, object_type, category = table.heading.tolist(), table.object_type.tolist(), table.object_category.tolist()
     tracks = []
-    for tid, start, end in zip(uniques.tolist(), starts.tolist(), ends.tolist(), strict=True):
+    for tid, start, end in zip(table.tracks.tolist(), table.track_start.tolist(), table.track_end.tolist(), strict=True):
         rows = slice(start, end)  # map() over slices: no per-state Python indexing
         states = list(
             map(ObjectState, observed[rows], timestep[rows], positions[rows], heading[rows], velocities[rows])
         )
         tracks.append(Track(tid, states, ObjectType(object_type[start]), TrackCategory(category[start])))
-    first = table.slice(0, 1).to_pylist()[0]
-    timestamps = np.linspace(first["start_timestamp"], first["end_timestamp"], num=first["num_timestamps"])
     return ArgoverseScenario(
-        scenario_id=first["scenario_id"],
-        timestamps_ns=timestamps,
+        scenario_id=table.scenario_id,
+        timestamps_ns=table.timestamps_ns,
         tracks=tracks,
-        focal_track_id=first["focal_track_id"],
-        city_name=first["city"],
-        map_id=first.get("map_id"),
-        slice_id=first.get("slice_id"),
+        focal_track_id=table.focal_track_id,
+        city_name=table.city_name,
+        map_id=table.map_id,
+        slice_id=table.slice_id,
     )
+
+
+def read_scenario_parquet(path: str | Path) -> Any:
+    """The ``ArgoverseScenario`` of one parquet (what av2's ``load_argoverse_scenario_parquet`` gives)."""
+    return scenario_from_table(read_scenario_table(path))
 
 
 def static_map_from_json(map_json: dict[str, Any], map_path: Path) -> Any:
@@ -248,32 +213,19 @@ def _gc_paused() -> Iterator[None]:
             gc.enable()
 
 
-def load_scene(scenario_dir: str | Path, num_history_steps: int = DEFAULT_HISTORY_STEPS) -> Scene:
+def load_scene(scenario_dir: str | Path, num_history_steps: int = AV2_HISTORY_STEPS) -> Scene:
     """Load one AV2 scenario folder; every failure names the file and what to do."""
     parquet, map_path = find_scenario_files(scenario_dir)
     with _gc_paused():
-        return _load_scene(scenario_dir, parquet, map_path, num_history_steps)
-
-
-def _load_scene(scenario_dir: str | Path, parquet: Path, map_path: Path, num_history_steps: int) -> Scene:
-    try:
-        scenario = read_scenario_parquet(Path(parquet))
-    except Exception as exc:  # pyarrow/av2 raise KeyError/ArrowInvalid/... for foreign files
-        raise SceneError(f"{parquet}: not an AV2 scenario parquet ({type(exc).__name__}: {exc})") from exc
-    try:
-        raw = Path(map_path).read_bytes()
-        map_json = json.loads(raw)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise SceneError(f"{map_path}: cannot read the map JSON ({exc})") from exc
-    missing = {"lane_segments", "drivable_areas", "pedestrian_crossings"} - set(map_json)
-    if missing:
-        raise SceneError(f"{map_path}: not an AV2 map JSON, missing keys {sorted(missing)}")
-    try:
-        static_map = static_map_from_json(map_json, Path(map_path))
-    except Exception as exc:
-        raise SceneError(f"{map_path}: av2 cannot load this map ({type(exc).__name__}: {exc})") from exc
-    scene = Scene(scenario, static_map, map_json, Path(scenario_dir), num_history_steps)
-    scene.set_map_digest(hashlib.blake2b(raw, digest_size=16).hexdigest())
+        table = read_scenario_table(parquet)
+        map_file = read_map_file(map_path)
+        scenario = scenario_from_table(table)
+        try:
+            static_map = static_map_from_json(map_file.json, map_path)
+        except Exception as exc:
+            raise SceneError(f"{map_path}: av2 cannot load this map ({type(exc).__name__}: {exc})") from exc
+    scene = Scene(scenario, static_map, map_file.json, Path(scenario_dir), num_history_steps)
+    scene.set_map_digest(map_file.digest)
     if scene.num_steps < num_history_steps:
         # AV2's test split holds only the observed steps; fewer than that is not AV2.
         raise SceneError(

@@ -8,7 +8,7 @@ the fused probabilities (eq. 4).
 
 Example (needs the rule files and a loaded scene)::
 
-    scorer = TraCSScorer("configs/rules/all.resin")
+    scorer = TraCSScorer("all")  # the shipped conjunction of the seven programs
     scores = scorer.score([scene], forecast, w=1.0)
     scores.symbolic      # [B, K]
 """
@@ -24,9 +24,12 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from tracs_plugins.config_io import load_config
 from tracs_plugins.contracts import Forecast
+from tracs_plugins.resin import CompiledProgram, load_rules
 from tracs_plugins.scoring import DEFAULT_EPS, fuse, trajectory_scores
 from tracs_plugins.sources import Normal
+from tracs_plugins.starmap import SceneFeatures, StarMap, StarMapConfig
 
 __all__ = ["Scores", "TraCSScorer", "ScorerError"]
 
@@ -69,37 +72,35 @@ class Scores:
     weight: torch.Tensor | None = None
 
 
-def _load_program(rules: Any) -> _Program:
+#: What ``rules`` may be: a compiled program, or rule file path(s) / shipped program name(s).
+Rules = CompiledProgram | str | Path | Sequence[str | Path]
+#: What ``starmap`` may be: settings (or a mapping of them, validated), a ready source provider, or None.
+StarMapSettings = StarMapConfig | Mapping[str, Any] | StarMap | None
+
+
+def _load_program(rules: Rules) -> _Program:
     if isinstance(rules, _Program):
         return rules
     if isinstance(rules, str | Path) or (
         isinstance(rules, Sequence) and all(isinstance(r, str | Path) for r in rules)
     ):
-        from tracs_plugins.resin import load_rules
-
         return load_rules(rules)
     raise TypeError(
         f"Expected `rules` to be a CompiledProgram or rule file path(s) but got {type(rules).__name__}"
     )
 
 
-def _make_starmap(starmap: Any) -> tuple[_SourceProvider, Any]:
-    """A StarMap and its config from a config, a ready StarMap-like object, or None."""
+def _make_starmap(starmap: StarMapSettings) -> tuple[_SourceProvider, StarMapConfig | None]:
+    """A StarMap and its config from settings (a config or a mapping of its fields), a ready provider, or None."""
     if isinstance(starmap, _SourceProvider):
         return starmap, getattr(starmap, "config", None)
-    from tracs_plugins.starmap import StarMap, StarMapConfig
-
+    if isinstance(starmap, Mapping):  # YAML / JSON settings: keys and types checked, one-line errors
+        starmap = load_config(StarMapConfig, starmap, source="starmap settings")
     config = StarMapConfig() if starmap is None else starmap
-    if isinstance(config, Mapping):  # YAML / JSON settings
-        try:
-            config = StarMapConfig(**config)
-        except TypeError as exc:
-            raise ValueError(
-                f"Expected `starmap` to hold StarMapConfig fields but got {sorted(config)}: {exc}"
-            ) from exc
     if not isinstance(config, StarMapConfig):
         raise TypeError(
-            f"Expected `starmap` to be a StarMapConfig, a StarMap or None but got {type(starmap).__name__}"
+            f"Expected `starmap` to be a StarMapConfig, a mapping of its fields, a StarMap or None but got "
+            f"{type(starmap).__name__}"
         )
     return StarMap(config), config
 
@@ -109,8 +110,8 @@ class TraCSScorer:
 
     Args:
         rules: a compiled program (``tracs_plugins.resin.CompiledProgram``) or rule
-            file path(s) for :func:`tracs_plugins.resin.load_rules` (several files are
-            combined by conjunction of their targets).
+            file path(s) / shipped program names for :func:`tracs_plugins.resin.load_rules`
+            (several files are combined by conjunction of their targets).
         starmap: StaR Map settings (a ``StarMapConfig`` or a mapping of its fields;
             defaults if None), or a ready ``StarMap``.
         eps: clamp of P(C) before the log of eq. 3 (see ``docs/scoring.md``).
@@ -119,7 +120,7 @@ class TraCSScorer:
     """
 
     def __init__(
-        self, rules: Any, starmap: Any = None, eps: float = DEFAULT_EPS, target: str | None = None
+        self, rules: Rules, starmap: StarMapSettings = None, eps: float = DEFAULT_EPS, target: str | None = None
     ) -> None:
         if not 0.0 < eps < 1.0:
             raise ValueError(f"Expected `eps` to be in (0, 1) but got {eps}")
@@ -146,8 +147,6 @@ class TraCSScorer:
 
     def scene_features(self, scene: Any, forecast: Forecast | None = None, batch_index: int = 0) -> Any:
         """StaR Map features of one scene (other agents from the forecast when it has them)."""
-        from tracs_plugins.starmap import SceneFeatures
-
         other = None if forecast is None else forecast.other_agents
         return SceneFeatures.from_scene(
             scene, self.starmap_config, other_agents=other, batch_index=batch_index

@@ -3,7 +3,7 @@
 Lightning's ``ddp`` strategy re-launches this same command line for rank 1, so every
 setting comes from argv. Usage::
 
-    python ddp_tracs_run.py ROOT OUT_DIR DEVICES RULES [--standin] [--test-subset N]
+    python ddp_tracs_run.py ROOT OUT_DIR DEVICES RULES [--test-subset N]
 """
 
 from __future__ import annotations
@@ -23,19 +23,15 @@ def main() -> int:
     parser.add_argument("out")
     parser.add_argument("devices", type=int)
     parser.add_argument("rules")
-    parser.add_argument("--standin", action="store_true")
     parser.add_argument("--test-subset", type=int, default=None)
     args = parser.parse_args()
 
     import lightning.pytorch as pl
-    from tracs_standins import StandinScorer, ToyForecaster
+    from tracs_standins import ToyForecaster
 
-    from tracs_plugins.lightning import postprocess
     from tracs_plugins.lightning.callback import TraCSCallback
     from tracs_plugins.lightning.datamodule import AV2DataModule
 
-    if args.standin:
-        postprocess._make_scorer = lambda spec: StandinScorer()
     dm = AV2DataModule(args.root, batch_size=2, test_subset=args.test_subset)
     cb = TraCSCallback(rules=args.rules, w=1.0, output_dir=args.out, plots=False, write_submission=True)
     trainer = pl.Trainer(

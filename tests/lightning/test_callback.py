@@ -1,4 +1,9 @@
-"""TraCSCallback in ``trainer.test``: files, logged metrics, exactness against a direct computation."""
+"""TraCSCallback in ``trainer.test``: files, logged metrics, and its numbers by an independent route.
+
+The expected values never come from the functions the callback calls: metrics from av2's own
+per-mode functions, eq. 4 written out in NumPy, eq. 3 from a program whose P(C | x_t) is a
+closed form of the candidate states.
+"""
 
 from __future__ import annotations
 
@@ -11,34 +16,17 @@ import numpy as np
 import pytest
 import torch
 from lightning.pytorch.loggers import CSVLogger
-from tracs_standins import StandinScorer, ToyForecaster, have_real_scorer
+from tracs_standins import ToyForecaster
 
-from tracs_plugins.lightning import postprocess
 from tracs_plugins.lightning.callback import TraCSCallback
 from tracs_plugins.lightning.datamodule import AV2DataModule
-from tracs_plugins.lightning.results import ScenarioResults
+from tracs_plugins.pipeline.results import ScenarioResults
 
 REPO = Path(__file__).resolve().parents[2]
-RULES = REPO / "configs" / "rules" / "all.resin"
-
-
-@pytest.fixture
-def rules_file(tmp_path: Path) -> Path:
-    """The project's rules when they exist, else a one-line program (only its path is checked then)."""
-    if RULES.is_file():
-        return RULES
-    path = tmp_path / "ok.resin"
-    path.write_text("ok.\n")
-    return path
-
-
-@pytest.fixture
-def scorer(monkeypatch: pytest.MonkeyPatch):
-    """The real scorer where it exists; the stand-in otherwise."""
-    if have_real_scorer() and RULES.is_file():
-        return None
-    monkeypatch.setattr(postprocess, "_make_scorer", lambda spec: StandinScorer())
-    return StandinScorer()
+RULES = REPO / "tracs_plugins" / "resources" / "rules" / "all.resin"
+assert RULES.is_file(), f"the shipped rules are part of the package: {RULES}"
+#: eq. 3's clamp of P(C) before the log (the callback's default).
+EPS = 1e-6
 
 
 def _trainer(tmp_path: Path, callback: TraCSCallback, loggers: list | None = None) -> pl.Trainer:
@@ -53,72 +41,86 @@ def _trainer(tmp_path: Path, callback: TraCSCallback, loggers: list | None = Non
     )
 
 
-def _direct(dm: AV2DataModule, model: ToyForecaster, w: float) -> dict[str, np.ndarray]:
-    """Base and fused bMinADE1 per scenario computed without the callback."""
-    from tracs_plugins.lightning.postprocess import ScoringSpec, SymbolicStage
-    from tracs_plugins.metrics.functional import forecast_metrics
-    from tracs_plugins.scoring import fuse
+def _av2_metrics(traj: np.ndarray, probs: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """One scenario's AV2 metrics at k = 1 and 6 from av2's own per-mode functions (the reference route).
 
-    stage = SymbolicStage(ScoringSpec((str(RULES),)), scorer=postprocess._make_scorer(ScoringSpec((str(RULES),))))
-    out: dict[str, list] = {"scenario_id": [], "base": [], "tracs": []}
+    AV2 conventions: the k most probable modes; among them the best by endpoint error; its ADE
+    and FDE, missed at > 2 m, and the Brier terms (1 - p)^2 of that mode.
+    """
+    from av2.datasets.motion_forecasting.eval import metrics as av2
+
+    out = {}
+    for k in (1, 6):
+        top = np.argsort(-probs, kind="stable")[:k]
+        fde = av2.compute_fde(traj[top], gt)
+        best = int(np.argmin(fde))
+        ade = av2.compute_ade(traj[top], gt)
+        b_ade = av2.compute_brier_ade(traj[top], gt, probs[top])
+        b_fde = av2.compute_brier_fde(traj[top], gt, probs[top])
+        missed = av2.compute_is_missed_prediction(traj[top], gt, miss_threshold_m=2.0)
+        out.update({f"minADE{k}": ade[best], f"minFDE{k}": fde[best], f"MR{k}": float(missed[best]),
+                    f"bMinADE{k}": b_ade[best], f"bMinFDE{k}": b_fde[best]})
+    return out
+
+
+def _expected(dm: AV2DataModule, model: ToyForecaster) -> dict[str, dict[str, object]]:
+    """Per scenario: the backbone's trajectories, probabilities and future, straight from the model."""
+    out: dict[str, dict[str, object]] = {}
     for batch in dm.test_dataloader():
         forecast, truth = model.forecast(batch)
-        scenes = [dm.scene(s, "test") for s in forecast.scenario_id]
-        sym = stage.run(scenes, forecast).symbolic
-        p = forecast.probabilities.double()
-        p = p / p.sum(-1, keepdim=True)
-        fused = fuse(p, torch.from_numpy(sym), w)
-        traj, gt = forecast.trajectories.double(), truth.positions.double()
-        out["scenario_id"] += forecast.scenario_id
-        out["base"].append(forecast_metrics(traj, p, gt, 1, on_unnormalized="renormalize")["brier_minADE"].numpy())
-        out["tracs"].append(forecast_metrics(traj, fused, gt, 1, on_unnormalized="renormalize")["brier_minADE"].numpy())
-    return {"scenario_id": np.array(out["scenario_id"]), "base": np.concatenate(out["base"]), "tracs": np.concatenate(out["tracs"])}
+        p = forecast.probabilities.double().numpy()
+        for i, sid in enumerate(forecast.scenario_id):
+            out[sid] = {"traj": forecast.trajectories[i].double().numpy(), "p": p[i] / p[i].sum(),
+                        "gt": truth.positions[i].double().numpy(), "cls": int(forecast.agent_class[i])}
+    return out
 
 
-def test_callback_writes_results_and_matches_direct_computation(
-    tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer
-) -> None:
+def _log_linear_pool(p_base: np.ndarray, p_symbolic: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Eq. 4 written out: p ∝ exp(log p_neural + w (log p_symbolic - log(1/K)))."""
+    k = p_base.shape[1]
+    logits = np.log(p_base) + w[:, None] * (np.log(p_symbolic) - np.log(1.0 / k))
+    e = np.exp(logits - logits.max(axis=1, keepdims=True))
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def test_callback_writes_results_and_matches_an_independent_computation(tmp_path: Path, synthetic_root: Path) -> None:
     dm = AV2DataModule(synthetic_root, batch_size=3)
     model = ToyForecaster()
-    cb = TraCSCallback(rules=str(rules_file), w=1.0, output_dir=str(tmp_path / "tracs"), write_submission=True)
+    cb = TraCSCallback(rules=str(RULES), w=1.0, output_dir=str(tmp_path / "tracs"), write_submission=True)
     _trainer(tmp_path, cb).test(model, datamodule=dm, verbose=False)
 
     out = tmp_path / "tracs"
-    for name in ("results.parquet", "metrics.json", "metrics.csv", "run_info.json", "submission.parquet"):
+    for name in ("results.parquet", "metrics.json", "metrics.csv", "run_info.json", "submission.parquet",
+                 "table1.md", "table1.csv", "table1.tex"):
         assert (out / name).is_file(), name
     assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["delta_by_class.png", "tail_risk.png"]
 
     results = ScenarioResults.read_parquet(out / "results.parquet")
     ids = dm.scenario_ids("test")
     assert sorted(results["scenario_id"].tolist()) == sorted(ids)
-    np.testing.assert_allclose(results["p_fused"].sum(axis=1), 1.0, atol=1e-9)
+    expected = _expected(dm, model)
+    rows = [expected[s] for s in results["scenario_id"]]
 
-    direct = _direct(dm, model, w=1.0)
-    order = np.argsort(direct["scenario_id"])
-    np.testing.assert_allclose(results["base_bMinADE1"], direct["base"][order], rtol=1e-9)
-    np.testing.assert_allclose(results["tracs_bMinADE1"], direct["tracs"][order], rtol=1e-9)
+    # the Base arm is the backbone's own probabilities; eq. 4 holds row by row
+    np.testing.assert_allclose(results["p_base"], np.stack([r["p"] for r in rows]), rtol=1e-6)
+    np.testing.assert_allclose(results["p_symbolic"].sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(results["p_fused"], _log_linear_pool(results["p_base"], results["p_symbolic"],
+                                                                    results["gate"]), rtol=1e-9, atol=1e-12)
+    # every per-scenario metric of both arms against av2's functions
+    for arm, probs in (("base", results["p_base"]), ("tracs", results["p_fused"])):
+        for i, r in enumerate(rows):
+            for name, value in _av2_metrics(r["traj"], probs[i], r["gt"]).items():
+                assert results[f"{arm}_{name}"][i] == pytest.approx(value, rel=1e-6, abs=1e-9), (arm, name, i)
 
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["count/overall"] == len(ids)
-    assert math.isclose(metrics["base/bMinADE1/overall"], float(direct["base"].mean()), rel_tol=1e-9)
-    assert math.isclose(metrics["tracs/bMinADE1/overall"], float(direct["tracs"].mean()), rel_tol=1e-9)
-    # Base arm equals the metrics module's torchmetrics class accumulated over the same forecasts
-    from tracs_plugins.metrics import ForecastMetrics
-
-    reference = ForecastMetrics(ks=(1, 6), on_unnormalized="renormalize")
-    for batch in dm.test_dataloader():
-        forecast, truth = model.forecast(batch)
-        reference.update(forecast.trajectories.double(), forecast.probabilities.double(), truth, forecast.agent_class)
-    for key, value in reference.compute().items():
-        assert metrics[f"base/{key}"] == pytest.approx(float(value), rel=1e-6, nan_ok=True) or (
-            metrics[f"base/{key}"] is None and math.isnan(float(value))
-        ), key
+    for arm in ("base", "tracs"):
+        assert metrics[f"{arm}/bMinADE1/overall"] == pytest.approx(float(results[f"{arm}_bMinADE1"].mean()), rel=1e-12)
     # re-weighting moves only probabilities: the k=6 geometric metrics cannot change
     assert metrics["base/minADE6/overall"] == metrics["tracs/minADE6/overall"]
     assert metrics["gate_rate/overall"] == 1.0
     # logged to the Lightning loggers as well
-    logged = cb.metrics
-    assert set(metrics) == set(logged)
+    assert set(metrics) == set(cb.metrics)
     csv = (tmp_path / "logs" / "csv" / "version_0" / "metrics.csv").read_text().splitlines()[0]
     assert "tracs/base/bMinADE1/overall" in csv.split(",")
 
@@ -134,9 +136,43 @@ def test_callback_writes_results_and_matches_direct_computation(
     assert trajs[results["track_id"][0]].shape == (6, 60, 2)
 
 
-def test_zero_weight_leaves_every_metric_unchanged(tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer) -> None:
+#: P(C | x_t) is a closed form of the state's speed: 0.9 below 20 km/h, 0.3 at or above.
+SPEED_RULE = """
+speed <- source("/sensors/speed", Number).
+slow <- P(0.9) if speed < 20.
+slow <- P(0.3) if speed >= 20.
+slow -> target("/landscape").
+"""
+
+
+def test_trajectory_scores_are_eq3_of_the_states_compliance(tmp_path: Path, synthetic_root: Path) -> None:
+    """Eq. 3 end to end with a program whose P(C | x_t) is known in closed form (speed from the states)."""
+    rules = tmp_path / "speed.resin"
+    rules.write_text(SPEED_RULE)
     dm = AV2DataModule(synthetic_root, batch_size=4)
-    cb = TraCSCallback(rules=str(rules_file), w=0.0, output_dir=str(tmp_path / "out"), plots=False)
+    model = ToyForecaster()
+    cb = TraCSCallback(rules=str(rules), w=1.0, output_dir=str(tmp_path / "o"), plots=False)
+    _trainer(tmp_path, cb).test(model, datamodule=dm, verbose=False)
+    results = cb.results
+    assert results is not None
+    for batch in dm.test_dataloader():
+        forecast, _ = model.forecast(batch)
+        history = batch["history"].double().numpy()
+        for i, sid in enumerate(forecast.scenario_id):
+            traj = forecast.trajectories[i].double().numpy()  # [K, T, 2]
+            joined = np.concatenate([np.repeat(history[i, -1:][None], traj.shape[0], 0), traj], axis=1)
+            speed_kmh = np.linalg.norm(np.diff(joined, axis=1), axis=-1) / dm.dt * 3.6  # backward difference
+            p_state = np.where(speed_kmh < 20.0, 0.9, 0.3)
+            score = np.exp(np.log(np.clip(p_state, EPS, 1.0)).mean(axis=1))  # geometric mean over time
+            row = int(np.flatnonzero(results["scenario_id"] == sid)[0])
+            np.testing.assert_allclose(results["p_symbolic"][row], score / score.sum(), rtol=1e-9)
+            np.testing.assert_allclose(results["min_point_probability"][row], p_state.min(axis=1), rtol=1e-12)
+    assert len(np.unique(np.round(results["p_symbolic"], 6))) > 1  # both branches of the rule were hit
+
+
+def test_zero_weight_leaves_every_metric_unchanged(tmp_path: Path, synthetic_root: Path) -> None:
+    dm = AV2DataModule(synthetic_root, batch_size=4)
+    cb = TraCSCallback(rules=str(RULES), w=0.0, output_dir=str(tmp_path / "out"), plots=False)
     _trainer(tmp_path, cb).test(ToyForecaster(), datamodule=dm, verbose=False)
     for key, value in cb.metrics.items():
         if key.startswith("base/"):
@@ -145,18 +181,18 @@ def test_zero_weight_leaves_every_metric_unchanged(tmp_path: Path, synthetic_roo
     assert cb.metrics["gate_rate/overall"] == 0.0
 
 
-def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, rules_file: Path, scorer, monkeypatch) -> None:
+def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, monkeypatch) -> None:
     from lightning.pytorch.loggers import WandbLogger
 
     monkeypatch.setenv("WANDB_MODE", "offline")
     dm = AV2DataModule(real_root, batch_size=1)
-    cb = TraCSCallback(rules=str(rules_file), w=1.0)
+    cb = TraCSCallback(rules=str(RULES), w=1.0)
     wandb_logger = WandbLogger(save_dir=str(tmp_path), offline=True, project="tracs-test")
     loggers = [CSVLogger(tmp_path / "logs", name="csv"), wandb_logger]
     from backbones.reference import HOOKS, ReferenceForecaster
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
-    model = BackboneWrapper(ReferenceForecaster(hidden_dim=32), hooks=HOOKS)  # the real wrapper, untrained
+    model = BackboneWrapper(ReferenceForecaster(hidden_dim=32), hooks=HOOKS, allow_random_weights=True)  # untrained
     _trainer(tmp_path, cb, loggers).test(model, datamodule=dm, verbose=False)
     import wandb
 
@@ -169,46 +205,45 @@ def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, rules
     assert any(p.suffix == ".wandb" for p in runs[0].iterdir())
 
 
-def test_bad_configuration_fails_before_any_work(tmp_path: Path, rules_file: Path) -> None:
+def test_bad_configuration_fails_before_any_work(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="rules file"):
         TraCSCallback(rules=str(tmp_path / "missing.resin"))
     with pytest.raises(ValueError, match="not both"):
-        TraCSCallback(rules=str(rules_file), w=1.0, trust_checkpoint=str(rules_file))
+        TraCSCallback(rules=str(RULES), w=1.0, trust_checkpoint=str(RULES))
     with pytest.raises(ValueError, match="theta"):
-        TraCSCallback(rules=str(rules_file), theta=0.5)
+        TraCSCallback(rules=str(RULES), theta=0.5)
     with pytest.raises(FileNotFoundError, match="trust_checkpoint"):
-        TraCSCallback(rules=str(rules_file), trust_checkpoint=str(tmp_path / "nope.ckpt"))
+        TraCSCallback(rules=str(RULES), trust_checkpoint=str(tmp_path / "nope.ckpt"))
     with pytest.raises(ValueError, match="scoring_workers"):
-        TraCSCallback(rules=str(rules_file), scoring_workers=-1)
+        TraCSCallback(rules=str(RULES), scoring_workers=-1)
     with pytest.raises(FileNotFoundError, match="data_root"):
-        TraCSCallback(rules=str(rules_file), data_root=str(tmp_path / "nowhere"))
+        TraCSCallback(rules=str(RULES), data_root=str(tmp_path / "nowhere"))
 
 
-def test_wrong_test_step_output_is_named(tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer) -> None:
+def test_wrong_test_step_output_is_named(tmp_path: Path, synthetic_root: Path) -> None:
     class Bad(ToyForecaster):
         def test_step(self, batch, batch_idx):  # noqa: ANN001, ANN201
             return {"loss": torch.zeros(())}
 
-    cb = TraCSCallback(rules=str(rules_file), w=1.0, output_dir=str(tmp_path / "o"))
+    cb = TraCSCallback(rules=str(RULES), w=1.0, output_dir=str(tmp_path / "o"))
     with pytest.raises(TypeError, match="BackboneWrapper"):
         _trainer(tmp_path, cb).test(Bad(), datamodule=AV2DataModule(synthetic_root, batch_size=4), verbose=False)
 
 
-def test_state_key_and_state_dict_roundtrip(rules_file: Path) -> None:
-    a = TraCSCallback(rules=str(rules_file), w=1.0)
-    b = TraCSCallback(rules=str(rules_file), w=0.5)
+def test_state_key_and_state_dict_roundtrip() -> None:
+    a = TraCSCallback(rules=str(RULES), w=1.0)
+    b = TraCSCallback(rules=str(RULES), w=0.5)
     assert a.state_key != b.state_key
     rows = ScenarioResults({"scenario_id": np.array(["s1"], dtype=object), "gate": np.array([1.0])})
     a._parts = [rows]
     state = a.state_dict()
-    c = TraCSCallback(rules=str(rules_file), w=1.0)
+    c = TraCSCallback(rules=str(RULES), w=1.0)
     c.load_state_dict(state)
     assert ScenarioResults.concat(c._parts)["scenario_id"].tolist() == ["s1"]
     c.load_state_dict({})  # tolerant of missing keys
     assert c._parts == []
 
 
-@pytest.mark.skipif(not (have_real_scorer() and RULES.is_file()), reason="needs the real scorer (worker processes)")
 def test_worker_processes_give_the_inline_results(tmp_path: Path, synthetic_root: Path) -> None:
     dm = AV2DataModule(synthetic_root, batch_size=4)
     runs = {}
@@ -220,35 +255,6 @@ def test_worker_processes_give_the_inline_results(tmp_path: Path, synthetic_root
     for workers in (1, 2):
         np.testing.assert_array_equal(runs[0]["scenario_id"], runs[workers]["scenario_id"])
         np.testing.assert_allclose(runs[0]["p_fused"], runs[workers]["p_fused"], rtol=1e-12)
-
-
-def test_split_batch_parts_are_gathered_in_order_or_fail() -> None:
-    """A batch scored as several worker jobs comes back as one batch, rows in submission order."""
-    from concurrent.futures import Future
-
-    from tracs_plugins.lightning.postprocess import SymbolicBatch, _gather, _slice_arrays
-
-    def batch(rows: list[float]) -> SymbolicBatch:
-        r = np.asarray(rows)
-        return SymbolicBatch(np.stack([r, 1 - r], 1), np.stack([r, r], 1), np.stack([r, r], 1))
-
-    parts = [Future(), Future(), Future()]
-    out = _gather(parts)
-    parts[2].set_result(batch([0.5]))  # later parts may finish first
-    parts[0].set_result(batch([0.1, 0.2]))
-    assert not out.done()
-    parts[1].set_result(batch([0.3]))
-    np.testing.assert_array_equal(out.result().symbolic[:, 0], [0.1, 0.2, 0.3, 0.5])
-    failing = [Future(), Future()]
-    out = _gather(failing)
-    failing[0].set_result(batch([0.1]))
-    failing[1].set_exception(RuntimeError("worker died"))
-    with pytest.raises(RuntimeError, match="worker died"):
-        out.result()
-    arrays = {"scenario_id": ["a", "b", "c"], "trajectories": np.arange(3), "other_agents": (np.arange(3), np.arange(3))}
-    part = _slice_arrays(arrays, slice(1, 3))
-    assert part["scenario_id"] == ["b", "c"] and part["trajectories"].tolist() == [1, 2]
-    assert [a.tolist() for a in part["other_agents"]] == [[1, 2], [1, 2]]
 
 
 def test_yaml_form_through_lightning_cli(tmp_path: Path, synthetic_root: Path) -> None:
@@ -276,6 +282,7 @@ model:
     class_path: backbones.reference.ReferenceForecaster
     init_args: {{hidden_dim: 32}}
   hooks: {{focal_embedding: focal_head_in, scene_embedding: scene_pool, mode_logits: mode_head}}
+  allow_random_weights: true
 data:
   root: {synthetic_root}
   batch_size: 4
@@ -305,14 +312,14 @@ def _gate_checkpoint(path: Path, latent_dim: int, theta: float) -> Path:
     return path
 
 
-def test_trust_gate_decides_per_scenario(tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer) -> None:
+def test_trust_gate_decides_per_scenario(tmp_path: Path, synthetic_root: Path) -> None:
     from tracs_plugins.trust.gate import TrustGate
 
     ckpt = _gate_checkpoint(tmp_path / "trust_head.ckpt", latent_dim=2, theta=0.5)
     dm = AV2DataModule(synthetic_root, batch_size=4)
 
     def run(theta: float | None) -> ScenarioResults:
-        cb = TraCSCallback(rules=str(rules_file), trust_checkpoint=str(ckpt), theta=theta,
+        cb = TraCSCallback(rules=str(RULES), trust_checkpoint=str(ckpt), theta=theta,
                            output_dir=str(tmp_path / f"out{theta}"), plots=False)
         _trainer(tmp_path, cb).test(ToyForecaster(), datamodule=dm, verbose=False)
         return cb.results
@@ -334,7 +341,7 @@ def test_trust_gate_decides_per_scenario(tmp_path: Path, synthetic_root: Path, r
     assert info["theta"] == 0.0 and info["trust_checkpoint"] == str(ckpt)
 
 
-def test_split_without_ground_truth(tmp_path: Path, synthetic_root: Path, rules_file: Path, scorer) -> None:
+def test_split_without_ground_truth(tmp_path: Path, synthetic_root: Path) -> None:
     """AV2's real test split has no futures: scores, gates and the submission, but no metrics."""
 
     class NoTruth(ToyForecaster):
@@ -343,7 +350,7 @@ def test_split_without_ground_truth(tmp_path: Path, synthetic_root: Path, rules_
             return {**out, "truth": None}
 
     out = tmp_path / "o"
-    cb = TraCSCallback(rules=str(rules_file), w=1.0, output_dir=str(out), write_submission=True)
+    cb = TraCSCallback(rules=str(RULES), w=1.0, output_dir=str(out), write_submission=True)
     _trainer(tmp_path, cb).test(NoTruth(), datamodule=AV2DataModule(synthetic_root, batch_size=4), verbose=False)
     assert cb.metrics["count/overall"] == len(cb.results)
     assert not any(k.startswith(("base/", "tracs/")) for k in cb.metrics)

@@ -14,9 +14,8 @@ import yaml
 from tracs_plugins.lightning.cli import main
 
 HOOKS = {"focal_embedding": "focal_head_in", "scene_embedding": "scene_pool", "mode_logits": "mode_head"}
-REFERENCE = {"class_path": "backbones.reference.ReferenceForecaster",
-             "init_args": {"hidden_dim": 32, "num_heads": 2, "num_future_steps": 60}}
-CV = {"class_path": "backbones.constant_velocity.ConstantVelocityForecaster", "init_args": {"num_future_steps": 60}}
+REFERENCE = {"class_path": "backbones.reference.ReferenceForecaster", "init_args": {"hidden_dim": 32, "num_heads": 2}}
+CV = {"class_path": "backbones.constant_velocity.ConstantVelocityForecaster", "init_args": {"velocity_window": 5}}
 
 
 def _base(root: Path, runs: Path) -> dict[str, Any]:
@@ -36,6 +35,7 @@ def _write(path: Path, config: dict) -> Path:
 
 def test_two_configs_differing_only_in_backbone(synthetic_root: Path, tmp_path: Path) -> None:
     base = _base(synthetic_root, tmp_path / "runs")
+    base["model"]["allow_random_weights"] = True  # this test is about the swap, not about trained weights
     other = copy.deepcopy(base)
     other["model"]["backbone"] = CV
     assert {k: v for k, v in base["model"].items() if k != "backbone"} == \
@@ -96,3 +96,63 @@ def test_bad_input_fails_early_with_a_clear_message(synthetic_root: Path, tmp_pa
     err = capsys.readouterr().err
     assert "tracs test: error:" in err and message in err
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").rglob("metrics.csv"))
+
+
+def _one_line_error(capsys, argv: list[str]) -> str:  # noqa: ANN001
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0, f"expected one line, got:\n{err}"
+    return err
+
+
+def test_typos_in_yaml_are_one_line_with_file_key_and_closest_name(synthetic_root: Path, tmp_path: Path,
+                                                                    capsys) -> None:
+    good = _base(synthetic_root, tmp_path / "runs")
+    first = _write(tmp_path / "first.yaml", good)
+    cases = [
+        ({"data": {"batch_sizee": 4}}, ["unknown key 'data.batch_sizee'", "did you mean 'data.batch_size'"]),
+        ({"model": {"backbone": {"class_path": REFERENCE["class_path"], "init_args": {"hidden_dimm": 8}}}},
+         ["unknown key 'model.backbone.init_args.hidden_dimm'", "'hidden_dim'"]),
+        ({"model": {"hooks": {"focal_embeding": "focal_head_in"}}},
+         ["unknown hook name 'model.hooks.focal_embeding'", "did you mean 'model.hooks.focal_embedding'"]),
+        ({"model": {"hooks": {"scene_embedding": "scene_pol"}}}, ["'model.hooks.scene_embedding'", "scene_pool"]),
+        ({"data": {"batch_size": "many"}}, ["'data.batch_size': expected int, got many"]),
+    ]
+    for i, (change, expected) in enumerate(cases):
+        second = _write(tmp_path / f"second{i}.yaml", change)
+        err = _one_line_error(capsys, ["test", "--config", str(first), "--config", str(second)])
+        assert err.startswith(f"tracs test: error: {second}:"), err
+        for text in expected:
+            assert text in err, (text, err)
+    assert not (tmp_path / "runs").exists()  # reported before any run folder was made
+
+
+def test_predicting_on_random_weights_is_refused_unless_asked_for(synthetic_root: Path, tmp_path: Path,
+                                                                   capsys) -> None:
+    config = _base(synthetic_root, tmp_path / "runs")
+    config["trainer"]["callbacks"] = [{"class_path": "tracs_plugins.lightning.PredictionCacheWriter",
+                                       "init_args": {"cache_dir": str(tmp_path / "cache")}}]
+    path = _write(tmp_path / "predict.yaml", config)
+    err = _one_line_error(capsys, ["predict", "--config", str(path)])
+    assert "has no trained weights" in err and "--model.allow_random_weights true" in err
+    assert not list((tmp_path / "cache").glob("chunk_*.pt"))  # nothing filled from random weights
+    assert main(["predict", "--config", str(path), "--model.allow_random_weights", "true"]) == 0
+    manifest = __import__("json").loads((tmp_path / "cache" / "manifest.json").read_text())
+    assert manifest["weights"] == "random initialisation"  # recorded for whoever reads the cache
+    assert (manifest["num_history_steps"], manifest["num_future_steps"], manifest["dt"]) == (50, 60, 0.1)
+
+
+def test_data_time_axis_is_linked_to_the_backbone(synthetic_root: Path, tmp_path: Path) -> None:
+    """The horizons are stated once (data.*): the backbone gets them through link_arguments."""
+    from tracs_plugins.lightning.cli import TracsCLI
+    from tracs_plugins.lightning.datamodule import AV2DataModule
+    from tracs_plugins.lightning.wrapper import BackboneWrapper
+
+    config = _base(synthetic_root, tmp_path / "runs")
+    config["data"].update(num_future_steps=30, dt=0.2)
+    for backbone in (REFERENCE, CV):
+        config["model"]["backbone"] = copy.deepcopy(backbone)
+        cli = TracsCLI(BackboneWrapper, AV2DataModule, run=False,
+                       args=["--config", str(_write(tmp_path / "linked.yaml", config))])
+        assert cli.model.backbone.num_future_steps == 30 and cli.model.backbone.dt == 0.2
+        assert cli.datamodule.num_future_steps == 30 and cli.datamodule.dt == 0.2

@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 from synthetic_av2 import write_scenario
 
 from tracs_plugins.contracts import class_index
-from tracs_plugins.lightning import AV2DataModule, DataRootError, FeatureConfig, extract_features, to_global
+from tracs_plugins.frames import to_global
+from tracs_plugins.lightning import AV2DataModule, DataRootError
 from tracs_plugins.lightning.datamodule import ChunkBatchSampler, select_subset
-from tracs_plugins.lightning.features import _resample
+from tracs_plugins.pipeline.features import FeatureConfig, _resample, extract_features
 from tracs_plugins.scene import Scene, SceneError, load_scene
 
 

@@ -14,18 +14,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from tracs_standins import have_real_scorer
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
-RULES = REPO / "configs" / "rules" / "all.resin"
+RULES = REPO / "tracs_plugins" / "resources" / "rules" / "all.resin"
 
 
-def _run(root: Path, out: Path, devices: int, rules: Path, standin: bool) -> dict:
+def _run(root: Path, out: Path, devices: int, rules: Path) -> dict:
     cmd = [sys.executable, str(HERE / "ddp_tracs_run.py"), str(root), str(out), str(devices), str(rules),
            "--test-subset", "7"]
-    if standin:
-        cmd.append("--standin")
     env = dict(os.environ, WANDB_MODE="offline", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
     env.pop("LOCAL_RANK", None)
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
@@ -35,13 +32,8 @@ def _run(root: Path, out: Path, devices: int, rules: Path, standin: bool) -> dic
 
 @pytest.mark.slow
 def test_ddp_two_processes_equal_one_process(tmp_path: Path, synthetic_root: Path) -> None:
-    standin = not (have_real_scorer() and RULES.is_file())
-    rules = RULES
-    if standin:
-        rules = tmp_path / "ok.resin"
-        rules.write_text("ok.\n")
-    single = _run(synthetic_root, tmp_path / "single", 1, rules, standin)
-    ddp = _run(synthetic_root, tmp_path / "ddp", 2, rules, standin)
+    single = _run(synthetic_root, tmp_path / "single", 1, RULES)
+    ddp = _run(synthetic_root, tmp_path / "ddp", 2, RULES)
     assert single["count/overall"] == 7 and ddp["count/overall"] == 7
     assert set(single) == set(ddp)
     for key, value in single.items():

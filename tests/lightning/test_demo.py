@@ -8,7 +8,9 @@ from pathlib import Path
 import pytest
 
 from tracs_plugins.lightning import demo
-from tracs_plugins.lightning.results import write_metrics_files
+from tracs_plugins.lightning.demo_config import load_demo_config
+from tracs_plugins.pipeline.results import write_metrics_files
+from tracs_plugins.trust.config import TrustConfig
 
 
 def _fake_stages(monkeypatch: pytest.MonkeyPatch, calls: list[str], fail: str | None = None) -> None:
@@ -68,16 +70,26 @@ def test_bad_config_is_reported(tmp_path: Path, capsys) -> None:
     bad = tmp_path / "demo.yaml"
     bad.write_text("simulation: {num_scenarios: 3}\n")
     assert demo.main(["--config", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
-    assert "unknown sections ['simulation']" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(bad) in err and "unknown key 'simulation'; did you mean 'sim'?" in err
+    bad.write_text("sim: {demand: {agents_per_minut: 3}}\nfit: {max_epochs: many}\n")
+    assert demo.main(["--config", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
+    assert "'sim.demand.agents_per_minute'?" in capsys.readouterr().err
+    bad.write_text("fit: {max_epochs: many}\n")
+    assert demo.main(["--config", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
+    assert "'fit.max_epochs': expected int, got many" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # reported before any stage started
 
 
-def test_default_config_names_existing_files() -> None:
-    cfg = demo.load_demo_config(demo.DEFAULT_CONFIG)
-    assert demo._repo_path(cfg["test"]["callback"]["rules"]).is_file()
-    assert demo._repo_path(cfg["trust"]["config"]).is_file()
-    from tracs_plugins.sim import SimConfig
+def test_shipped_config_is_valid_and_names_shipped_rules() -> None:
+    from tracs_plugins.resources import resolve_rules
 
-    SimConfig(**cfg["sim"])  # the sim section is a valid generator config
+    cfg = load_demo_config()
+    assert all(Path(p).is_file() for p in resolve_rules(cfg.test.callback.rules))
+    assert cfg.trust == TrustConfig(scoring_workers=2)  # the paper's appendix-B schedule
+    assert demo.time_axis(cfg) == {"num_history_steps": 50, "num_future_steps": 60, "dt": 0.1}
+    spec = demo.backbone_spec(cfg)  # the data's time axis reaches the backbone's arguments
+    assert spec["init_args"]["num_history_steps"] == 50 and spec["init_args"]["num_future_steps"] == 60
 
 
 @pytest.mark.slow
@@ -90,8 +102,8 @@ def test_tiny_demo_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
         "sim: {num_scenarios: 120, scenarios_per_episode: 20, splits: {train: 0.5, val: 0.25, test: 0.25},\n"
         "      demand: {agents_per_minute: 120, duration_s: 90, warmup_s: 20}}\n"
         "fit: {max_epochs: 1, batch_size: 16, num_workers: 0}\n"
-        "trust: {config: configs/trust/smoke.yaml, max_epochs: 5}\n"
-        "test: {batch_size: 16, callback: {rules: configs/rules/all.resin, scoring_workers: 0}}\n"
+        "trust: {max_epochs: 5, early_stop_patience: 15, plateau_patience: 8, batch_size: 64}\n"
+        "test: {batch_size: 16, callback: {rules: [all], scoring_workers: 0}}\n"
     )
     run = tmp_path / "run"
     assert demo.main(["--config", str(cfg), "--run-dir", str(run)]) == 0

@@ -12,15 +12,10 @@ from torch import nn
 
 from backbones.constant_velocity import ConstantVelocityForecaster
 from backbones.reference import HOOKS, ReferenceForecaster
+from tracs_plugins.adapters import BackboneAdapter, BackboneCheckpointError, HookPathError
 from tracs_plugins.contracts import Forecast, GroundTruth
-from tracs_plugins.lightning import (
-    AV2DataModule,
-    BackboneAdapter,
-    BackboneCheckpointError,
-    BackboneWrapper,
-    HookPathError,
-    to_global,
-)
+from tracs_plugins.frames import to_global
+from tracs_plugins.lightning import AV2DataModule, BackboneWrapper
 
 
 def _trainer(**kw: Any) -> pl.Trainer:
@@ -72,7 +67,7 @@ def test_test_step_returns_the_forecast_contract(dm: AV2DataModule) -> None:
 
 def test_hook_outputs_equal_direct_calls(dm: AV2DataModule) -> None:
     backbone = _small_reference()
-    wrapper = BackboneWrapper(backbone, hooks=HOOKS)
+    wrapper = BackboneWrapper(backbone, hooks=HOOKS, allow_random_weights=True)
     inputs: dict[str, tuple] = {}
     for name, path in HOOKS.items():  # record what each hooked module receives (test-side hooks)
         backbone.get_submodule(path).register_forward_pre_hook(
@@ -92,7 +87,7 @@ def test_hook_outputs_equal_direct_calls(dm: AV2DataModule) -> None:
 def test_frozen_backbone_is_unchanged_and_gets_no_gradient(dm: AV2DataModule) -> None:
     backbone = _small_reference()
     before = {k: v.clone() for k, v in backbone.state_dict().items()}
-    wrapper = BackboneWrapper(backbone, hooks=HOOKS)
+    wrapper = BackboneWrapper(backbone, hooks=HOOKS, allow_random_weights=True)
     cb = Collect()
     trainer = _trainer(callbacks=[cb])
     trainer.test(wrapper, datamodule=dm, verbose=False)
@@ -119,6 +114,34 @@ def test_fit_trains_then_tests_frozen(dm: AV2DataModule, tmp_path: Path) -> None
     assert "val/bMinFDE6/overall" in trainer.callback_metrics and "val/minADE6/overall" in trainer.callback_metrics
     trainer.test(wrapper, datamodule=dm, verbose=False)
     assert not any(p.requires_grad for p in backbone.parameters())
+
+
+def test_random_weights_are_refused_where_nothing_trained_them(dm: AV2DataModule, tmp_path: Path) -> None:
+    from tracs_plugins.adapters import MissingWeightsError
+
+    untrained = BackboneWrapper(_small_reference(), hooks=HOOKS)
+    assert untrained.weights_source == "random initialisation"
+    for run in (_trainer().test, _trainer().predict):
+        with pytest.raises(MissingWeightsError, match="allow_random_weights"):
+            run(untrained, datamodule=dm)
+    # a backbone without parameters has nothing to train
+    from backbones.constant_velocity import HOOKS as CV_HOOKS
+    from backbones.constant_velocity import ConstantVelocityForecaster
+
+    cv = BackboneWrapper(ConstantVelocityForecaster(), hooks=CV_HOOKS)
+    assert cv.weights_source == "none needed (no parameters)"
+    _trainer().test(cv, datamodule=dm, verbose=False)
+    # weights from a checkpoint, or restored by Lightning's ckpt_path, are fine
+    torch.save(untrained.backbone.state_dict(), tmp_path / "w.pt")
+    loaded = BackboneWrapper(_small_reference(), hooks=HOOKS, checkpoint_path=str(tmp_path / "w.pt"))
+    assert loaded.weights_source == str(tmp_path / "w.pt")
+    _trainer().test(loaded, datamodule=dm, verbose=False)
+    trainer = _trainer()
+    trainer.strategy.connect(loaded)
+    trainer.save_checkpoint(tmp_path / "full.ckpt")
+    restored = BackboneWrapper(_small_reference(), hooks=HOOKS)
+    _trainer().test(restored, datamodule=dm, ckpt_path=str(tmp_path / "full.ckpt"), verbose=False)
+    assert restored.weights_source.startswith("restored by Lightning")
 
 
 def test_unknown_hook_path_lists_close_names() -> None:
@@ -220,7 +243,7 @@ def test_backbone_from_class_path_dict() -> None:
 def test_real_scenario_runs_through_the_wrapper(real_root: Path, backbone: str) -> None:
     model = _small_reference() if backbone == "reference" else ConstantVelocityForecaster()
     cb = Collect()
-    results = _trainer(callbacks=[cb]).test(BackboneWrapper(model, hooks=HOOKS), datamodule=AV2DataModule(real_root),
+    results = _trainer(callbacks=[cb]).test(BackboneWrapper(model, hooks=HOOKS, allow_random_weights=True), datamodule=AV2DataModule(real_root),
                                             verbose=False)
     assert all(torch.isfinite(torch.tensor(v)) for k, v in results[0].items() if "overall" in k)
     forecast = cb.outputs[0]["forecast"]

@@ -1,4 +1,4 @@
-"""Small stand-ins for the TraCS callback tests (engineer F).
+"""A tiny stand-in backbone for the TraCS callback tests (the scorer is always the real one).
 
 ``ToyForecaster`` is a LightningModule whose ``test_step`` returns the agreed
 ``{"forecast", "truth", "batch"}`` dict from an ``AV2DataModule`` batch: K
@@ -10,11 +10,9 @@ de-duplication bug visible), latents of size 2 so a trust head can be attached.
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
 from typing import Any
 
 import lightning.pytorch as pl
-import numpy as np
 import torch
 
 from tracs_plugins.contracts import Forecast, GroundTruth
@@ -57,32 +55,3 @@ class ToyForecaster(pl.LightningModule):
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, Any]:
         forecast, truth = self.forecast(batch)
         return {"forecast": forecast, "truth": truth, "batch": {"scenario_id": batch["scenario_id"], "split": batch["split"]}}
-
-
-@dataclass
-class StandinScores:
-    point_probability: torch.Tensor
-    symbolic: torch.Tensor
-    fused: torch.Tensor | None = None
-
-
-class StandinScorer:
-    """Deterministic P(C): states farther than 25 m from the focal agent's last observed
-    position become less compliant (a stand-in for the rules; only used while the real
-    scorer is not importable)."""
-
-    def score(self, scenes: list[Any], forecast: Forecast, w: Any = None) -> StandinScores:
-        last = torch.from_numpy(np.stack([s.focal_history[-1] for s in scenes]).astype(np.float64))
-        d = torch.linalg.vector_norm(forecast.trajectories.double() - last[:, None, None, :], dim=-1)
-        p = torch.sigmoid((25.0 - d) / 5.0)
-        from tracs_plugins.scoring import trajectory_scores
-
-        return StandinScores(p, trajectory_scores(p))
-
-
-def have_real_scorer() -> bool:
-    try:
-        import tracs_plugins.scorer  # noqa: F401
-    except ImportError:
-        return False
-    return True

@@ -9,7 +9,7 @@ import pytest
 
 from tracs_plugins.cli import main as tracs
 
-RULES = Path(__file__).resolve().parents[2] / "configs" / "rules"
+RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules"
 GOLDEN = Path(__file__).parent / "golden"
 
 

@@ -20,7 +20,7 @@ from tracs_plugins.resin import (
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import AGENT_CLASSES, SourceKind
 
-RULES = Path(__file__).resolve().parents[2] / "configs" / "rules"
+RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules"
 PED = RULES / "pedestrians.resin"
 
 

@@ -16,7 +16,7 @@ from tracs_plugins.resin.reference import brute_force_probability
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import SourceKind
 
-RULES = Path(__file__).resolve().parents[2] / "configs" / "rules"
+RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules"
 PAPER = ["pedestrians", "cyclists", "motorcyclists", "buses", "lanes", "vehicles", "safety_distances"]
 
 

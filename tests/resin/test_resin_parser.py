@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from tracs_plugins.resin import ResinError, ResinSyntaxError, compile_program, parse_program
 from tracs_plugins.resin.syntax import Clause, Comparison, SourceDecl, TargetDecl
 
-RULES = Path(__file__).resolve().parents[2] / "configs" / "rules"
+RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules"
 
 
 @pytest.mark.parametrize("path", sorted(RULES.glob("*.resin")), ids=lambda p: p.stem)

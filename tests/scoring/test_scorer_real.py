@@ -11,7 +11,7 @@ import torch
 from tracs_plugins.contracts import Forecast
 from tracs_plugins.scorer import TraCSScorer
 
-RULES = Path(__file__).resolve().parents[2] / "configs" / "rules" / "all.resin"
+RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules" / "all.resin"
 
 
 @pytest.fixture(scope="module")
@@ -95,8 +95,10 @@ def test_starmap_settings_as_mapping_and_other_agents(real_scene) -> None:
 
     scorer = TraCSScorer(RULES, starmap={"num_samples": 8, "seed": 3})
     assert scorer.starmap_config.num_samples == 8
-    with pytest.raises(ValueError, match="StarMapConfig fields"):
-        TraCSScorer(RULES, starmap={"no_such_field": 1})
+    with pytest.raises(ValueError, match="unknown key 'num_sample'; did you mean 'num_samples'"):
+        TraCSScorer(RULES, starmap={"num_sample": 1})
+    with pytest.raises(ValueError, match="'num_samples': expected int, got many"):
+        TraCSScorer(RULES, starmap={"num_samples": "many"})
     fc = real_forecast(real_scene)
     t = real_scene.num_future_steps
     # one predicted other vehicle sitting on mode 1's path: mode 1 must lose compliance

@@ -174,8 +174,8 @@ def test_cli_writes_three_files(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 
 def test_callback_metrics_files_feed_the_table(tmp_path: Path) -> None:
-    """The TraCS callback's metrics.json / metrics.csv (tracs_plugins.lightning.results)."""
-    from tracs_plugins.lightning import results
+    """The TraCS callback's metrics.json / metrics.csv (tracs_plugins.pipeline.results)."""
+    from tracs_plugins.pipeline import results
     flat, _ = paper_rows()
     metrics = {
         **flat["QCNet"],

@@ -14,13 +14,13 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def test_default_yaml_equals_library_defaults() -> None:
-    cfg = SimConfig.from_yaml(REPO / "configs/sim/default.yaml")
+    cfg = SimConfig.from_yaml(REPO / "tracs_plugins/resources/configs/sim/default.yaml")
     assert config_hash(cfg) == config_hash(SimConfig(num_scenarios=1000))
     assert cfg.window.num_steps == 110
 
 
 def test_yaml_overrides_and_small_config(tmp_path: Path) -> None:
-    cfg = SimConfig.from_yaml(REPO / "configs/sim/small.yaml", root=str(tmp_path), num_scenarios=7)
+    cfg = SimConfig.from_yaml(REPO / "tracs_plugins/resources/configs/sim/small.yaml", root=str(tmp_path), num_scenarios=7)
     assert cfg.root == str(tmp_path) and cfg.num_scenarios == 7
     assert abs(sum(cfg.demand.mix.values()) - 1) < 1e-12
 

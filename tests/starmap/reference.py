@@ -3,8 +3,9 @@
 It follows the definitions literally: it *moves the map* (``shapely.affinity.translate``
 of every geometry by the sample's offset) and queries the unmoved state, so it also checks
 the fast path's "sample the points, not the map" shortcut. Kinematics come from explicit
-per-state loops. It is the ground truth of the agreement tests and the baseline of
-``tools/bench_starmap.py``.
+per-state loops. It is the ground truth of the agreement tests and the secondary,
+per-point line of ``tools/bench_starmap.py`` (whose fair baseline is the vectorised
+``tools/starmap_shapely_baseline.py``).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ class ReferenceMap:
     """One sampled map of one static feature type: the geometries translated by ``offset``."""
 
     def __init__(self, feature: Any, offset: np.ndarray) -> None:
+        self.source = feature  # (keeps it alive: see _sampled_map)
         self.kind = feature.kind
         dx, dy = float(offset[0]), float(offset[1])
         self.geometry = translate(feature.geometry, dx, dy)
@@ -150,13 +152,19 @@ _MAPS: dict[tuple, ReferenceMap] = {}
 
 
 def _sampled_map(feature: Any, offset: np.ndarray) -> ReferenceMap:
-    """Translated copies are reused across relations (building them is the slow part)."""
+    """Translated copies are reused across relations (building them is the slow part).
+
+    Keyed by the feature's ``id``; the entry keeps the feature alive, so no other feature
+    can reuse that id while the entry exists (a freed feature's id is often handed to the
+    next one made, e.g. by the next test, whose zero offsets would then hit a stale copy).
+    """
     key = (id(feature), float(offset[0]), float(offset[1]))
-    if key not in _MAPS:
+    hit = _MAPS.get(key)
+    if hit is None or hit.source is not feature:
         if len(_MAPS) > 4096:
             _MAPS.clear()
-        _MAPS[key] = ReferenceMap(feature, offset)
-    return _MAPS[key]
+        hit = _MAPS[key] = ReferenceMap(feature, offset)
+    return hit
 
 
 def reference_relation_samples(

@@ -189,7 +189,7 @@ def test_landscape_depends_on_agent_class(real_scene) -> None:
 
 
 def test_rules_landscape_cli_with_paper_rules(real_scenario_dir: Path, tmp_path: Path) -> None:
-    rules = Path(__file__).resolve().parents[2] / "configs" / "rules" / "cyclists.resin"
+    rules = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules" / "cyclists.resin"
     out = tmp_path / "land.png"
     code = landscape_cli.main(
         [

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from tracs_plugins.cache import atomic_write_bytes, write_chunk, write_manifest
+from tracs_plugins.cache import write_chunk, write_manifest
+from tracs_plugins.files import atomic_write_bytes
 
 
 def synthetic_split(n: int, seed: int, k: int = 6, t: int = 12, d: int = 8) -> dict:

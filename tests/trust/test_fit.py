@@ -8,14 +8,15 @@ import json
 import pytest
 import torch
 
-from tracs_plugins.cache import CacheError, atomic_write_bytes, load_cache
-from tracs_plugins.trust.cli import main
+from tracs_plugins.cache import CacheError, load_cache
+from tracs_plugins.files import atomic_write_bytes
+from tracs_plugins.lightning.trust_cli import main
+from tracs_plugins.lightning.trust_fit import fit_trust
+from tracs_plugins.lightning.trust_module import split_folds
 from tracs_plugins.trust.config import DEFAULT_THRESHOLDS, TrustConfig
 from tracs_plugins.trust.features import TRUST_FEATURE_NAMES, TrustInputError
-from tracs_plugins.trust.fit import fit_trust
 from tracs_plugins.trust.gate import GATE_KEY, TrustGate
 from tracs_plugins.trust.inputs import join_inputs, load_symbolic_file
-from tracs_plugins.trust.module import split_folds
 
 
 def test_paper_defaults():
@@ -194,7 +195,7 @@ def test_not_a_gate_checkpoint(tmp_path):
 def test_default_yaml_is_the_paper_config():
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "configs" / "trust" / "default.yaml"
+    path = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "configs" / "trust" / "default.yaml"
     assert TrustConfig.from_yaml(path) == TrustConfig()
-    with pytest.raises(ValueError, match="unknown trust settings"):
+    with pytest.raises(ValueError, match="unknown key 'learning_rate'.*valid keys: .*lr"):
         TrustConfig.from_dict({"learning_rate": 1.0})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,11 +11,12 @@ import torch
 
 from tracs_plugins.cache import chunk_from_forecast, load_cache, write_chunk
 from tracs_plugins.contracts import Forecast, GroundTruth
+from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec
 from tracs_plugins.trust import symbolic as symbolic_mod
 from tracs_plugins.trust.features import TrustInputError
 from tracs_plugins.trust.symbolic import cached_symbolic, scene_dir, symbolic_cache_key
 
-RULES = Path(__file__).resolve().parents[2] / "configs" / "rules" / "all.resin"
+RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules" / "all.resin"
 
 
 def _fan(scene, k=6):
@@ -29,15 +31,17 @@ def _fan(scene, k=6):
     return torch.tensor(np.stack(out))[None].float()
 
 
-def test_key_changes_with_rules_and_scenarios(tmp_path):
+def test_key_changes_with_rules_history_and_scenarios(tmp_path):
     a, b = tmp_path / "a.resin", tmp_path / "b.resin"
     a.write_text("x.\n")
     b.write_text("y.\n")
-    assert symbolic_cache_key(a, None, ["s1"]) == symbolic_cache_key(a, None, ["s1"])
-    assert symbolic_cache_key(a, None, ["s1"]) != symbolic_cache_key(b, None, ["s1"])
-    assert symbolic_cache_key(a, None, ["s1"]) != symbolic_cache_key(a, None, ["s2"])
+    spec_a, spec_b = ScoringSpec((str(a),)), ScoringSpec((str(b),))
+    assert symbolic_cache_key(spec_a, ["s1"]) == symbolic_cache_key(ScoringSpec((str(a),)), ["s1"])
+    assert symbolic_cache_key(spec_a, ["s1"]) != symbolic_cache_key(spec_b, ["s1"])
+    assert symbolic_cache_key(spec_a, ["s1"]) != symbolic_cache_key(spec_a, ["s2"])
+    assert symbolic_cache_key(spec_a, ["s1"]) != symbolic_cache_key(replace(spec_a, num_history_steps=30), ["s1"])
     with pytest.raises(TrustInputError, match="cannot read"):
-        symbolic_cache_key(tmp_path / "missing.resin", None, [])
+        symbolic_cache_key(ScoringSpec((str(tmp_path / "missing.resin"),)), [])
 
 
 def test_scene_dir_layouts(tmp_path):
@@ -56,7 +60,8 @@ def test_real_scene_scored_once_then_reused(real_scene, real_scenario_dir, tmp_p
     future = torch.tensor(real_scene.focal_future, dtype=torch.float32)[None]
     write_chunk(tmp_path / "cache", 0, chunk_from_forecast(fc, GroundTruth(future, torch.ones(1, t, dtype=torch.bool))))
     root = real_scenario_dir.parent  # <root>/<scenario_id> layout
-    scores, path = cached_symbolic(tmp_path / "cache", root, None, RULES)
+    spec = ScoringSpec((str(RULES),))
+    scores, path = cached_symbolic(tmp_path / "cache", root, None, spec)
     assert path.parent == tmp_path / "cache" and path.name.startswith("symbolic_") and path.is_file()
     assert scores.symbolic.shape == (1, 6) and torch.allclose(scores.symbolic.sum(-1), torch.ones(1))
     np.testing.assert_allclose(scores.origin[0].numpy(), real_scene.focal_history[-1])
@@ -65,7 +70,7 @@ def test_real_scene_scored_once_then_reused(real_scene, real_scenario_dir, tmp_p
         raise AssertionError("recomputed although symbolic scores were cached")
 
     monkeypatch.setattr(symbolic_mod, "compute_symbolic", boom)
-    again, path2 = cached_symbolic(tmp_path / "cache", root, None, RULES)
+    again, path2 = cached_symbolic(tmp_path / "cache", root, None, spec)
     assert path2 == path and torch.equal(again.symbolic, scores.symbolic)
     assert not any(p.name.endswith(".partial") for p in (tmp_path / "cache").iterdir())  # cleaned up
 
@@ -73,8 +78,8 @@ def test_real_scene_scored_once_then_reused(real_scene, real_scenario_dir, tmp_p
     monkeypatch.undo()
     cached = load_cache(tmp_path / "cache")
     part = tmp_path / "partial"
-    first = symbolic_mod.compute_symbolic(cached, root, None, RULES, partial_dir=part)
+    first = symbolic_mod.compute_symbolic(cached, root, None, spec, partial_dir=part)
     assert (part / "part_00000.pt").is_file()
-    monkeypatch.setattr(symbolic_mod, "_score_chunk", boom)
-    resumed = symbolic_mod.compute_symbolic(cached, root, None, RULES, partial_dir=part)
+    monkeypatch.setattr(ScoringPool, "submit", boom)
+    resumed = symbolic_mod.compute_symbolic(cached, root, None, spec, partial_dir=part)
     assert torch.equal(resumed.symbolic, first.symbolic) and torch.equal(resumed.symbolic, scores.symbolic)

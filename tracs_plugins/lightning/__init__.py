@@ -1,7 +1,15 @@
-"""Lightning integration: AV2 data module, backbone wrapper, prediction cache, TraCS callback.
+"""PyTorch Lightning integration: only what subclasses or drives Lightning.
 
-Heavy or optional parts load on first use (``from tracs_plugins.lightning import
-TraCSCallback`` imports the callback and the scoring stack only then), so importing the
+- :class:`AV2DataModule` (``LightningDataModule``) over AV2-layout folders;
+- :class:`BackboneWrapper` (``LightningModule``): a frozen backbone emitting Forecasts;
+- :class:`PredictionCacheWriter` (``BasePredictionWriter``): ``trainer.predict`` -> cache;
+- :class:`TraCSCallback` (``Callback``): TraCS in ``trainer.test``;
+- :class:`TrustHeadModule` / :func:`fit_trust` / :func:`run_fit`: the trust head's fit;
+- the ``tracs fit|validate|test|predict`` LightningCLI, ``tracs trust`` and ``tracs demo``.
+
+The Lightning-free parts they use live in :mod:`tracs_plugins.pipeline` (scoring pool,
+results, features, dataset), :mod:`tracs_plugins.adapters` (adapter contract, hooks,
+checkpoints) and :mod:`tracs_plugins.trust`. Names load on first use, so importing the
 data module does not pull in the rules engine.
 """
 
@@ -12,27 +20,16 @@ from typing import Any
 
 __all__ = [
     "AV2DataModule",
-    "AV2ScenarioDataset",
-    "AdapterOutput",
-    "BackboneAdapter",
-    "BackboneCheckpointError",
     "BackboneWrapper",
     "ChunkBatchSampler",
     "DataRootError",
-    "FeatureConfig",
-    "HookPathError",
-    "LatentHooks",
     "PredictionCacheWriter",
-    "ScenarioResults",
-    "ScoringSpec",
     "TraCSCallback",
-    "TraCSPostProcessor",
+    "TrustDataModule",
+    "TrustHeadModule",
     "existing_chunks",
-    "load_scene_fast",
-    "collate_scenarios",
-    "extract_features",
-    "to_global",
-    "to_local",
+    "fit_trust",
+    "run_fit",
 ]
 
 #: public name -> module that defines it (imported lazily by ``__getattr__``).
@@ -40,25 +37,14 @@ _EXPORTS: dict[str, str] = {
     "AV2DataModule": "tracs_plugins.lightning.datamodule",
     "ChunkBatchSampler": "tracs_plugins.lightning.datamodule",
     "DataRootError": "tracs_plugins.lightning.datamodule",
-    "AV2ScenarioDataset": "tracs_plugins.lightning.dataset",
-    "collate_scenarios": "tracs_plugins.lightning.dataset",
-    "FeatureConfig": "tracs_plugins.lightning.features",
-    "extract_features": "tracs_plugins.lightning.features",
-    "to_global": "tracs_plugins.lightning.features",
-    "to_local": "tracs_plugins.lightning.features",
-    "AdapterOutput": "tracs_plugins.lightning.adapter",
-    "BackboneAdapter": "tracs_plugins.lightning.adapter",
-    "BackboneCheckpointError": "tracs_plugins.lightning.checkpoint",
     "BackboneWrapper": "tracs_plugins.lightning.wrapper",
-    "HookPathError": "tracs_plugins.lightning.hooks",
-    "LatentHooks": "tracs_plugins.lightning.hooks",
     "PredictionCacheWriter": "tracs_plugins.lightning.cache_writer",
     "existing_chunks": "tracs_plugins.lightning.cache_writer",
     "TraCSCallback": "tracs_plugins.lightning.callback",
-    "TraCSPostProcessor": "tracs_plugins.lightning.postprocess",
-    "ScoringSpec": "tracs_plugins.lightning.postprocess",
-    "ScenarioResults": "tracs_plugins.lightning.results",
-    "load_scene_fast": "tracs_plugins.lightning.scene_loader",
+    "TrustDataModule": "tracs_plugins.lightning.trust_module",
+    "TrustHeadModule": "tracs_plugins.lightning.trust_module",
+    "fit_trust": "tracs_plugins.lightning.trust_fit",
+    "run_fit": "tracs_plugins.lightning.trust_fit",
 }
 
 
@@ -66,12 +52,7 @@ def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'tracs_plugins.lightning' has no attribute {name!r}")
-    try:
-        value = getattr(importlib.import_module(module), name)
-    except ModuleNotFoundError as exc:
-        if exc.name == module:
-            raise ImportError(f"tracs_plugins.lightning.{name} is not available: {module} is not installed") from exc
-        raise
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

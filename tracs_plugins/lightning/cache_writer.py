@@ -88,6 +88,9 @@ class PredictionCacheWriter(BasePredictionWriter):
             ids = dm.scenario_ids(dm.predict_split)
             identity.update(split=dm.predict_split, batch_size=dm.batch_size, num_scenarios=len(ids),
                             scenario_ids_digest=_ids_digest(ids), data_root=str(Path(dm.root).resolve()))
+        for name in ("num_history_steps", "num_future_steps", "dt"):  # the data's time axis, for later stages
+            if dm is not None and getattr(dm, name, None) is not None:
+                identity[name] = getattr(dm, name)
         return identity
 
     @override
@@ -121,6 +124,13 @@ class PredictionCacheWriter(BasePredictionWriter):
             else:
                 logger.warning("%s: %d chunks present but the data module cannot skip batches; "
                                "they are recomputed and kept as they are", self.cache_dir, len(done))
+        if trainer.is_global_zero:
+            write_manifest(self.cache_dir, self._manifest_with_chunks())
+
+    @override
+    def on_predict_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        """Record where the weights came from (after Lightning restored any ``ckpt_path``)."""
+        self._manifest["weights"] = getattr(pl_module, "weights_source", None)
         if trainer.is_global_zero:
             write_manifest(self.cache_dir, self._manifest_with_chunks())
 

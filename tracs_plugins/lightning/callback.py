@@ -9,9 +9,15 @@ end of the epoch it gathers the per-scenario rows of all ranks, drops the duplic
 rank 0) writes the results parquet, metrics JSON/CSV, Table 1, plots and optionally an
 AV2 submission.
 
+The per-batch work is the Lightning-free pipeline (:mod:`tracs_plugins.pipeline`): the
+scoring pool, then gate, fusion and metrics; this class only connects it to the
+Trainer's hooks, ranks and loggers.
+
 Example:
     >>> from lightning.pytorch import Trainer
-    >>> cb = TraCSCallback(rules="configs/rules/all.resin", w=1.0)  # doctest: +SKIP
+    >>> cb = TraCSCallback(w=1.0)  # the shipped all.resin, ungated fusion
+    >>> cb.rules[0].endswith("all.resin")
+    True
     >>> Trainer(callbacks=[cb]).test(model, datamodule=dm)  # doctest: +SKIP
 """
 
@@ -19,8 +25,9 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import Future
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,16 +37,17 @@ import torch
 from lightning.pytorch.callbacks import Callback
 from typing_extensions import override
 
+from tracs_plugins.config_io import ConfigError, load_config
+from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import Forecast, GroundTruth
-from tracs_plugins.lightning.postprocess import (
-    DEFAULT_RULES,
-    ScoringPool,
-    ScoringSpec,
-    SymbolicBatch,
-    TraCSPostProcessor,
-    resolve_rules,
-)
-from tracs_plugins.lightning.results import ScenarioResults, aggregate_metrics, write_run_outputs
+from tracs_plugins.pipeline.outputs import Predictions, write_run_outputs
+from tracs_plugins.pipeline.postprocess import TraCSPostProcessor
+from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
+from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec, SymbolicBatch
+from tracs_plugins.resources import DEFAULT_RULES, resolve_rules
+from tracs_plugins.scoring import DEFAULT_EPS
+from tracs_plugins.starmap import StarMapConfig
+from tracs_plugins.trust.gate import TrustGate
 
 __all__ = ["TraCSCallback"]
 
@@ -50,33 +58,35 @@ class TraCSCallback(Callback):
     """TraCS post-processing of a frozen backbone's test predictions.
 
     Args:
-        rules: one ``.resin`` file or several (combined by conjunction of their targets).
-        starmap: ``StarMapConfig``, a dict of its fields, or None for the defaults.
-        trust_checkpoint: a ``trust_head.ckpt`` from ``tracs trust fit``; its threshold
-            theta gates the fusion (binary, as in the paper).
+        rules: one .resin file or several (combined by conjunction of their targets); a
+            bare name such as "all" (the default, the paper's program) is a shipped program.
+        starmap: StaR Map settings (None: the defaults). Its `dt` must match the data
+            module's (it follows the data module when left at the AV2 default).
+        trust_checkpoint: a trust_head.ckpt from `tracs trust fit`; its threshold theta
+            gates the fusion (binary, as in the paper).
         theta: overrides the checkpoint's threshold.
         w: fixed fusion weight for every scenario instead of a trust gate (default 1.0
             when no checkpoint is given: ungated fusion, which the paper finds harmful
             on average; use it for rule development, not for reported numbers).
-        output_dir: where the result files go (default ``<trainer.log_dir>/tracs``).
-        data_root: AV2-layout root to load scenes from (default: the datamodule's).
-        split: split folder when the batch does not say (default ``"test"``).
-        write_submission: also write ``submission.parquet`` (AV2 challenge format) of the
+        output_dir: where the result files go (default: <trainer.log_dir>/tracs).
+        data_root: AV2-layout root to load scenes from (default: the data module's).
+        split: split folder when the batch does not say (default "test").
+        write_submission: also write submission.parquet (AV2 challenge format) of the
             fused predictions.
         ks: metrics at these k.
         scoring_workers: processes for the heavy scoring stage (0: inline). With workers
             the scoring of batch i overlaps the backbone's forward pass of batch i+1.
         max_pending: batches in flight before the loop waits (bounds memory); default
-            ``2 * scoring_workers``.
+            2 * scoring_workers.
         eps: clamp of P(C) before the log in eq. 3.
         backbone_name: label of the backbone in Table 1 (default: the module's class).
-        plots: write (and log to wandb) the per-class change and tail-risk pictures.
+        plots: write (and log to the loggers) the per-class change and tail-risk pictures.
     """
 
     def __init__(
         self,
-        rules: str | Sequence[str] = DEFAULT_RULES,
-        starmap: Any = None,
+        rules: str | list[str] = DEFAULT_RULES,
+        starmap: StarMapConfig | None = None,
         trust_checkpoint: str | None = None,
         theta: float | None = None,
         w: float | None = None,
@@ -87,7 +97,7 @@ class TraCSCallback(Callback):
         ks: Sequence[int] = (1, 6),
         scoring_workers: int = 0,
         max_pending: int | None = None,
-        eps: float = 1e-6,
+        eps: float = DEFAULT_EPS,
         backbone_name: str | None = None,
         plots: bool = True,
     ) -> None:
@@ -112,6 +122,11 @@ class TraCSCallback(Callback):
         if not ks or min(ks) < 1:
             raise ValueError(f"Expected `ks` to be positive ints but got {ks}")
         self.rules = resolve_rules(rules)
+        if isinstance(starmap, Mapping):  # Python callers may pass the fields; YAML gets them typed already
+            starmap = load_config(StarMapConfig, starmap, source="TraCSCallback", prefix="starmap.")
+        if starmap is not None and not isinstance(starmap, StarMapConfig):
+            raise TypeError(f"Expected `starmap` to be a StarMapConfig, a mapping of its fields or None but got "
+                            f"{type(starmap).__name__}")
         self.starmap = starmap
         self.trust_checkpoint = trust_checkpoint
         self.theta = None if theta is None else float(theta)
@@ -130,7 +145,7 @@ class TraCSCallback(Callback):
         self._post: TraCSPostProcessor | None = None
         self._pending: deque[tuple[Future[SymbolicBatch], Forecast, GroundTruth | None]] = deque()
         self._parts: list[ScenarioResults] = []
-        self._predictions: list[tuple[list[str], list[str], np.ndarray, np.ndarray]] = []
+        self._predictions: list[Predictions] = []
         self.metrics: dict[str, float] = {}
         self.results: ScenarioResults | None = None
         self.output_path: Path | None = None
@@ -169,8 +184,6 @@ class TraCSCallback(Callback):
             return
         gate = None
         if self.trust_checkpoint is not None:
-            from tracs_plugins.trust.gate import TrustGate
-
             gate = TrustGate.from_checkpoint(self.trust_checkpoint)
             if self.theta is not None:
                 gate.theta = self.theta
@@ -183,7 +196,7 @@ class TraCSCallback(Callback):
         use_origin = True if gate is None else bool(getattr(gate, "use_focal_origin", True))
         self._post = TraCSPostProcessor(gate=gate, w=1.0 if self.w is None else self.w, ks=self.ks,
                                         use_focal_origin=use_origin)
-        spec = ScoringSpec(self.rules, self.starmap, self.eps, self._history_steps(trainer))
+        spec = ScoringSpec(self.rules, self._starmap_for(trainer), self.eps, self._history_steps(trainer))
         self._pool = ScoringPool(spec, self.scoring_workers)
         self._pending.clear()
         self._predictions = []
@@ -261,16 +274,16 @@ class TraCSCallback(Callback):
                 "world_size": trainer.world_size,
                 "split": self.split,
             }
-            write_run_outputs(
+            written = write_run_outputs(
                 out,
                 results,
                 self.metrics,
                 info,
                 backbone=self.backbone_name or type(pl_module).__name__,
-                loggers=trainer.loggers,
                 plots=self.plots,
                 predictions=predictions,
             )
+            _log_images(trainer.loggers, written.get("plots", []))
         self._parts = []
         self._predictions = []
 
@@ -313,8 +326,21 @@ class TraCSCallback(Callback):
         )
 
     def _history_steps(self, trainer: pl.Trainer) -> int:
-        features = getattr(getattr(trainer, "datamodule", None), "features", None)
-        return int(getattr(features, "num_history_steps", 50))
+        """Observed steps of the scenes: the data module's setting (AV2's without one)."""
+        return int(getattr(getattr(trainer, "datamodule", None), "num_history_steps", AV2_HISTORY_STEPS))
+
+    def _starmap_for(self, trainer: pl.Trainer) -> StarMapConfig:
+        """The StaR Map settings with the data's time step (kinematics divide by it)."""
+        starmap = self.starmap or StarMapConfig()
+        dt = getattr(getattr(trainer, "datamodule", None), "dt", None)
+        if dt is None or float(dt) == starmap.dt:
+            return starmap
+        if starmap.dt != AV2_DT:  # set explicitly, and differently from the data
+            raise ConfigError(
+                f"TraCSCallback: starmap.dt = {starmap.dt} s but the data module's dt = {dt} s; "
+                "leave starmap.dt unset (it follows the data) or make the two agree"
+            )
+        return replace(starmap, dt=float(dt))
 
     def _drain(self, wait_until: int | None) -> None:
         """Finish completed batches in submission order. With ``wait_until`` block until at
@@ -340,7 +366,7 @@ class TraCSCallback(Callback):
                      forecast.trajectories.detach().cpu().numpy(), rows["p_fused"])
                 )
 
-    def _gather_predictions(self, trainer: pl.Trainer) -> tuple[list[str], list[str], np.ndarray, np.ndarray] | None:
+    def _gather_predictions(self, trainer: pl.Trainer) -> Predictions | None:
         parts = _gather_to_zero(trainer, self._predictions)
         if parts is None:
             return None
@@ -362,6 +388,14 @@ class TraCSCallback(Callback):
             return Path(self.output_dir)
         base = trainer.log_dir or trainer.default_root_dir
         return Path(base) / "tracs"
+
+
+def _log_images(loggers: Sequence[Any], images: Sequence[Path]) -> None:
+    """Pictures to every logger that takes images (wandb); the PNG files are on disk anyway."""
+    for lg in loggers:
+        if images and hasattr(lg, "log_image"):
+            for image in images:
+                lg.log_image(key=f"tracs/{image.stem}", images=[str(image)])
 
 
 def _all_gather(trainer: pl.Trainer, obj: Any) -> list[Any]:

@@ -19,9 +19,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler
 
-from tracs_plugins.lightning.dataset import AV2ScenarioDataset, ChunkKey, collate_scenarios
-from tracs_plugins.lightning.features import FeatureConfig
-from tracs_plugins.scene import DEFAULT_HISTORY_STEPS, Scene, SceneError, find_scenario_files, load_scene
+from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
+from tracs_plugins.pipeline.dataset import AV2ScenarioDataset, ChunkKey, collate_scenarios
+from tracs_plugins.pipeline.features import FeatureConfig
+from tracs_plugins.scene import Scene, SceneError, find_scenario_files, load_scene
 
 __all__ = ["AV2DataModule", "DataRootError", "ChunkBatchSampler", "select_subset", "SPLITS"]
 
@@ -111,17 +112,27 @@ class ChunkBatchSampler(Sampler[list[ChunkKey]]):
 class AV2DataModule(pl.LightningDataModule):
     """Scenarios of an AV2-layout root for fit / validate / test / predict.
 
+    The time axis (``num_history_steps``, ``num_future_steps``, ``dt``) is stated here
+    once: the LightningCLI links it to the backbone's arguments, and the TraCS callback
+    and the prediction cache read it from this module.
+
     Args:
-        root: folder holding ``train/``, ``val/``, ``test/`` (any subset of them).
+        root: folder holding train/, val/, test/ (any subset of them).
         batch_size: scenarios per batch (one focal agent each).
         num_workers: DataLoader worker processes.
-        train_subset, val_subset, test_subset: ``None`` (all), an int count, a float
-            fraction, or a list of scenario ids; drawn with ``seed``.
+        train_subset: None (all), an int count, a float fraction, or a list of scenario
+            ids of the train split; drawn with `seed`.
+        val_subset: the same for the val split.
+        test_subset: the same for the test split.
         seed: subset draw and training shuffle.
-        num_history_steps: observed steps (AV2: 50).
-        num_future_steps: predicted steps (AV2: 60).
-        max_agents, max_lanes, lane_points, max_lane_distance: see :class:`FeatureConfig`.
-        predict_split: the split ``trainer.predict`` runs on.
+        num_history_steps: observed steps per scenario (AV2: 50).
+        num_future_steps: predicted steps per scenario (AV2: 60).
+        dt: seconds between steps (AV2: 0.1).
+        max_agents: agents kept per scenario, focal first, then the nearest.
+        max_lanes: map polylines kept per scenario, nearest first.
+        lane_points: points each polyline is resampled to.
+        max_lane_distance: polylines farther than this (m) from the focal agent are dropped.
+        predict_split: the split `trainer.predict` runs on.
         cache_dir: optional on-disk cache of preprocessed items.
 
     Example:
@@ -138,8 +149,9 @@ class AV2DataModule(pl.LightningDataModule):
         val_subset: Subset = None,
         test_subset: Subset = None,
         seed: int = 0,
-        num_history_steps: int = DEFAULT_HISTORY_STEPS,
-        num_future_steps: int = 60,
+        num_history_steps: int = AV2_HISTORY_STEPS,
+        num_future_steps: int = AV2_FUTURE_STEPS,
+        dt: float = AV2_DT,
         max_agents: int = 32,
         max_lanes: int = 96,
         lane_points: int = 20,
@@ -160,6 +172,9 @@ class AV2DataModule(pl.LightningDataModule):
         self.seed = seed
         self.predict_split = predict_split
         self.cache_dir = cache_dir
+        if not dt > 0:
+            raise ValueError(f"Expected `dt` > 0 seconds but got {dt!r}")
+        self.dt = float(dt)
         self.features = FeatureConfig(num_history_steps, num_future_steps, max_agents, max_lanes,
                                       lane_points, max_lane_distance)
         self._ids: dict[str, list[str]] = {}
@@ -167,6 +182,14 @@ class AV2DataModule(pl.LightningDataModule):
         self._predict_skip: set[int] = set()
         if not self.available_splits():  # wrong root: say so at construction, before any trainer work
             self._discover(SPLITS[0])
+
+    @property
+    def num_history_steps(self) -> int:
+        return self.features.num_history_steps
+
+    @property
+    def num_future_steps(self) -> int:
+        return self.features.num_future_steps
 
     # ---- discovery -------------------------------------------------------------------
     def available_splits(self) -> list[str]:

@@ -1,8 +1,9 @@
 """``tracs demo``: the whole TraCS pipeline on an embedded default, in one command.
 
-Stages (settings in ``configs/demo.yaml``), each recorded in ``<run>/demo_state.json``
-when it finishes so that a re-run (after an interruption, or to look at the results
-again) skips it:
+Stages (settings: the shipped ``configs/demo.yaml``, typed as
+:class:`~tracs_plugins.lightning.demo_config.DemoConfig`), each recorded in
+``<run>/demo_state.json`` when it finishes so that a re-run (after an interruption, or
+to look at the results again) skips it:
 
 1. ``data``: generate AV2-format scenarios with Eclipse SUMO (train/val/test);
 2. ``fit``: train the reference backbone briefly (``BackboneWrapper``, trainable);
@@ -18,26 +19,27 @@ newest such folder is resumed (``--new`` starts another).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
 import sys
 import time
-import warnings
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.config_io import ConfigError
+from tracs_plugins.files import atomic_write_text
+from tracs_plugins.lightning.demo_config import DemoConfig, load_demo_config
+from tracs_plugins.runtime import configure_threads, quiet_libraries
 
-__all__ = ["main", "build_parser", "load_demo_config", "STAGES"]
+__all__ = ["main", "build_parser", "STAGES"]
 
 logger = logging.getLogger(__name__)
 
 STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test")
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "demo.yaml"
-_REPO = Path(__file__).resolve().parents[2]
 
 
 class DemoError(RuntimeError):
@@ -46,7 +48,8 @@ class DemoError(RuntimeError):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tracs demo", description=__doc__.split("\n")[0])
-    p.add_argument("--config", type=Path, default=DEFAULT_CONFIG, help="demo settings (default: configs/demo.yaml)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="demo settings laid over the shipped ones (tracs_plugins/resources/configs/demo.yaml)")
     p.add_argument("--run-dir", type=Path, default=None, help="run folder (default: newest runs/demo-*, else a new one)")
     p.add_argument("--runs", type=Path, default=Path("runs"), help="parent of new run folders")
     p.add_argument("--new", action="store_true", help="start a new run folder instead of resuming the newest")
@@ -54,41 +57,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-epochs", type=int, default=None, help="override fit.max_epochs")
     p.add_argument("--no-wandb", action="store_true", help="CSV logs only")
     return p
-
-
-def _deep_update(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in extra.items():
-        out[k] = _deep_update(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def load_demo_config(path: Path) -> dict[str, Any]:
-    """The demo settings: ``configs/demo.yaml`` with the user's file laid over it."""
-    import yaml
-
-    def read(p: Path) -> dict[str, Any]:
-        try:
-            data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise DemoError(f"{p}: cannot read the demo config ({exc})") from exc
-        if not isinstance(data, dict):
-            raise DemoError(f"{p}: expected a mapping of sections (sim, fit, trust, test, ...)")
-        unknown = sorted(set(data) - {"sim", "backbone", "hooks", "fit", "trust", "test", "tracking"})
-        if unknown:
-            raise DemoError(f"{p}: unknown sections {unknown}; expected sim, backbone, hooks, fit, trust, test, tracking")
-        return data
-
-    config = read(DEFAULT_CONFIG)
-    if Path(path).resolve() != DEFAULT_CONFIG.resolve():
-        config = _deep_update(config, read(Path(path)))
-    return config
-
-
-def _repo_path(value: str | Path) -> Path:
-    """Relative paths in the demo config are relative to the repository (where configs/ lives)."""
-    p = Path(value).expanduser()
-    return p if p.is_absolute() or p.exists() else _REPO / p
 
 
 def choose_run_dir(args: argparse.Namespace) -> Path:
@@ -122,26 +90,18 @@ class DemoState:
 
 
 # -- stages --------------------------------------------------------------------------------
-def _loggers(cfg: dict[str, Any], run_dir: Path, name: str) -> list[Any]:
-    from tracs_plugins.lightning.cli import build_loggers
+def _loggers(cfg: DemoConfig, run_dir: Path, name: str) -> list[Any]:
+    from tracs_plugins.lightning.loggers import build_loggers
 
-    tracking = {**cfg.get("tracking", {}), "save_dir": str(run_dir / "logs"), "version": ""}
+    tracking = {**dataclasses.asdict(cfg.tracking), "save_dir": str(run_dir / "logs"), "version": ""}
     return build_loggers(tracking, name)
-
-
-def _progress() -> list[Any]:
-    try:
-        from lightning.pytorch.callbacks import RichProgressBar
-
-        return [RichProgressBar(leave=True)]
-    except (ImportError, ModuleNotFoundError):  # rich missing: Lightning's default bar
-        return []
 
 
 def _trainer(**kwargs: Any) -> Any:
     import lightning.pytorch as pl
+    from lightning.pytorch.callbacks import RichProgressBar
 
-    callbacks = list(kwargs.pop("callbacks", [])) + _progress()
+    callbacks = [*kwargs.pop("callbacks", []), RichProgressBar(leave=True)]
     return pl.Trainer(accelerator="cpu", devices=1, enable_model_summary=False, callbacks=callbacks, **kwargs)
 
 
@@ -151,12 +111,17 @@ def _completed(trainer: Any, stage: str) -> None:
         raise DemoError(f"{stage}: interrupted; run `tracs demo` again to resume from here")
 
 
-def stage_data(cfg: dict[str, Any], run_dir: Path) -> dict[str, Any]:
-    from tracs_plugins.sim import SimConfig, generate_dataset
+def time_axis(cfg: DemoConfig) -> dict[str, Any]:
+    """The data's time axis, from the generator's window: what the data module and every later stage use."""
+    w = cfg.sim.window
+    return {"num_history_steps": int(w.history_steps), "num_future_steps": int(w.future_steps), "dt": float(w.dt)}
+
+
+def stage_data(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    from tracs_plugins.sim import generate_dataset
 
     root = run_dir / "data"
-    sim = SimConfig(**{**cfg.get("sim", {}), "root": str(root)})
-    generate_dataset(sim, progress=True)
+    generate_dataset(dataclasses.replace(cfg.sim, root=str(root)), progress=True)
     counts = {s.name: sum(1 for _ in s.iterdir()) for s in sorted(root.iterdir()) if s.is_dir() and not s.name.startswith(".")}
     for split in ("train", "val", "test"):
         if not counts.get(split):
@@ -164,30 +129,42 @@ def stage_data(cfg: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     return {"root": str(root), "counts": counts}
 
 
-def _datamodule(root: str, batch_size: int, num_workers: int = 0, **kw: Any) -> Any:
+def _datamodule(cfg: DemoConfig, state: DemoState, run_dir: Path, batch_size: int, num_workers: int = 0,
+                **kw: Any) -> Any:
     from tracs_plugins.lightning.datamodule import AV2DataModule
 
-    return AV2DataModule(root, batch_size=batch_size, num_workers=num_workers, **kw)
+    return AV2DataModule(state.done("data")["root"], batch_size=batch_size, num_workers=num_workers,
+                         cache_dir=str(run_dir / "feature_cache"), **time_axis(cfg), **kw)
 
 
-def _wrapper(cfg: dict[str, Any], **kw: Any) -> Any:
+def backbone_spec(cfg: DemoConfig) -> dict[str, Any]:
+    """``cfg.backbone`` with the data's time axis for every argument of that name the class takes."""
+    from tracs_plugins.lightning.wrapper import backbone_arguments
+
+    accepted = backbone_arguments(cfg.backbone["class_path"])
+    linked = {k: v for k, v in time_axis(cfg).items() if k in accepted}
+    return {"class_path": cfg.backbone["class_path"], "init_args": {**cfg.backbone["init_args"], **linked}}
+
+
+def _wrapper(cfg: DemoConfig, **kw: Any) -> Any:
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
-    return BackboneWrapper(backbone=dict(cfg["backbone"]), hooks=dict(cfg.get("hooks", {})), **kw)
+    return BackboneWrapper(backbone=backbone_spec(cfg), hooks=dict(cfg.hooks), **kw)
 
 
-def stage_fit(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+def stage_fit(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    import lightning.pytorch as pl
     from lightning.pytorch.callbacks import ModelCheckpoint
 
-    fit = cfg.get("fit", {})
+    fit = cfg.fit
+    configure_threads(fit.num_workers, fit.torch_threads)
+    pl.seed_everything(cfg.seed, workers=True, verbose=False)  # initialisation, dropout, batch order
     ckpt_dir = run_dir / "fit" / "checkpoints"
     checkpoint = ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/bMinFDE6/overall", mode="min",
                                  save_last=True)
-    model = _wrapper(cfg, trainable=True, learning_rate=float(fit.get("learning_rate", 1e-3)),
-                     weight_decay=float(fit.get("weight_decay", 1e-4)))
-    dm = _datamodule(state.done("data")["root"], int(fit.get("batch_size", 32)), int(fit.get("num_workers", 0)),
-                     cache_dir=str(run_dir / "feature_cache"))
-    trainer = _trainer(max_epochs=int(fit.get("max_epochs", 5)), logger=_loggers(cfg, run_dir, "fit"),
+    model = _wrapper(cfg, trainable=True, learning_rate=fit.learning_rate, weight_decay=fit.weight_decay)
+    dm = _datamodule(cfg, state, run_dir, fit.batch_size, fit.num_workers)
+    trainer = _trainer(max_epochs=fit.max_epochs, logger=_loggers(cfg, run_dir, "fit"),
                        callbacks=[checkpoint], log_every_n_steps=5, gradient_clip_val=5.0,
                        default_root_dir=str(run_dir / "fit"))
     last = ckpt_dir / "last.ckpt"
@@ -200,15 +177,15 @@ def stage_fit(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str,
             else float(checkpoint.best_model_score)}
 
 
-def stage_predict(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+def stage_predict(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     from tracs_plugins.lightning.cache_writer import PredictionCacheWriter
 
+    configure_threads(0, cfg.test.torch_threads)
     out: dict[str, Any] = {}
     for split in ("val", "test"):
         cache = run_dir / "cache" / split
         model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
-        dm = _datamodule(state.done("data")["root"], int(cfg.get("test", {}).get("batch_size", 32)),
-                         predict_split=split, cache_dir=str(run_dir / "feature_cache"))
+        dm = _datamodule(cfg, state, run_dir, cfg.test.batch_size, predict_split=split)
         trainer = _trainer(logger=False, callbacks=[PredictionCacheWriter(cache)],
                            default_root_dir=str(run_dir / "predict"))
         trainer.predict(model, datamodule=dm, return_predictions=False)
@@ -217,32 +194,27 @@ def stage_predict(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[
     return out
 
 
-def stage_trust(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
-    from tracs_plugins.trust.config import TrustConfig
-    from tracs_plugins.trust.pipeline import run_fit
+def stage_trust(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    from tracs_plugins.lightning.trust_fit import run_fit
 
-    trust = dict(cfg.get("trust", {}))
-    path = trust.pop("config", None)
-    config = TrustConfig.from_yaml(_repo_path(path), **trust) if path else TrustConfig.from_dict(trust)
-    rules = _repo_path(cfg.get("test", {}).get("callback", {}).get("rules", "configs/rules/all.resin"))
     pred = state.done("predict")
     summary = run_fit(pred["val_cache"], pred["test_cache"], run_dir / "trust", state.done("data")["root"],
-                      [rules], config)
+                      cfg.test.callback.rules, cfg.trust)
     return {"checkpoint": str(summary["checkpoint"]), "theta": summary.get("theta")}
 
 
-def stage_test(cfg: dict[str, Any], run_dir: Path, state: DemoState) -> dict[str, Any]:
+def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     from tracs_plugins.lightning.callback import TraCSCallback
 
-    test = cfg.get("test", {})
-    cb_args = dict(test.get("callback", {}))
-    cb_args["rules"] = str(_repo_path(cb_args.get("rules", "configs/rules/all.resin")))
+    settings = cfg.test.callback
+    configure_threads(settings.scoring_workers, cfg.test.torch_threads)
     out_dir = run_dir / "test" / "tracs"
-    callback = TraCSCallback(trust_checkpoint=state.done("trust")["checkpoint"], output_dir=str(out_dir),
-                             backbone_name="Reference", **cb_args)
+    callback = TraCSCallback(rules=list(settings.rules), starmap=settings.starmap,
+                             trust_checkpoint=state.done("trust")["checkpoint"], output_dir=str(out_dir),
+                             backbone_name="Reference", scoring_workers=settings.scoring_workers,
+                             write_submission=settings.write_submission)
     model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
-    dm = _datamodule(state.done("data")["root"], int(test.get("batch_size", 32)),
-                     cache_dir=str(run_dir / "feature_cache"))
+    dm = _datamodule(cfg, state, run_dir, cfg.test.batch_size)
     trainer = _trainer(logger=_loggers(cfg, run_dir, "test"), callbacks=[callback],
                        default_root_dir=str(run_dir / "test"))
     trainer.test(model, datamodule=dm, verbose=False)
@@ -313,39 +285,30 @@ def _quiet() -> None:
 
     for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
         logging.getLogger(name).setLevel(level)
-    warnings.filterwarnings("ignore", category=DeprecationWarning)
-    warnings.filterwarnings("ignore", message=".*LeafSpec.*")
-    warnings.filterwarnings("ignore", message=".*custom batch sampler.*")
-    warnings.filterwarnings("ignore", message=".*does not have many workers.*")
-    warnings.filterwarnings("ignore", message=".*inplace keyword.*")
-    warnings.filterwarnings("ignore", message=".*exists and is not empty.*")
+    quiet_libraries()
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _quiet()
     os.environ.setdefault("WANDB_MODE", "offline")
-    os.environ.setdefault("WANDB_SILENT", "true")
     started = time.time()
+    overrides: dict[str, Any] = {}
+    if args.num_scenarios is not None:
+        overrides["sim"] = {"num_scenarios": args.num_scenarios}
+    if args.max_epochs is not None:
+        overrides["fit"] = {"max_epochs": args.max_epochs}
+    if args.no_wandb:
+        overrides["tracking"] = {"wandb": False}
     try:
-        cfg = load_demo_config(args.config)
-        if args.num_scenarios is not None:
-            cfg.setdefault("sim", {})["num_scenarios"] = args.num_scenarios
-        if args.max_epochs is not None:
-            cfg.setdefault("fit", {})["max_epochs"] = args.max_epochs
-        if args.no_wandb:
-            cfg.setdefault("tracking", {})["wandb"] = False
+        cfg = load_demo_config(args.config, overrides)
         run_dir = choose_run_dir(args)
         run_dir.mkdir(parents=True, exist_ok=True)
         state = DemoState(run_dir)
-        print(f"tracs demo: run folder {run_dir}")
-        steps: dict[str, Callable[[], dict[str, Any]]] = {
-            "data": lambda: stage_data(cfg, run_dir),
-            "fit": lambda: stage_fit(cfg, run_dir, state),
-            "predict": lambda: stage_predict(cfg, run_dir, state),
-            "trust": lambda: stage_trust(cfg, run_dir, state),
-            "test": lambda: stage_test(cfg, run_dir, state),
+        stages: dict[str, Callable[[DemoConfig, Path, DemoState], dict[str, Any]]] = {
+            "data": stage_data, "fit": stage_fit, "predict": stage_predict, "trust": stage_trust, "test": stage_test,
         }
+        print(f"tracs demo: run folder {run_dir}")
         for i, stage in enumerate(STAGES, start=1):
             if state.done(stage):
                 print(f"[{i}/{len(STAGES)}] {stage}: done earlier, skipped")
@@ -353,13 +316,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{i}/{len(STAGES)}] {stage} ...", flush=True)
             t0 = time.time()
             try:
-                outputs = steps[stage]()
+                outputs = stages[stage](cfg, run_dir, state)
             finally:
                 _finish_wandb()  # one wandb run per stage, not the fit's run reused by test
             state.finish(stage, outputs, time.time() - t0)
             print(f"[{i}/{len(STAGES)}] {stage}: finished in {time.time() - t0:.0f}s", flush=True)
         print(report(run_dir, state, started))
-    except DemoError as exc:
+    except (DemoError, ConfigError) as exc:
         print(f"tracs demo: error: {exc}", file=sys.stderr)
         return 2
     return 0

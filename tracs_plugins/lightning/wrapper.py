@@ -6,11 +6,17 @@ its latents and mode scores are captured by forward hooks on module paths from c
 "truth": GroundTruth | None, "batch": batch}`` with trajectories in the global frame
 and probabilities = softmax(mode logits). With ``trainable=True`` the same module
 trains a backbone that has a ``loss(output, batch)`` method (the reference model).
+
+A backbone with parameters is never tested or predicted on its random initial
+weights by accident: without a ``checkpoint_path``, weights restored from a Lightning
+checkpoint, or a fit in the same run, ``test``/``predict`` stop with
+:class:`~tracs_plugins.adapters.MissingWeightsError` unless ``allow_random_weights``.
 """
 
 from __future__ import annotations
 
 import importlib
+import inspect
 import logging
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -20,13 +26,18 @@ import torch
 from torch import nn
 from typing_extensions import override
 
+from tracs_plugins.adapters import (
+    AdapterOutput,
+    BackboneAdapter,
+    LatentHooks,
+    MissingWeightsError,
+    load_backbone_weights,
+)
+from tracs_plugins.config_io import ConfigError, closest_names
 from tracs_plugins.contracts import Forecast, GroundTruth
-from tracs_plugins.lightning.adapter import AdapterOutput, BackboneAdapter
-from tracs_plugins.lightning.checkpoint import load_backbone_weights
-from tracs_plugins.lightning.hooks import LatentHooks
 from tracs_plugins.metrics import ForecastMetrics
 
-__all__ = ["BackboneWrapper", "instantiate_backbone"]
+__all__ = ["BackboneWrapper", "backbone_arguments", "instantiate_backbone"]
 
 logger = logging.getLogger(__name__)
 
@@ -34,6 +45,19 @@ logger = logging.getLogger(__name__)
 HOOK_NAMES: tuple[str, ...] = ("focal_embedding", "scene_embedding", "mode_logits")
 #: Metrics logged at the end of validation / test (keys of ForecastMetrics).
 _LOGGED_GROUPS = ("overall", "balanced")
+
+
+def _backbone_class(class_path: str) -> type:
+    module_name, _, cls_name = str(class_path).rpartition(".")
+    try:
+        return getattr(importlib.import_module(module_name), cls_name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ImportError(f"backbone class {class_path!r} cannot be imported ({exc})") from exc
+
+
+def backbone_arguments(class_path: str) -> set[str]:
+    """Names of the arguments the backbone class takes (to pass the data's time axis on)."""
+    return set(inspect.signature(_backbone_class(class_path)).parameters) - {"self", "args", "kwargs"}
 
 
 def instantiate_backbone(spec: nn.Module | Mapping[str, Any] | str) -> nn.Module:
@@ -44,11 +68,7 @@ def instantiate_backbone(spec: nn.Module | Mapping[str, Any] | str) -> nn.Module
         spec = {"class_path": spec}
     if not isinstance(spec, Mapping) or "class_path" not in spec:
         raise TypeError(f"Expected `backbone` to be an nn.Module, a class path or a class_path dict but got {spec!r}")
-    module_name, _, cls_name = str(spec["class_path"]).rpartition(".")
-    try:
-        cls = getattr(importlib.import_module(module_name), cls_name)
-    except (ImportError, AttributeError) as exc:
-        raise ImportError(f"backbone class {spec['class_path']!r} cannot be imported ({exc})") from exc
+    cls = _backbone_class(spec["class_path"])
     module = cls(**dict(spec.get("init_args", {})))
     if not isinstance(module, nn.Module):
         raise TypeError(f"{spec['class_path']} built a {type(module).__name__}, expected an nn.Module")
@@ -59,19 +79,23 @@ class BackboneWrapper(pl.LightningModule):
     """Wrap a backbone for ``trainer.test`` / ``trainer.predict`` (frozen) or ``fit`` (trainable).
 
     Args:
-        backbone: the model: an ``nn.Module`` or upstream ``LightningModule`` (in YAML:
-            ``class_path`` + ``init_args``; a dict or class path string also works in Python).
-        hooks: capture name (``focal_embedding``, ``scene_embedding``, ``mode_logits``) ->
-            dotted module path in the backbone; checked now, before any data is loaded.
+        backbone: the model: an nn.Module or upstream LightningModule (in YAML: class_path
+            and init_args; a dict or class path string also works in Python).
+        hooks: capture name (focal_embedding, scene_embedding, mode_logits) -> dotted
+            module path in the backbone; checked now, before any data is loaded.
         adapter: how to call the backbone and read its output (default: the backbone
-            returns ``{"trajectories", "logits"}``, frame from its ``frame`` attribute).
+            returns a mapping with trajectories and logits, frame from its `frame` attribute).
         checkpoint_path: backbone weights (state dict or Lightning checkpoint); a
             checkpoint of another backbone raises with a key/shape summary.
-        trainable: train the backbone (needs a ``loss(output, batch)`` method); otherwise
-            it is frozen and ``fit`` refuses to run.
-        learning_rate, weight_decay: AdamW, cosine-annealed over ``max_epochs``.
+        allow_random_weights: test or predict without trained weights on purpose (a
+            backbone with parameters, no checkpoint_path and no fit in this run is an
+            error otherwise).
+        trainable: train the backbone (needs a `loss(output, batch)` method); otherwise
+            it is frozen and `fit` refuses to run.
+        learning_rate: AdamW learning rate, cosine-annealed over max_epochs.
+        weight_decay: AdamW weight decay.
         metric_ks: k values of the Base metrics logged in validation and test.
-        log_test_metrics: log Base metrics (minADE/minFDE/MR/brier at ``metric_ks``) in test.
+        log_test_metrics: log Base metrics (minADE/minFDE/MR/brier at metric_ks) in test.
 
     Example:
         >>> from backbones.reference import ReferenceForecaster, HOOKS
@@ -86,6 +110,7 @@ class BackboneWrapper(pl.LightningModule):
         hooks: dict[str, str] | None = None,
         adapter: BackboneAdapter | None = None,
         checkpoint_path: str | None = None,
+        allow_random_weights: bool = False,
         trainable: bool = False,
         learning_rate: float = 1e-3,
         weight_decay: float = 1e-4,
@@ -96,7 +121,12 @@ class BackboneWrapper(pl.LightningModule):
         hooks = dict(hooks or {})
         unknown = sorted(set(hooks) - set(HOOK_NAMES))
         if unknown:
-            raise ValueError(f"Expected hook names among {list(HOOK_NAMES)} but got {unknown}")
+            close = closest_names(unknown[0], HOOK_NAMES)
+            raise ConfigError(
+                f"unknown hook name {unknown[0]!r}{'; did you mean ' + repr(close[0]) + '?' if close else ''} "
+                f"(hook names: {', '.join(HOOK_NAMES)})",
+                key=f"hooks.{unknown[0]}",
+            )
         self.backbone = instantiate_backbone(backbone)
         self.backbone_class = f"{type(self.backbone).__module__}.{type(self.backbone).__qualname__}"
         self.save_hyperparameters(ignore=["backbone", "adapter"])
@@ -106,6 +136,9 @@ class BackboneWrapper(pl.LightningModule):
         self._hooks = LatentHooks(self.backbone, hooks)  # unknown path -> HookPathError, now
         if checkpoint_path:
             load_backbone_weights(self.backbone, checkpoint_path)
+        self.checkpoint_path = checkpoint_path
+        self.allow_random_weights = allow_random_weights
+        self._weights_restored = False  # by a Lightning checkpoint or a fit in this run
         self.trainable = trainable
         self.learning_rate = learning_rate
         self.weight_decay = weight_decay
@@ -228,12 +261,41 @@ class BackboneWrapper(pl.LightningModule):
     def on_validation_epoch_end(self) -> None:
         self._log_metrics(self.val_metrics, "val")
 
+    @property
+    def weights_source(self) -> str:
+        """Where the backbone's weights come from (recorded in prediction caches and results)."""
+        if self.checkpoint_path:
+            return str(self.checkpoint_path)
+        if self._weights_restored:
+            return "restored by Lightning (fit in this run, or ckpt_path)"
+        if not any(True for _ in self.backbone.parameters()):
+            return "none needed (no parameters)"
+        return "random initialisation"
+
+    def _require_weights(self, stage: str) -> None:
+        if self.weights_source == "random initialisation" and not self.allow_random_weights:
+            raise MissingWeightsError(
+                f"{stage}: {self.backbone_class} has no trained weights (no checkpoint_path, and it was not fitted "
+                "in this run); pass --model.checkpoint_path <checkpoint> (an upstream checkpoint, or the best.ckpt "
+                "of `tracs fit`), or --model.allow_random_weights true to run on random weights on purpose"
+            )
+
+    @override
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self._weights_restored = True
+
+    @override
+    def on_fit_end(self) -> None:
+        self._weights_restored = True
+
     @override
     def on_test_start(self) -> None:
+        self._require_weights("test")
         self.freeze_backbone()  # test and predict always see the frozen backbone
 
     @override
     def on_predict_start(self) -> None:
+        self._require_weights("predict")
         self.freeze_backbone()
 
     @override

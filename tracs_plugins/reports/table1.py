@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.files import atomic_write_text
 
 __all__ = [
     "DEFAULT_METRICS",

@@ -6,40 +6,20 @@ with matplotlib's Agg backend and save a PNG atomically.
 
 from __future__ import annotations
 
-import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tracs_plugins.cache import atomic_write_bytes
+from tracs_plugins.reports.figures import new_figure, save_png
 
 __all__ = ["plot_learning_curves", "plot_threshold_sweep"]
-
-
-def _save(fig: Any, path: str | Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=150, bbox_inches="tight")
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
-    return Path(path)
-
-
-def _figure(**kwargs: Any) -> tuple[Any, Any]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt.subplots(**kwargs)
 
 
 def plot_learning_curves(
     curves: Sequence[dict[str, float]], best_epoch: int, path: str | Path, title: str = "Trust head"
 ) -> Path:
     """Train and validation BCE per epoch; a dashed line marks the restored best epoch."""
-    fig, ax = _figure(figsize=(6.0, 3.6))
+    fig, ax = new_figure(figsize=(6.0, 3.6))
     for key, label, style in (("train_loss", "training fold", "-"), ("val_loss", "internal validation fold", "-")):
         pts = [(r["epoch"], r[key]) for r in curves if key in r]
         if pts:
@@ -50,7 +30,7 @@ def plot_learning_curves(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_threshold_sweep(sweep: Any, path: str | Path, title: str = "Gating-threshold sweep",
@@ -60,7 +40,7 @@ def plot_threshold_sweep(sweep: Any, path: str | Path, title: str = "Gating-thre
     Negative (green region) is an improvement over the backbone; the vertical line
     marks ``theta`` (default: the sweep's selected one).
     """
-    fig, ax = _figure(figsize=(6.4, 3.8))
+    fig, ax = new_figure(figsize=(6.4, 3.8))
     colours = {"overall": "tab:blue", "balanced": "tab:orange"}
     styles = {"binary": "-", "continuous": ":"}
     lo, hi = 0.0, 0.0
@@ -86,4 +66,4 @@ def plot_threshold_sweep(sweep: Any, path: str | Path, title: str = "Gating-thre
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    return _save(fig, path)
+    return save_png(fig, path)

@@ -13,8 +13,8 @@ import json
 import re
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
+from tracs_plugins.resources import locate_rules, shipped_rules
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import SourceKind
 
@@ -48,9 +48,10 @@ def parse_assignment(text: str) -> tuple[str, float | Normal]:
 def check_file(path: str) -> tuple[list[Diagnostic], str | None]:
     """All diagnostics of one file, and a one-line summary if it compiled."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = locate_rules(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        return [Diagnostic(f"cannot read file: {exc}", path=path, code="io")], None
+        return [Diagnostic(f"cannot read file: {exc}", path=path, code="io",
+                           hint="check the path, or name a shipped program (`tracs rules list`)")], None
     program, syntax, failed = parse_with_diagnostics(text, path)
     diagnostics = check_program(program)
     if syntax:
@@ -127,19 +128,26 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _list(args: argparse.Namespace) -> int:
+    for name, path in shipped_rules().items():
+        print(f"{name:<18} {path}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="tracs rules", description="check and evaluate Resin rule programs")
     sub = parser.add_subparsers(dest="command", required=True)
     p_check = sub.add_parser("check", help="parse, check and compile; print every diagnostic")
-    p_check.add_argument("files", nargs="+", metavar="FILE")
+    p_check.add_argument("files", nargs="+", metavar="FILE", help="a .resin path or a shipped program's name (all, ...)")
     p_check.add_argument("--format", choices=("text", "json"), default="text")
     p_eval = sub.add_parser("eval", help="print P(target) for one point")
     p_eval.add_argument("files", nargs="+", metavar="FILE", help="one file, or several (conjunction of targets)")
     p_eval.add_argument("--set", action="append", default=[], metavar="ATOM=VALUE",
                         help="e.g. 'over(drivable_area)=0.7', 'distance(crossing)=N(6,2)', speed=3, is_bus=1")
     p_eval.add_argument("--target", help="target atom or topic (default: every target)")
+    sub.add_parser("list", help="the shipped rule programs (usable by name wherever a rules file is asked for)")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    return _check(args) if args.command == "check" else _eval(args)
+    return {"check": _check, "eval": _eval, "list": _list}[args.command](args)
 
 
 if __name__ == "__main__":  # pragma: no cover

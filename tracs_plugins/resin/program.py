@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from tracs_plugins.resources import locate_rules
 from tracs_plugins.vocabulary import SourceKind
 
 from .checker import DEFAULT_TARGET, DEFAULT_TOPIC, CheckedProgram, analyse
@@ -190,16 +191,16 @@ def load_rules(paths: str | Path | Sequence[str | Path], limits: GroundingLimits
     items = [paths] if isinstance(paths, str | Path) else list(paths)
     if not items:
         raise ResinError(Diagnostic("no rules files given", code="no-files",
-                                    hint="pass a path such as configs/rules/all.resin"))
+                                    hint="pass a .resin path, or the name of a shipped program such as `all`"))
     programs = []
     for item in items:
-        path = Path(item)
+        path = locate_rules(item)
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ResinError(Diagnostic(f"cannot read rules file: {exc.strerror if isinstance(exc, OSError) else exc}",
                                         path=str(path), code="io",
-                                        hint="check the path; shipped rules live in configs/rules/")) from exc
+                                        hint="check the path, or name a shipped program: `tracs rules list`")) from exc
         programs.append(parse_program(text, str(path)))
     if len(programs) == 1:
         return compile_program(programs[0], limits=limits)

@@ -4,7 +4,7 @@
 >>> SimConfig(num_scenarios=10).window.num_steps
 110
 
-``generate_dataset(SimConfig.from_yaml("configs/sim/default.yaml", root="data/sim"))``
+``generate_dataset(SimConfig.from_yaml(config_path("sim/default.yaml"), root="data/sim"))`` (``config_path`` from :mod:`tracs_plugins.resources`)
 writes ``<root>/<split>/<scenario_id>/{scenario_<id>.parquet, log_map_archive_<id>.json}``
 and ``<root>/manifest.json``; every folder loads with :func:`tracs_plugins.scene.load_scene`.
 """

@@ -2,7 +2,7 @@
 
 Example::
 
-    tracs sim generate --out data/sim --num-scenarios 1000 --seed 0 [--config configs/sim/default.yaml]
+    tracs sim generate --out data/sim --num-scenarios 1000 --seed 0 [--config my_sim.yaml]
     tracs sim render data/sim/train/<scenario_id> --out scene.png [--annotate] [--video]
 """
 
@@ -24,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--out", required=True, type=Path, help="output root folder")
     g.add_argument("--num-scenarios", type=int, default=None, help="scenarios over all splits (default: config)")
     g.add_argument("--seed", type=int, default=None, help="master seed (default: config, else 0)")
-    g.add_argument("--config", type=Path, default=None, help="YAML SimConfig (e.g. configs/sim/default.yaml)")
+    g.add_argument("--config", type=Path, default=None, help="YAML SimConfig (every key: the shipped tracs_plugins/resources/configs/sim/default.yaml)")
     g.add_argument("--workers", type=int, default=None, help="parallel episodes (0: one per CPU core)")
     g.add_argument("--net-file", type=Path, default=None, help="simulate on this SUMO .net.xml instead")
     g.add_argument("--writer", choices=("fast", "av2"), default=None, help="parquet writer (same table)")

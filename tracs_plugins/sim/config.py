@@ -1,6 +1,6 @@
 """``SimConfig``: every knob of the SUMO -> AV2 generator, loadable from YAML.
 
-The config is nested like the YAML files in ``configs/sim/``::
+The config is nested like the shipped YAML files (``tracs_plugins/resources/configs/sim/``)::
 
     num_scenarios: 1000
     seed: 0
@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tracs_plugins.config_io import load_config, load_config_file
+from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
 from tracs_plugins.sim.errors import SimConfigError
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
@@ -226,9 +228,9 @@ class WindowConfig:
         max_windows_per_agent: how many (non-overlapping) windows one agent may be focal in.
     """
 
-    history_steps: int = 50
-    future_steps: int = 60
-    dt: float = 0.1
+    history_steps: int = AV2_HISTORY_STEPS
+    future_steps: int = AV2_FUTURE_STEPS
+    dt: float = AV2_DT
     focal_mix: dict[str, float] = field(default_factory=lambda: {c: 1.0 for c in AGENT_CLASSES})
     track_radius_m: float = 80.0
     scored_radius_m: float = 30.0
@@ -296,7 +298,7 @@ class SimConfig:
                           ("window", WindowConfig)):
             value = getattr(self, name)
             if isinstance(value, Mapping):
-                setattr(self, name, _build(sub, value, name))
+                setattr(self, name, load_config(sub, value, source="SimConfig", prefix=f"{name}.", error=SimConfigError))
             elif not isinstance(value, sub):
                 raise SimConfigError(f"Expected `{name}` to be a mapping or {sub.__name__} but got {type(value).__name__}")
         if int(self.num_scenarios) < 1:
@@ -318,33 +320,16 @@ class SimConfig:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> SimConfig:
-        """Build from a nested mapping (e.g. parsed YAML); unknown keys raise naming ``source``."""
+        """Build from a nested mapping (e.g. parsed YAML), validated by :func:`tracs_plugins.config_io.load_config`."""
         if not isinstance(data, Mapping):
             raise SimConfigError(f"{source}: expected a mapping at the top level but got {type(data).__name__}")
-        return _build(cls, data, source=source)
+        return load_config(cls, data, source=source, error=SimConfigError)
 
     @classmethod
     def from_yaml(cls, path: str | Path, **overrides: Any) -> SimConfig:
         """Load ``path`` (YAML) and apply top-level ``overrides`` (e.g. ``root``, ``num_scenarios``)."""
-        from tracs_plugins.config_io import read_yaml_mapping
-
-        data = read_yaml_mapping(path, "sim config", SimConfigError)
-        data.update({k: v for k, v in overrides.items() if v is not None})
-        return cls.from_dict(data, source=str(path))
+        return load_config_file(cls, path, "sim config", SimConfigError, **overrides)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (JSON/YAML-serialisable), recorded in the manifest."""
         return dataclasses.asdict(self)
-
-
-def _build(cls: type, data: Mapping[str, Any], source: str) -> Any:
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise SimConfigError(
-            f"{source}: unknown key(s) {sorted(unknown)} for {cls.__name__}; expected some of {sorted(names)}"
-        )
-    try:
-        return cls(**dict(data))
-    except TypeError as exc:
-        raise SimConfigError(f"{source}: {exc}") from exc

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.files import atomic_write_text
 from tracs_plugins.sim.binaries import find_binary
 from tracs_plugins.sim.checks import check_config, check_network
 from tracs_plugins.sim.config import SimConfig
@@ -118,28 +118,42 @@ def _run(cfg: SimConfig, specs: list[EpisodeSpec], records: dict[int, dict[str, 
     workers = cfg.workers or (os.cpu_count() or 1)
     workers = max(1, min(workers, len(todo)))
     bar = None
-    if progress:
-        from rich.progress import Progress
+    if progress:  # alive from the first second: a spinner and the elapsed time while episodes run
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            SpinnerColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
-        bar = Progress(transient=False)
+        bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                       TextColumn("episodes"), TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(),
+                       transient=False)
         bar.start()
-        task = bar.add_task("simulating episodes", total=len(todo))
+        bar.console.print(f"SUMO: {len(todo)} episodes of up to {cfg.scenarios_per_episode} scenarios each, "
+                          f"{workers} process{'es' if workers > 1 else ''}")
+        task = bar.add_task("simulating", total=len(todo))
+
+    def done(rec: dict[str, Any]) -> None:
+        records[rec["index"]] = rec
+        if bar is not None:
+            written = sum(len(r["scenarios"]) for r in records.values())
+            bar.update(task, advance=1, description=f"simulating ({written:,} scenarios written)")
+
     try:
         if workers == 1:
-            results = map(_worker, [(cfg, s) for s in todo])
-            for rec in results:
-                records[rec["index"]] = rec
-                if bar is not None:
-                    bar.advance(task)
+            for rec in map(_worker, [(cfg, s) for s in todo]):
+                done(rec)
         else:
             # fork where the platform has it (as torch's DataLoader does): no re-import of the
             # caller's __main__, so scripts without a main guard work; spawn elsewhere
             method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
             with mp.get_context(method).Pool(workers) as pool:
                 for rec in pool.imap_unordered(_worker, [(cfg, s) for s in todo]):
-                    records[rec["index"]] = rec
-                    if bar is not None:
-                        bar.advance(task)
+                    done(rec)
     finally:
         if bar is not None:
             bar.stop()

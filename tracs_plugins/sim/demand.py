@@ -27,7 +27,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.files import atomic_write_text
 from tracs_plugins.sim.config import VIOLATIONS, DemandConfig, ViolationConfig
 from tracs_plugins.sim.errors import DemandError
 from tracs_plugins.sim.midblock import route_persons

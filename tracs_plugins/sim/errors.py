@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from tracs_plugins.config_io import ConfigError
+
 __all__ = ["SimError", "SumoNotFoundError", "NetworkError", "DemandError", "SimConfigError", "SumoRunError"]
 
 
@@ -9,7 +11,7 @@ class SimError(ValueError):
     """Base class of every error raised by :mod:`tracs_plugins.sim`."""
 
 
-class SimConfigError(SimError):
+class SimConfigError(SimError, ConfigError):
     """A configuration value out of range or of the wrong type (the message names the field)."""
 
 

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.files import atomic_replace_from, atomic_write_text
 from tracs_plugins.sim.config import WindowConfig
 from tracs_plugins.sim.mapconv import AV2Map
 from tracs_plugins.sim.simulate import Trajectories
@@ -140,18 +138,14 @@ def write_scenario(directory: Path, scenario_id: str, payload, av2_map: AV2Map, 
     parquet, map_json = scenario_files(directory, scenario_id)
     directory.mkdir(parents=True, exist_ok=True)
     atomic_write_text(map_json, av2_map.crop_json(*bbox))
-    fd, tmp = tempfile.mkstemp(prefix=f".{parquet.name}.", suffix=".tmp", dir=directory)
-    os.close(fd)
-    try:
+    def write(tmp: Path) -> None:
         if hasattr(payload, "to_parquet"):
-            payload.to_parquet(Path(tmp))
+            payload.to_parquet(tmp)
         else:
             from av2.datasets.motion_forecasting.scenario_serialization import (
                 serialize_argoverse_scenario_parquet,
             )
 
-            serialize_argoverse_scenario_parquet(Path(tmp), payload)
-        os.replace(tmp, parquet)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+            serialize_argoverse_scenario_parquet(tmp, payload)
+
+    atomic_replace_from(parquet, write)

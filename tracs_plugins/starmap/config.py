@@ -7,6 +7,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from tracs_plugins.constants import AV2_DT
 from tracs_plugins.vocabulary import AGENT_CLASSES, MAP_FEATURES
 
 __all__ = ["StarMapConfig", "DEFAULT_PLACEMENT_STD", "DEFAULT_AGENT_RADIUS"]
@@ -75,7 +76,7 @@ class StarMapConfig:
     placement_std: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_PLACEMENT_STD))
     num_samples: int = 32
     seed: int = 0
-    dt: float = 0.1
+    dt: float = AV2_DT
     agent_std: float = 0.2
     agent_std_growth: float = 0.5
     agent_radius: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_AGENT_RADIUS))

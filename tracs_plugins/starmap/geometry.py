@@ -1,23 +1,45 @@
 """Static feature geometries in the arrays the vectorised relations need.
 
 One :class:`MapFeature` per feature type holds the shapely geometry (for plots and the
-reference implementation) and, precomputed once per scene, the flat edge arrays that the
-fast path works on: boundary edges of areas / segments of lines, and the directed
-segments of the feature's central lines (used by ``follows``/``opposes``).
+reference implementation) and the flat edge arrays that the fast path works on: boundary
+edges of areas / segments of lines, and the directed segments of the feature's central
+lines (used by ``follows``/``opposes``; built on first use when given as a callable, so
+scoring rules that never ask ``follows`` never read the centerlines).
+
+An area type is the union of its member polygons (lanes, drivable areas, crossings). The
+union of a whole map is expensive (``shapely.union_all`` of the bike lanes alone is most
+of a scene's geometry work) and mostly far from the states asked about, so it is built
+only when needed (``geometry``, ``edges``: plots, the segment relations, the reference);
+``over`` and ``distance`` use :meth:`MapFeature.local`, the union of just the members
+that can matter for a query box, which equals the full union wherever a sample can fall.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import shapely
 
-__all__ = ["MapFeature", "AREA", "LINE", "segments_of_lines", "boundary_edges", "empty_edges"]
+__all__ = [
+    "MapFeature",
+    "Members",
+    "LocalArea",
+    "ring_polygons",
+    "AREA",
+    "LINE",
+    "segments_of_lines",
+    "boundary_edges",
+    "empty_edges",
+]
 
 AREA = "area"
 LINE = "line"
+_POLYGONAL = (3, 6)  # shapely type ids of Polygon, MultiPolygon
+_LOCAL_CACHE = 32  # local unions kept per feature type (keyed by their member set)
+_FULL_FRACTION = 0.5  # a query needing more than this share of the members uses the full union
 
 
 def empty_edges() -> np.ndarray:
@@ -36,14 +58,207 @@ def segments_of_lines(lines: list[np.ndarray]) -> np.ndarray:
 
 
 def boundary_edges(geometry: Any) -> np.ndarray:
-    """``[E, 4]`` edges of every ring (exterior and holes) of a (multi)polygon."""
-    if geometry is None or geometry.is_empty:
+    """``[E, 4]`` edges of every ring (exterior and holes) of a (multi)polygon, or of an array of them."""
+    if geometry is None or (not isinstance(geometry, np.ndarray) and geometry.is_empty):
         return empty_edges()
-    rings = shapely.get_rings(shapely.get_parts(geometry))
-    return segments_of_lines([np.asarray(shapely.get_coordinates(r)) for r in rings])
+    coords, ring = shapely.get_coordinates(shapely.get_rings(shapely.get_parts(geometry)), return_index=True)
+    segs = np.concatenate([coords[:-1], coords[1:]], axis=1)[ring[1:] == ring[:-1]]  # one array pass
+    return segs[np.any(segs[:, :2] != segs[:, 2:], axis=1)]
+
+
+def _union(geoms: np.ndarray) -> Any:
+    """``union_all`` of polygonal geometries (already valid), keeping only the (disjoint) polygons; None if empty."""
+    union = shapely.union_all(geoms) if len(geoms) else None
+    if union is not None:
+        # make_valid may leave lines/points of degenerate inputs: keep only the polygons
+        parts = shapely.get_parts(union)
+        polys = [g for g in parts if g.geom_type == "Polygon"]
+        if len(polys) != len(parts):
+            union = shapely.multipolygons(polys) if polys else None
+        if union is not None and union.is_empty:
+            union = None
+    return union
+
+
+def _polygonal(geoms: np.ndarray) -> np.ndarray:
+    tid = shapely.get_type_id(geoms)
+    return (tid == _POLYGONAL[0]) | (tid == _POLYGONAL[1])
+
+
+def ring_polygons(coords: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Polygons of rings given back to back (``coords``, ``lengths`` each), in one ``shapely.polygons`` call."""
+    ids = np.repeat(np.arange(len(lengths)), lengths)
+    return shapely.polygons(shapely.linearrings(coords, indices=ids))
+
+
+def _runs(start: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``start[i]:start[i+1]`` of every ``i`` in ``idx``, back to back, and each run's length."""
+    lens = start[idx + 1] - start[idx]
+    first = np.repeat(start[idx] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
+    return first + np.arange(int(lens.sum())), lens
+
+
+class Members:
+    """The member polygons of an area type, with their bounding boxes and vertices as arrays.
+
+    Shapely polygons are made and checked (``is_valid``) only for the members a query
+    needs, in one batch per query and each once, and repaired (``make_valid``) only where
+    invalid and needed.
+
+    Attributes:
+        bounds: ``[P, 4]`` (xmin, ymin, xmax, ymax) of each member.
+        vertices: ``[V, 2]`` the members' vertices, member by member; ``owner [V]`` the member of each.
+    """
+
+    def __init__(
+        self,
+        bounds: np.ndarray,
+        vertices: np.ndarray,
+        owner: np.ndarray,
+        geoms: np.ndarray | None = None,
+        rings: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        self.bounds = bounds
+        self.vertices = vertices
+        self.owner = owner
+        self.centre = (bounds[:, :2] + bounds[:, 2:]) / 2  # bounding boxes as centres and half sizes
+        self.half = (bounds[:, 2:] - bounds[:, :2]) / 2
+        n = self.count = len(bounds)
+        self._rings = rings  # (ring coordinates back to back, [P + 1] ring starts)
+        self._geoms = np.full(n, None, dtype=object) if geoms is None else geoms  # made on first use
+        self._fixed = np.full(n, None, dtype=object)  # make_valid-ed (the originals where valid)
+        self._usable = np.full(n, -1, dtype=np.int8)  # a valid polygon of positive area (-1: not checked)
+        self._ring_edges: tuple[np.ndarray, np.ndarray] | None = None
+        self._closed: tuple[np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def from_polygons(cls, polygons: list[Any]) -> Members:
+        """Members from shapely geometries (None and empty ones are dropped)."""
+        geoms = np.asarray([p for p in polygons if p is not None], dtype=object)
+        if len(geoms):
+            geoms = geoms[~shapely.is_empty(geoms)]
+        if not len(geoms):
+            return cls(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, dtype=np.intp), geoms)
+        vertices, owner = shapely.get_coordinates(geoms, return_index=True)
+        return cls(shapely.bounds(geoms), vertices, owner, geoms)
+
+    @classmethod
+    def from_rings(cls, coords: np.ndarray, lengths: np.ndarray) -> Members:
+        """Members whose polygons are the rings ``coords`` (back to back, ``lengths`` each; closed or not).
+
+        Each ring is closed as ``shapely.linearrings`` closes it (the first point appended
+        unless the last one equals it); polygons are then made from the closed rings by
+        ``shapely.from_ragged_array``, the same geometries as ``shapely.polygons(shapely.linearrings(...))``.
+        """
+        n = len(lengths)
+        if not n:
+            return cls(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, dtype=np.intp))
+        start = np.zeros(n + 1, dtype=np.intp)
+        np.cumsum(lengths, out=start[1:])
+        bounds = np.empty((n, 4))
+        np.minimum.reduceat(coords, start[:-1], out=bounds[:, :2])
+        np.maximum.reduceat(coords, start[:-1], out=bounds[:, 2:])
+        return cls(bounds, coords, np.arange(n).repeat(lengths), rings=(coords, start))
+
+    def _closed_rings(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rings closed as shapely closes them, back to back, and their ``[P + 1]`` starts (made once)."""
+        if self._closed is None:
+            coords, start = self._rings
+            lengths = start[1:] - start[:-1]
+            open_ = np.logical_or.reduce(
+                coords[start[:-1]] != coords[start[1:] - 1], axis=1
+            )  # gets its first point
+            closed_len = lengths + open_
+            cstart = np.zeros(len(lengths) + 1, dtype=np.intp)
+            np.cumsum(closed_len, out=cstart[1:])
+            ring = np.arange(len(lengths)).repeat(closed_len)
+            pos = np.arange(cstart[-1]) - cstart[ring]
+            self._closed = (coords[start[ring] + np.where(pos < lengths[ring], pos, 0)], cstart)
+        return self._closed
+
+    def __len__(self) -> int:
+        return len(self.bounds)
+
+    def _build(self, idx: np.ndarray) -> np.ndarray:
+        closed, cstart = self._closed_rings()
+        rows, lens = _runs(cstart, idx)
+        ring_offsets = np.zeros(len(idx) + 1, dtype=np.intp)
+        np.cumsum(lens, out=ring_offsets[1:])
+        return shapely.from_ragged_array(
+            shapely.GeometryType.POLYGON, closed[rows], (ring_offsets, np.arange(len(idx) + 1))
+        )
+
+    def _check(self, idx: np.ndarray) -> None:
+        """Make and check the polygons of members ``idx`` (sorted, unique) not seen yet, in one batch."""
+        missing = idx[self._usable[idx] < 0]
+        if len(missing):
+            g = self._geoms[missing] if self._rings is None else self._build(missing)
+            ok = shapely.is_valid(g) & (shapely.area(g) > 0)
+            if self._rings is None:
+                ok &= _polygonal(g)
+            self._geoms[missing] = g
+            self._usable[missing] = ok
+            self._fixed[missing[ok]] = g[ok]  # make_valid of a valid polygon is an equal copy
+
+    def geoms(self, idx: np.ndarray) -> np.ndarray:
+        self._check(idx)
+        return self._geoms[idx]
+
+    def fixed(self, idx: np.ndarray) -> np.ndarray:
+        """The members ``make_valid``-ed (as the union of a whole type uses them; valid ones as they are)."""
+        self._check(idx)
+        missing = idx[self._fixed[idx] == None]  # noqa: E711 (element-wise)
+        if len(missing):
+            self._fixed[missing] = shapely.make_valid(self._geoms[missing])
+        return self._fixed[idx]
+
+    def usable(self, idx: np.ndarray) -> np.ndarray:
+        """``[len(idx)]`` bool: the member is a valid polygon of positive area (all its vertices are in the union)."""
+        self._check(idx)
+        return self._usable[idx] > 0
+
+    def edges(self, idx: np.ndarray) -> np.ndarray:
+        """``[E, 4]`` boundary edges of the polygonal parts of the (made valid) members ``idx`` (sorted)."""
+        out = []
+        if self._rings is not None:  # valid rings: their own edges (those of the polygons made from them)
+            ok = self.usable(idx)
+            if ok.any():
+                if self._ring_edges is None:
+                    closed, cstart = self._closed_rings()
+                    segs = np.concatenate([closed[:-1], closed[1:]], axis=1)
+                    seg_owner = np.arange(self.count).repeat(cstart[1:] - cstart[:-1])[:-1]
+                    keep = np.ones(len(segs), dtype=bool)
+                    keep[cstart[1:-1] - 1] = False  # no segment from one ring into the next
+                    keep &= np.any(segs[:, :2] != segs[:, 2:], axis=1)  # nor zero-length ones
+                    self._ring_edges = (segs[keep], seg_owner[keep])
+                segs, seg_owner = self._ring_edges
+                chosen = np.zeros(self.count, dtype=bool)
+                chosen[idx[ok]] = True
+                out.append(segs[chosen[seg_owner]])
+            idx = idx[~ok]
+        if len(idx):
+            parts = shapely.get_parts(self.fixed(idx))
+            out.append(boundary_edges(parts[_polygonal(parts)]))
+        return np.concatenate(out) if len(out) > 1 else (out[0] if out else empty_edges())
 
 
 @dataclass
+class LocalArea:
+    """Part of an area type: its prepared union (None when only edges are needed) and boundary edges."""
+
+    prepared: Any
+    edges: np.ndarray
+    absent: bool = False  # the type has no polygon at all (its relations take the absent defaults)
+
+    @property
+    def empty(self) -> bool:
+        return len(self.edges) == 0
+
+
+_NO_AREA = LocalArea(None, np.zeros((0, 4)))
+_ABSENT = LocalArea(None, np.zeros((0, 4)), absent=True)
+
+
 class MapFeature:
     """One static feature type of the scene.
 
@@ -51,31 +266,80 @@ class MapFeature:
         name: the feature type (``bike_lane``, ``solid_line``, ...).
         kind: ``"area"`` (polygons: inside = over) or ``"line"`` (polylines: over = within
             the line tolerance).
-        geometry: the union of all geometries of the type (shapely), or None when absent.
+        geometry: the union of all geometries of the type (shapely), or None when absent
+            (areas: built on first access).
         components: connected parts of ``geometry`` (the paper's Comp(M_f)).
         edges: ``[E, 4]`` boundary edges (areas) or segments (lines).
-        directions: ``[S, 4]`` directed segments of the central lines through the feature.
+        directions: ``[S, 4]`` directed segments of the central lines through the feature
+            (given as a callable returning the central polylines, converted on first access).
+        members: (areas) the member polygons, see :meth:`local`.
         std: placement std (m, per axis) it was built with (informational: the samples
             are drawn by :meth:`StarMap.map_offsets` from ``StarMapConfig.placement_std``).
     """
 
-    name: str
-    kind: str
-    geometry: Any
-    components: list[Any]
-    edges: np.ndarray
-    directions: np.ndarray
-    std: float
-    _prepared: Any = field(default=None, repr=False)
-    _vertices: Any = field(default=None, repr=False)
+    def __init__(
+        self,
+        name: str,
+        kind: str,
+        geometry: Any,
+        components: list[Any] | None,
+        edges: np.ndarray | None,
+        directions: np.ndarray | Callable[[], list[np.ndarray]],
+        std: float,
+        members: Members | None = None,
+    ) -> None:
+        self.name = name
+        self.kind = kind
+        self.std = std
+        self.members = members
+        self._directions = directions
+        self._full: tuple[Any, list[Any], np.ndarray] | None = (
+            None if members is not None else (geometry, list(components or []), edges)
+        )
+        self._prepared: Any = None
+        self._vertices: Any = None
+        self._present: bool | None = None
+        self._local: dict[tuple[bool, bytes], LocalArea] = {}
+
+    def __repr__(self) -> str:
+        return f"MapFeature(name={self.name!r}, kind={self.kind!r}, std={self.std})"
+
+    # --- the whole type ------------------------------------------------------------------
+    def _whole(self) -> tuple[Any, list[Any], np.ndarray]:
+        if self._full is None:
+            m = self.members
+            union = _union(m.fixed(np.arange(m.count))) if m.count else None
+            comps = list(shapely.get_parts(union)) if union is not None else []
+            self._full = (union, comps, boundary_edges(union))
+        return self._full
+
+    @property
+    def geometry(self) -> Any:
+        return self._whole()[0]
+
+    @property
+    def components(self) -> list[Any]:
+        return self._whole()[1]
+
+    @property
+    def edges(self) -> np.ndarray:
+        return self._whole()[2]
+
+    @property
+    def directions(self) -> np.ndarray:
+        """``[S, 4]`` directed segments of the central lines through the feature."""
+        if callable(self._directions):
+            self._directions = segments_of_lines(self._directions())
+        return self._directions
 
     @property
     def vertices(self) -> np.ndarray:
         """``[V, 4]`` the feature's vertices as zero-length segments (the paper's V_f)."""
         if self._vertices is None:
+            edges = self.edges
             pts = (
-                np.unique(np.concatenate([self.edges[:, :2], self.edges[:, 2:]]), axis=0)
-                if len(self.edges)
+                np.unique(np.concatenate([edges[:, :2], edges[:, 2:]]), axis=0)
+                if len(edges)
                 else np.zeros((0, 2))
             )
             self._vertices = np.concatenate([pts, pts], axis=1)
@@ -83,7 +347,20 @@ class MapFeature:
 
     @property
     def present(self) -> bool:
-        return self.geometry is not None and not self.geometry.is_empty and len(self.edges) > 0
+        """The type has some area (its union is not empty)."""
+        if self._present is None:
+            m = self.members
+            if m is not None and self._full is None and m.count and m.usable(np.arange(m.count)).any():
+                self._present = True  # a valid polygon of positive area survives the union
+            else:
+                g, _, edges = self._whole()
+                self._present = g is not None and not g.is_empty and len(edges) > 0
+        return self._present
+
+    @property
+    def maybe_present(self) -> bool:
+        """False only if the type surely has no area (no members; lines: :attr:`present`), without building anything."""
+        return self.members.count > 0 if self.members is not None else self.present
 
     @property
     def prepared(self) -> Any:
@@ -93,20 +370,93 @@ class MapFeature:
             self._prepared = self.geometry
         return self._prepared
 
+    # --- the part a query needs ----------------------------------------------------------
+    def local(self, lo: np.ndarray, hi: np.ndarray, distance: bool) -> LocalArea:
+        """What inside tests or distances need for points in the box ``[lo, hi]`` (an area type).
+
+        - ``distance=False``: the union (prepared) and its boundary edges of the members
+          whose bounding box meets the box. A point of the box is inside it iff it is
+          inside the whole type's union (a member that holds it, or any point near it,
+          meets the box), so inside tests on the box are the whole union's, shared edges
+          between adjacent lanes included.
+        - ``distance=True``: only edges (``prepared`` is None): every boundary edge of the
+          members that can be nearest to a point of the box, i.e. whose bounding box is
+          within ``U`` of it, ``U`` being an upper bound of the distance from any point of
+          the box to the type (the farthest corner of the box from the vertex that is
+          nearest in that sense). For a point outside the union the distance to the union
+          is the least distance to a member, which is the least distance to these edges;
+          so no union is needed (points inside get 0 from the inside test).
+
+        Equal to the whole union's answers up to floating-point noise (its noded
+        vertices); cached per member set.
+        """
+        m = self.members
+        if m is None:  # an area given as its union
+            if not self.present:
+                return _ABSENT
+            return LocalArea(self.prepared, self.edges)
+        if not m.count:
+            return _ABSENT
+        c, h = (lo + hi) / 2, (hi - lo) / 2  # the box as centre and half sizes
+        apart = np.abs(m.centre - c)
+        apart -= m.half + h  # per axis, the gap between a member's bounding box and the box (< 0: overlap)
+        if distance:
+            v = np.abs(m.vertices - c)
+            v += h
+            far = np.hypot(v[:, 0], v[:, 1])  # the farthest point of the box from each vertex
+            np.maximum(apart, 0.0, out=apart)
+            gap = np.hypot(apart[:, 0], apart[:, 1])
+            j = int(far.argmin())
+            bound = far[j] * (1 + 1e-9) + 1e-9  # (rounding: a bound for all points of the box)
+            sel = (gap <= bound).nonzero()[0]  # holds the vertex's member
+            if not m.usable(sel)[sel.searchsorted(m.owner[j])]:  # that vertex might not be in the union
+                ok = m.usable(np.arange(m.count))
+                if np.logical_or.reduce(ok):
+                    j = int(np.where(ok[m.owner], far, np.inf).argmin())
+                    sel = (gap <= far[j] * (1 + 1e-9) + 1e-9).nonzero()[0]
+                elif self.present:  # only repaired polygons: any member may be the nearest
+                    sel = np.arange(m.count)
+                else:
+                    return _ABSENT
+        else:
+            sel = np.logical_and.reduce(apart <= 1e-9 * (1.0 + np.abs(c) + h), axis=1).nonzero()[0]
+        if not len(sel):
+            return _NO_AREA
+        if not distance and len(sel) > _FULL_FRACTION * m.count:
+            return LocalArea(self.prepared, self.edges) if self.present else _NO_AREA
+        key = (distance, sel.tobytes())
+        area = self._local.get(key)
+        if area is None:
+            if distance:
+                area = LocalArea(None, m.edges(sel))
+            elif len(sel) == 1 and m.usable(sel)[0]:  # one valid polygon: its own union
+                poly = m.geoms(sel)[0]
+                shapely.prepare(poly)
+                area = LocalArea(poly, m.edges(sel))
+            else:
+                union = _union(m.fixed(sel))
+                if union is not None:
+                    shapely.prepare(union)
+                area = _NO_AREA if union is None else LocalArea(union, boundary_edges(union))
+            if len(self._local) >= _LOCAL_CACHE:
+                self._local.clear()
+            self._local[key] = area
+        return area
+
+    # --- constructors --------------------------------------------------------------------
     @classmethod
-    def area(cls, name: str, polygons: list[Any], directions: list[np.ndarray], std: float) -> MapFeature:
-        valid = [shapely.make_valid(p) for p in polygons if p is not None and not p.is_empty]
-        union = shapely.union_all(valid) if valid else None
-        if union is not None:
-            # make_valid may leave lines/points of degenerate inputs: keep only the (disjoint) polygons
-            parts = shapely.get_parts(union)
-            polys = [g for g in parts if g.geom_type == "Polygon"]
-            if len(polys) != len(parts):
-                union = shapely.multipolygons(polys) if polys else None
-            if union is not None and union.is_empty:
-                union = None
-        comps = list(shapely.get_parts(union)) if union is not None else []
-        return cls(name, AREA, union, comps, boundary_edges(union), segments_of_lines(directions), std)
+    def area(
+        cls,
+        name: str,
+        polygons: list[Any] | Members,
+        directions: list[np.ndarray] | Callable[[], list[np.ndarray]],
+        std: float,
+    ) -> MapFeature:
+        """Union of ``polygons`` (each made valid; built on first use); ``directions`` are its
+        central polylines, or a callable returning them (then read on first use of :attr:`directions`)."""
+        members = polygons if isinstance(polygons, Members) else Members.from_polygons(polygons)
+        dirs = directions if callable(directions) else segments_of_lines(directions)
+        return cls(name, AREA, None, None, None, dirs, std, members=members)
 
     @classmethod
     def line(cls, name: str, lines: list[np.ndarray], std: float) -> MapFeature:

@@ -8,7 +8,9 @@ Exact pruning keeps the work near O(M/B*E + M*N*C) with C the few edges near eac
 for ``|d_n| <= R``, the distance of a sampled point to any edge differs from its centre's by
 at most R, so only edges within ``min + 2R`` of the centre can be the nearest one, and only
 edges within R of a centre segment can be hit by its translated copies. Candidate edges are
-found per block of B consecutive centres (a ball around them) before any per-centre work.
+found for a ball holding all centres, then (if many pairs remain) per block of B consecutive
+centres, before any per-centre work; per-sample distances take the cheapest exact formula of
+each pair (distance to the line, to an end vertex, or the clamped one).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ __all__ = [
     "nearest_distance",
     "nearest_tangent",
     "vertex_directions",
+    "within",
     "inside",
     "segment_hits",
     "segment_distance_within",
@@ -36,6 +39,12 @@ _CHUNK = 1 << 21  # elements of one [M, E] block, bounds temporary memory
 BLOCK = 10  # consecutive centres pruned together (60 AV2 steps = 6 blocks per mode)
 TIE_EPS = 1e-6  # metres: segments this close to the nearest one count as tied (a vertex)
 
+# The ufuncs' own reductions: what ndarray.min/max/sum/any/all call, without their Python
+# wrappers (the cold path of a scene is a few hundred small array calls, so the wrappers
+# were a noticeable share of it). Same numbers.
+_MIN, _MAX, _SUM = np.minimum.reduce, np.maximum.reduce, np.add.reduce
+_ANY, _ALL = np.logical_or.reduce, np.logical_and.reduce
+
 
 def point_segment_d2(px: np.ndarray, py: np.ndarray, seg: np.ndarray | tuple) -> np.ndarray:
     """Squared distance of points ``(px, py)`` to segments ``seg = (ax, ay, bx, by)`` (broadcast)."""
@@ -43,7 +52,8 @@ def point_segment_d2(px: np.ndarray, py: np.ndarray, seg: np.ndarray | tuple) ->
     ux, uy = bx - ax, by - ay
     wx, wy = px - ax, py - ay
     den = ux * ux + uy * uy
-    t = np.clip((wx * ux + wy * uy) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    t = (wx * ux + wy * uy) / np.where(den > 0, den, 1.0)
+    t = np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)  # np.clip(t, 0, 1)
     dx, dy = wx - t * ux, wy - t * uy
     return dx * dx + dy * dy
 
@@ -65,12 +75,17 @@ def center_edge_distance(centers: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def _radius(offsets: np.ndarray) -> float:
-    return float(np.sqrt((offsets**2).sum(axis=1)).max()) if len(offsets) else 0.0
+    return float(np.sqrt(_MAX(_SUM(offsets * offsets, axis=1)))) if len(offsets) else 0.0
 
 
 def _starts(rows: np.ndarray) -> np.ndarray:
     """Indices where a sorted ``rows`` array changes value (for ``ufunc.reduceat``)."""
-    return np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]]) if len(rows) else np.zeros(0, dtype=np.intp)
+    if not len(rows):
+        return np.zeros(0, dtype=np.intp)
+    change = np.empty(len(rows), dtype=bool)
+    change[0] = True
+    np.not_equal(rows[1:], rows[:-1], out=change[1:])
+    return change.nonzero()[0]
 
 
 def _blocks(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,22 +128,117 @@ class NearPairs:
     dmin: np.ndarray
 
 
-def near_pairs(centers: np.ndarray, edges: np.ndarray, window: float) -> NearPairs:
-    """Candidate edges per centre, found block by block (exact: no pair that matters is lost).
+_DIRECT = 8192  # centre x edge pairs measured directly, without blocks
 
-    For a block with centroid g and radius rho, any member c has ``d(c, e) >= d(g, e) - rho``
-    and ``dmin(c) <= min_e d(g, e) + rho``; so only edges with ``d(g, e) - rho <= min + rho +
-    window`` are measured from the members.
+
+_DIRECT_SAMPLES = 1 << 16  # centre x sample distances computed by plain broadcasting ...
+_DIRECT_EDGES = 2  # ... to this many candidate edges
+
+
+def ball(centers: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centroid g and radius rho of a ball holding all ``centers``."""
+    g = _SUM(centers, axis=0) / len(centers)  # centers.mean(axis=0)
+    d = centers - g
+    return g, float(np.sqrt(_MAX(_SUM(d * d, axis=1))))
+
+
+def _ball(
+    centers: np.ndarray, edges: np.ndarray, around: tuple[np.ndarray, float] | None = None
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """Centroid g and radius rho of all centres (``around`` if known), and ``[E]`` distances of g to the edges."""
+    g, rho = ball(centers) if around is None else around
+    return g, rho, np.sqrt(point_segment_d2(g[0], g[1], _split(edges)))
+
+
+def _candidates(
+    centers: np.ndarray, edges: np.ndarray, keep_ball: np.ndarray, keep_block: Any
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(centre, edge) pairs, sorted by centre: every centre with every edge of ``keep_ball``
+    when that is few pairs (then ``direct``), else block-pruned by ``keep_block(dg, rho)``."""
+    m = len(centers)
+    cand = keep_ball.nonzero()[0]
+    k = len(cand)
+    if m * k <= _DIRECT:
+        return np.arange(m).repeat(k), cand[None].repeat(m, axis=0).ravel(), True
+    g, rho = _blocks(centers[:, None, :])
+    rows, cols = _expand(keep_block(center_edge_distance(g, edges[cand]), rho), m)
+    return rows, cand[cols], False
+
+
+def near_pairs(
+    centers: np.ndarray,
+    edges: np.ndarray,
+    window: float,
+    ball_dg: tuple | None = None,
+    radius: float | None = None,
+) -> NearPairs:
+    """Candidate edges per centre (exact: no pair that matters is lost).
+
+    For a ball (centroid g, radius rho) holding some centres, any of them, c, has
+    ``d(c, e) >= d(g, e) - rho`` and ``dmin(c) <= min_e d(g, e) + rho``; so only edges with
+    ``d(g, e) - rho <= min + rho + window`` are measured from its centres. The ball of all
+    centres prunes first (a mode's 60 steps are usually a few metres across); when that
+    leaves many pairs, balls of ``BLOCK`` consecutive centres prune further. ``ball_dg``:
+    :func:`_ball` of the centres and edges, if known.
+
+    With ``radius`` (R, the largest sample offset) a pair whose every sample's nearest
+    point on the edge is the same end vertex v (the centre projects more than R/|u|
+    beyond it) is dropped when another candidate edge of the centre has v as an end and
+    is not such a pair itself: that edge is at least as near to every sample (it holds
+    v). Ring vertices are shared by two edges, so near a polygon's vertex this halves the
+    pairs. (Only on the direct path: few centre x edge pairs.)
     """
     m = len(centers)
-    g, rho = _blocks(centers[:, None, :])
-    dg = center_edge_distance(g, edges)  # [nb, E]
-    ub = dg.min(axis=1) + rho
-    rows, cols = _expand(dg - rho[:, None] <= (ub + window)[:, None], m)
-    d = np.sqrt(point_segment_d2(centers[rows, 0], centers[rows, 1], tuple(v[cols] for v in _split(edges))))
+    _, rho0, dg0 = _ball(centers, edges) if ball_dg is None else ball_dg
+
+    def keep_block(dg: np.ndarray, rho: np.ndarray) -> np.ndarray:
+        return dg - rho[:, None] <= (_MIN(dg, axis=1) + rho + window)[:, None]
+
+    keep_ball = dg0 - rho0 <= _MIN(dg0) + rho0 + window
+    cand = keep_ball.nonzero()[0]
+    k = len(cand)
+    if m * k <= _DIRECT:  # every centre against every candidate: an [M, k] table, no gathers
+        seg = tuple(v[None] for v in _split(edges[cand]))
+        d = np.sqrt(point_segment_d2(centers[:, 0:1], centers[:, 1:2], seg))
+        dmin = _MIN(d, axis=1)
+        keep = d <= (dmin + window)[:, None]
+        if radius is not None and k > 1 and np.count_nonzero(keep) > m:  # some centre has several
+            keep &= ~_dominated(centers[:, 0:1], centers[:, 1:2], seg, radius, edges[cand])
+        rows, local = keep.nonzero()
+        return NearPairs(rows, cand[local], dmin)
+    rows, cols, _ = _candidates(centers, edges, keep_ball, keep_block)
+    seg = tuple(v[cols] for v in _split(edges))
+    d = np.sqrt(point_segment_d2(centers[rows, 0], centers[rows, 1], seg))
     dmin = np.minimum.reduceat(d, _starts(rows))  # every centre has >= 1 pair (its block's nearest edge)
     keep = d <= dmin[rows] + window
     return NearPairs(rows[keep], cols[keep], dmin)
+
+
+def _end_classes(px, py, seg, radius) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    """(at_a, at_b): every sample ``p - d`` (``|d| <= radius``) projects onto the start / end of the segment."""
+    ax, ay, bx, by = seg
+    ux, uy = bx - ax, by - ay
+    den = ux * ux + uy * uy
+    ok = den > 0
+    t0 = ((px - ax) * ux + (py - ay) * uy) / np.where(ok, den, 1.0)
+    slack = radius / np.sqrt(np.where(ok, den, 1.0))
+    return ~ok | (t0 + slack <= 0.0), ok & (t0 - slack >= 1.0)
+
+
+def _dominated(px: np.ndarray, py: np.ndarray, seg: tuple, radius: float, cand: np.ndarray) -> np.ndarray:
+    """``[M, k]`` the pairs (centre ``(px, py) [M, 1]``, candidate edge ``cand [k, 4]``, ``seg`` its
+    columns ``[1, k]``) that :func:`near_pairs` may drop (see there)."""
+    k = len(cand)
+    at_a, at_b = _end_classes(px, py, seg, radius)
+    solid = ~(at_a | at_b)
+    a, b = cand[:, :2], cand[:, 2:]
+    other = ~np.eye(k, dtype=bool)
+
+    def holds(v: np.ndarray) -> np.ndarray:  # [k, k]: edge j has vertex v_i as an end (j != i)
+        out = _ALL(v[:, None] == a[None], axis=-1) | _ALL(v[:, None] == b[None], axis=-1)
+        return (out & other).astype(np.float64)
+
+    return (at_a & (solid @ holds(a).T > 0)) | (at_b & (solid @ holds(b).T > 0))
 
 
 def _pair_d2(
@@ -140,30 +250,167 @@ def _pair_d2(
     return point_segment_d2(px, py, seg)
 
 
+def _row_min(values: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Element-wise minimum of ``values [P, ...]`` over each run of equal, sorted ``rows``: (row ids, minima).
+
+    The same numbers as ``np.minimum.reduceat(values, starts, axis=0)`` (a minimum is exact
+    in any order), without its slow strided loop: runs of one pair are copied, and longer
+    runs are folded in rank by rank.
+    """
+    starts = _starts(rows)
+    counts = np.empty(len(starts), dtype=np.intp)
+    np.subtract(starts[1:], starts[:-1], out=counts[:-1])
+    counts[-1] = len(rows) - starts[-1]
+    kmax = int(_MAX(counts))
+    if kmax == 1:
+        return rows, values
+    if int(_MIN(counts)) == kmax:  # every row has as many pairs
+        return rows[starts], np.minimum.reduce(values.reshape(len(starts), kmax, *values.shape[1:]), axis=1)
+    out = values[starts]
+    for j in range(1, kmax):
+        has = (counts > j).nonzero()[0]
+        out[has] = np.minimum(out[has], values[starts[has] + j])
+    return rows[starts], out
+
+
+def _pair_d2_classified(
+    centers: np.ndarray,
+    offsets: np.ndarray,
+    edges: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    radius: float | None = None,
+) -> np.ndarray:
+    """``[P, N]`` squared distance of ``centers[rows] - offsets`` to ``edges[cols]`` (what ``_pair_d2`` gives).
+
+    For ``|d_n| <= R`` the projection parameter of a sample moves at most ``R / |u|`` from
+    its centre's ``t0``, so a pair whose ``t0`` is that far inside ``[0, 1]`` has every
+    sample's nearest point in the segment's interior: its distance is the distance to the
+    line, ``|n . w|`` with the unit normal n (4 array operations per sample after ``w``
+    instead of ~10); a pair with ``t0 <= -R/|u|`` (or ``>= 1 + R/|u|``) has it at an end: a
+    point distance. Only the remaining pairs take the general clamped formula. ``w`` is
+    formed as there, ``(c - d_n) - a``, so the numbers equal the general formula's up to
+    rounding (~1e-16 relative), and exactly where the edge is axis-aligned.
+    """
+    ax, ay, bx, by = (v[cols] for v in _split(edges))
+    ux, uy = bx - ax, by - ay
+    den = ux * ux + uy * uy
+    cx, cy = centers[rows, 0], centers[rows, 1]
+    length = np.sqrt(den)
+    t0 = ((cx - ax) * ux + (cy - ay) * uy) / np.where(den > 0, den, 1.0)
+    slack = (_radius(offsets) if radius is None else radius) / np.where(den > 0, length, 1.0)
+    line = (den > 0) & (t0 - slack >= 0.0) & (t0 + slack <= 1.0)
+    at_a = (den == 0) | (t0 + slack <= 0.0)
+    at_b = (den > 0) & (t0 - slack >= 1.0)
+    general = ~(line | at_a | at_b)
+    if _ALL(general):
+        return _pair_d2(centers, offsets, edges, rows, cols)
+    wx = cx[:, None] - offsets[None, :, 0]  # [P, N]: (c - d_n) - a, as _pair_d2 forms it
+    wx -= ax[:, None]
+    wy = cy[:, None] - offsets[None, :, 1]
+    wy -= ay[:, None]
+    if _ALL(line):  # the common case: no scatter, every step in place
+        wy *= (ux / length)[:, None]
+        wx *= (uy / length)[:, None]
+        wy -= wx  # n x w
+        return np.multiply(wy, wy, out=wy)
+    out = np.empty((len(rows), len(offsets)))
+    for kind, sel in enumerate((line, at_a, at_b, general)):
+        i = sel.nonzero()[0]
+        if not len(i):
+            continue
+        if kind == 0:
+            nx, ny = (ux[i] / length[i])[:, None], (uy[i] / length[i])[:, None]
+            q = nx * wy[i] - ny * wx[i]
+            out[i] = q * q
+        elif kind == 1:
+            out[i] = wx[i] * wx[i] + wy[i] * wy[i]
+        elif kind == 2:
+            px, py = wx[i] - ux[i, None], wy[i] - uy[i, None]
+            out[i] = px * px + py * py
+        else:
+            out[i] = _pair_d2(centers, offsets, edges, rows[i], cols[i])
+    return out
+
+
 def nearest_distance(
     centers: np.ndarray,
     offsets: np.ndarray,
     edges: np.ndarray,
     near: NearPairs | None = None,
     rows: np.ndarray | None = None,
+    around: tuple[np.ndarray, float] | None = None,
+    radius: float | None = None,
 ) -> np.ndarray:
     """``[M, N]`` distance of ``centers[m] - offsets[n]`` to the nearest edge.
 
+    The edges that can be nearest to some sample are those within ``min + rho + 2R`` of the
+    centres' ball (centroid g, radius rho; any centre's nearest edge is within ``d(g) + rho``
+    and a sample moves at most R). When they are few, every centre is measured against
+    each of them by plain broadcasting over ``[M, E', N]`` - the arithmetic of
+    :func:`point_segment_d2`, so the same numbers - else candidate pairs are found per
+    centre (:func:`near_pairs`) and measured pair by pair.
+
     Args:
         near: ``near_pairs(centers, edges, 2 R + slack)`` if already computed.
-        rows: optional ``[M]`` bool; rows outside it are left at 0 (callers skip centres
-            whose answer is known, e.g. deep inside an area).
+        rows: optional ``[M]`` bool; rows outside it are 0 (callers skip centres whose
+            answer is known, e.g. deep inside an area) or, on the broadcast path, not
+            asked for (the caller overwrites them).
+        around: :func:`ball` of ``centers`` if known.
+        radius: the largest ``|offsets[n]|`` if known.
     """
-    near = near_pairs(centers, edges, 2 * _radius(offsets) + 1e-9) if near is None else near
-    out = np.zeros((len(centers), len(offsets)))
+    m, n = len(centers), len(offsets)
+    radius = _radius(offsets) if radius is None else radius
+    window = 2 * radius + 1e-9
+    if near is None and m and len(edges):
+        ball_dg = _ball(centers, edges, around)
+        _, rho, dg = ball_dg
+        keep = dg - rho <= _MIN(dg) + rho + window
+        if np.count_nonzero(keep) <= _DIRECT_EDGES and m * n <= _DIRECT_SAMPLES:
+            return _direct_distance(centers, offsets, edges[keep])
+        near = near_pairs(centers, edges, window, ball_dg, radius=radius)
+    near = near_pairs(centers, edges, window) if near is None else near
+    out = np.zeros((m, n))
     r, c = near.rows, near.cols
-    if rows is not None:
+    single = len(r) == m  # every centre has a pair: here exactly one, no minimum to take
+    if rows is not None and not _ALL(rows):
         keep = rows[r]
         r, c = r[keep], c[keep]
-    if len(r):
-        starts = _starts(r)
-        out[r[starts]] = np.sqrt(np.minimum.reduceat(_pair_d2(centers, offsets, edges, r, c), starts, axis=0))
+    if single and len(r) == m:
+        np.sqrt(_pair_d2_classified(centers, offsets, edges, r, c, radius), out=out)
+    elif single and len(r):
+        out[r] = np.sqrt(_pair_d2_classified(centers, offsets, edges, r, c, radius))
+    elif len(r):
+        ids, d2 = _row_min(_pair_d2_classified(centers, offsets, edges, r, c, radius), r)
+        if len(ids) == len(out):
+            np.sqrt(d2, out=out)
+        else:
+            out[ids] = np.sqrt(d2)
     return out
+
+
+def _direct_distance(centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``[M, N]`` distance of every sample to the nearest of (few) ``edges``, by broadcasting ``[M, E, N]``.
+
+    The operations of :func:`point_segment_d2` (``w = (c - d_n) - a``, clamped projection),
+    so the numbers are the same as the pair-by-pair path's general formula.
+    """
+    ax, ay, bx, by = (v[:, None] for v in _split(edges))  # [E, 1]
+    ux, uy = bx - ax, by - ay
+    den = ux * ux + uy * uy
+    den = np.where(den > 0, den, 1.0)
+    wx = (centers[:, 0:1] - offsets[None, :, 0])[:, None, :] - ax  # [M, E, N]
+    wy = (centers[:, 1:2] - offsets[None, :, 1])[:, None, :] - ay
+    t = wx * ux
+    t += wy * uy
+    t /= den
+    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)  # np.clip(t, 0, 1)
+    wx -= t * ux
+    wy -= t * uy
+    wx *= wx
+    wy *= wy
+    wx += wy
+    return np.sqrt(_MIN(wx, axis=1))
 
 
 def nearest_tangent(
@@ -210,22 +457,64 @@ def vertex_directions(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([pts, pts], axis=1), dirs
 
 
+def within(centers: np.ndarray, edges: np.ndarray, radius: float, ball: tuple | None = None) -> np.ndarray:
+    """``[M]`` bool: the centre is within ``radius`` of some edge (``dmin <= radius``), exactly.
+
+    Pruned like :func:`near_pairs`, but only edges that can come within ``radius`` of a
+    ball of centres are measured from its members, so states far from every edge (the
+    common case) cost one distance per edge. ``ball``: :func:`_ball` of the centres.
+    """
+    m = len(centers)
+    out = np.zeros(m, dtype=bool)
+    if m == 0 or len(edges) == 0:
+        return out
+    _, rho0, dg0 = _ball(centers, edges) if ball is None else ball
+    near = dg0 - rho0 <= radius + 1e-9  # d(c, e) >= d(g, e) - rho
+    if not _ANY(near):
+        return out
+    cand = near.nonzero()[0]
+    if m * len(cand) <= _DIRECT:  # an [M, k] table
+        seg = tuple(v[None] for v in _split(edges[cand]))
+        return _ANY(np.sqrt(point_segment_d2(centers[:, 0:1], centers[:, 1:2], seg)) <= radius, axis=1)
+    rows, cols, direct = _candidates(centers, edges, near, lambda dg, rho: dg - rho[:, None] <= radius + 1e-9)
+    if len(rows):
+        d = np.sqrt(
+            point_segment_d2(centers[rows, 0], centers[rows, 1], tuple(v[cols] for v in _split(edges)))
+        )
+        if direct:
+            return _ANY((d <= radius).reshape(m, -1), axis=1)
+        out[rows[d <= radius]] = True
+    return out
+
+
 def inside(
-    prepared: Any, centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray, near: NearPairs | None = None
+    prepared: Any,
+    centers: np.ndarray,
+    offsets: np.ndarray,
+    edges: np.ndarray,
+    near: NearPairs | None = None,
+    radius: float | None = None,
+    around: tuple[np.ndarray, float] | None = None,
 ) -> np.ndarray:
     """``[M, N]`` bool: ``centers[m] - offsets[n]`` lies in the (prepared) polygonal geometry.
 
     Only centres closer than the largest offset to the boundary are tested per sample;
-    all other samples share their centre's answer.
+    all other samples share their centre's answer. ``near`` (pairs with ``dmin``) is used
+    when given; else :func:`within` finds those centres. ``radius`` (the largest offset)
+    and ``around`` (the centres' :func:`ball`) are computed if not given.
     """
     n = len(offsets)
-    radius = _radius(offsets)
+    radius = _radius(offsets) if radius is None else radius
+    ball = _ball(centers, edges, around) if near is None and len(centers) and len(edges) else None
+    if ball is not None and _MIN(ball[2]) - ball[1] > radius + 1e-9:
+        # no edge comes within rho + R of the centroid: every sample shares its answer
+        g = ball[0]
+        return np.full((len(centers), n), bool(shapely.contains_xy(prepared, g[0], g[1])))
     inc = shapely.contains_xy(prepared, centers[:, 0], centers[:, 1])
-    out = np.repeat(inc[:, None], n, axis=1)
+    out = inc[:, None].repeat(n, axis=1)
     if radius > 0:
-        near = near_pairs(centers, edges, 2 * radius + 1e-9) if near is None else near
-        close = near.dmin <= radius
-        if close.any():
+        close = near.dmin <= radius if near is not None else within(centers, edges, radius, ball)
+        if _ANY(close):
             pts = centers[close][:, None, :] - offsets[None]
             out[close] = shapely.contains_xy(prepared, pts[..., 0].ravel(), pts[..., 1].ravel()).reshape(
                 -1, n

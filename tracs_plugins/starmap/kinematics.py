@@ -43,17 +43,18 @@ def _prefix(traj: np.ndarray, history: np.ndarray | None) -> np.ndarray:
     """``[K, 2, 2]`` the two states before ``traj[:, 0]``: last two observed, else extrapolated."""
     k = traj.shape[0]
     first = traj[:, 0]
+    n = 0 if history is None else len(history)
+    h1 = history[-1] if n >= 1 else np.full(2, np.nan)
+    h2 = history[-2] if n >= 2 else np.full(2, np.nan)
+    ok1, ok2 = bool(np.isfinite(h1).all()), bool(np.isfinite(h2).all())
+    if ok1 and ok2:
+        return np.broadcast_to(np.stack([h2, h1])[None], (k, 2, 2))
     second = traj[:, 1] if traj.shape[1] > 1 else traj[:, 0]
-    back = 2 * first - second  # constant-velocity extrapolation backwards
-    h1 = history[-1] if history is not None and len(history) >= 1 else np.full(2, np.nan)
-    h2 = history[-2] if history is not None and len(history) >= 2 else np.full(2, np.nan)
-    x1 = np.broadcast_to(h1, (k, 2)) if np.all(np.isfinite(h1)) else back
-    if np.all(np.isfinite(h2)) and np.all(np.isfinite(h1)):
-        x2 = np.broadcast_to(h2, (k, 2))
-    else:
-        x2 = 2 * x1 - first
-    if not (np.all(np.isfinite(h1)) and np.all(np.isfinite(h2))):
-        log.debug("focal history lacks its last two observations; extrapolating the trajectory backwards")
+    x1 = (
+        np.broadcast_to(h1, (k, 2)) if ok1 else 2 * first - second
+    )  # constant-velocity extrapolation backwards
+    x2 = 2 * x1 - first
+    log.debug("focal history lacks its last two observations; extrapolating the trajectory backwards")
     return np.stack([x2, x1], axis=1)
 
 
@@ -62,15 +63,16 @@ def kinematics(
 ) -> Kinematics:
     """Speed, acceleration and |yaw rate| of ``trajectories [K, T, 2]`` after ``history [H, 2]``."""
     full = np.concatenate([_prefix(trajectories, history), trajectories], axis=1)  # [K, T+2, 2]
-    vel = np.diff(full, axis=1) / dt  # [K, T+1, 2]
-    speed_ms = np.linalg.norm(vel, axis=-1)
+    vel = (full[:, 1:] - full[:, :-1]) / dt  # [K, T+1, 2], np.diff's operation
+    sq = vel * vel
+    speed_ms = np.sqrt(sq[..., 0] + sq[..., 1])  # np.linalg.norm(vel, axis=-1)'s own operations
     heading = np.arctan2(vel[..., 1], vel[..., 0])
-    turn = np.abs((np.diff(heading, axis=1) + np.pi) % (2 * np.pi) - np.pi) / dt
+    turn = np.abs((heading[:, 1:] - heading[:, :-1] + np.pi) % (2 * np.pi) - np.pi) / dt
     defined = (speed_ms[:, 1:] >= heading_min_speed) & (speed_ms[:, :-1] >= heading_min_speed)
     return Kinematics(
         velocity=vel[:, 1:],
         speed=speed_ms[:, 1:] * KMH_PER_MS,
-        acceleration=np.diff(speed_ms, axis=1) * KMH_PER_MS / dt,
+        acceleration=(speed_ms[:, 1:] - speed_ms[:, :-1]) * KMH_PER_MS / dt,
         yaw_rate=np.where(defined, turn, 0.0),
         moving=speed_ms[:, 1:] >= heading_min_speed,
     )

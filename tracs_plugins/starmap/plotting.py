@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from tracs_plugins.cache import atomic_write_bytes
+from tracs_plugins.files import atomic_write_bytes
 
 from .config import StarMapConfig
 from .features import SceneFeatures

@@ -30,11 +30,16 @@ import numpy as np
 from . import kernels
 from .agents import AgentSet
 from .config import StarMapConfig
-from .geometry import AREA, MapFeature
+from .geometry import AREA, LocalArea, MapFeature
 
 __all__ = ["MapProbe", "AgentProbe", "absent_value"]
 
 _FAR = 1e9  # metres
+
+
+def _zero_where(inside: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """``np.where(inside, 0.0, dist)`` (distances are 0 inside an area), skipped when nothing is inside."""
+    return np.where(inside, 0.0, dist) if np.logical_or.reduce(inside, axis=None) else dist
 
 
 def absent_value(relation: str, config: StarMapConfig) -> float:
@@ -50,10 +55,26 @@ class _States:
     ) -> None:
         self.x = x
         self.next = x + config.dt * velocity
-        speed = np.linalg.norm(velocity, axis=-1, keepdims=True)
+        speed = np.sqrt(
+            np.add.reduce(velocity * velocity, axis=-1, keepdims=True)
+        )  # np.linalg.norm's operations
         self.heading = np.where(moving[:, None], velocity / np.where(speed > 0, speed, 1.0), 0.0)
         self.moving = moving
         self.ray_end = x + config.faces_range * self.heading
+
+    @cached_property
+    def ball_x(self) -> tuple[np.ndarray, float]:
+        return kernels.ball(self.x)
+
+    @cached_property
+    def ball_next(self) -> tuple[np.ndarray, float]:
+        return kernels.ball(self.next)
+
+    @cached_property
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding box of the positions and next positions."""
+        both = np.concatenate([self.x, self.next])
+        return np.minimum.reduce(both, axis=0), np.maximum.reduce(both, axis=0)
 
 
 class MapProbe:
@@ -69,49 +90,84 @@ class MapProbe:
 
     # --- shared intermediates -------------------------------------------------------------
     @cached_property
-    def _window(self) -> float:
-        return 2.0 * float(np.sqrt((self.d**2).sum(axis=1)).max()) + 1e-9
+    def _radius(self) -> float:
+        """The largest sample offset ``|d_n|``."""
+        return float(np.sqrt(np.maximum.reduce(np.add.reduce(self.d * self.d, axis=1))))
 
     @cached_property
-    def _near_x(self) -> kernels.NearPairs:
-        return kernels.near_pairs(self.s.x, self.f.edges, self._window)
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding box of every sample point ``x - d_n`` and ``x' - d_n`` (rounding is monotone: it holds them all)."""
+        lo, hi = self.s.box
+        lo, hi = lo - np.maximum.reduce(self.d, axis=0), hi - np.minimum.reduce(self.d, axis=0)
+        return lo - 1e-9 * (1.0 + np.abs(lo)), hi + 1e-9 * (1.0 + np.abs(hi))
 
     @cached_property
-    def _near_next(self) -> kernels.NearPairs:
-        return kernels.near_pairs(self.s.next, self.f.edges, self._window)
+    def _inside_area(self) -> LocalArea:
+        """(areas) The union of the members that can contain a sample point."""
+        return self.f.local(*self._box, distance=False)
 
-    def _edge_dist(self, pts: np.ndarray, near: kernels.NearPairs, over: np.ndarray | None) -> np.ndarray:
+    @cached_property
+    def _distance_area(self) -> LocalArea:
+        """(areas) The boundary edges of every member that can be nearest to a sample point (no union)."""
+        return self.f.local(*self._box, distance=True)
+
+    @cached_property
+    def _edges(self) -> np.ndarray:
+        """The edges distances are measured to: the local union's (areas) or every segment (lines)."""
+        return self._distance_area.edges if self.f.kind == AREA else self.f.edges
+
+    def _edge_dist(self, pts: np.ndarray, over: np.ndarray | None, around: tuple) -> np.ndarray:
         rows = None
         if over is not None:  # areas: samples inside have distance 0, skip centres inside for all samples
-            rows = ~over.all(axis=1)
-        return kernels.nearest_distance(pts, self.d, self.f.edges, near=near, rows=rows)
+            rows = ~np.logical_and.reduce(over, axis=1)
+            if not np.logical_or.reduce(rows):
+                return np.zeros((len(pts), len(self.d)))
+        return kernels.nearest_distance(
+            pts, self.d, self._edges, rows=rows, around=around, radius=self._radius
+        )
+
+    def _absent(self, name: str) -> bool:
+        """(areas) The type turns out to have no area: ``over``/``enters``/``exits`` need not ask
+        (their local unions are then empty: 0, the default), distances learn it from their
+        local part, every other relation asks :attr:`MapFeature.present`."""
+        if name in ("over", "enters", "exits"):
+            return False
+        if name == "distance" or (name == "approaches" and self.config.approach_metric != "vertices"):
+            return self._distance_area.absent
+        return not self.f.present
+
+    def _inside(self, pts: np.ndarray, around: tuple) -> np.ndarray:
+        area = self._inside_area
+        if area.empty:
+            return np.zeros((len(pts), len(self.d)), dtype=bool)
+        return kernels.inside(area.prepared, pts, self.d, area.edges, radius=self._radius, around=around)
 
     @cached_property
     def over_x(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.x, self.d, self.f.edges, near=self._near_x)
+            return self._inside(self.s.x, self.s.ball_x)
         return self.distance_x <= self.config.line_tolerance
 
     @cached_property
     def over_next(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return kernels.inside(self.f.prepared, self.s.next, self.d, self.f.edges, near=self._near_next)
+            return self._inside(self.s.next, self.s.ball_next)
         return self.distance_next <= self.config.line_tolerance
 
     @cached_property
     def distance_x(self) -> np.ndarray:
         """Shapely distance at x (0 inside an area)."""
         if self.f.kind == AREA:
-            return np.where(self.over_x, 0.0, self._edge_dist(self.s.x, self._near_x, self.over_x))
-        return self._edge_dist(self.s.x, self._near_x, None)
+            over = self.over_x
+            return _zero_where(over, self._edge_dist(self.s.x, over, self.s.ball_x))
+        return self._edge_dist(self.s.x, None, self.s.ball_x)
 
     @cached_property
     def distance_next(self) -> np.ndarray:
         if self.f.kind == AREA:
-            return np.where(
-                self.over_next, 0.0, self._edge_dist(self.s.next, self._near_next, self.over_next)
-            )
-        return self._edge_dist(self.s.next, self._near_next, None)
+            over = self.over_next
+            return _zero_where(over, self._edge_dist(self.s.next, over, self.s.ball_next))
+        return self._edge_dist(self.s.next, None, self.s.ball_next)
 
     @cached_property
     def step_hits(self) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +200,12 @@ class MapProbe:
 
     # --- relations ------------------------------------------------------------------------
     def relation(self, name: str) -> np.ndarray:
-        """``[M, N]`` samples of relation ``name``."""
+        """``[M, N]`` samples of relation ``name``: bool for the 0/1 relations, else float (``[M, 1]``
+        of its default when the type has no area)."""
+        if self.f.kind == AREA and self._absent(name):
+            return np.full((len(self.s.x), 1), absent_value(name, self.config))
         if name == "over":
-            return self.over_x.astype(np.float64)
+            return self.over_x
         if name == "distance":
             return self.distance_x
         if name == "approaches":
@@ -154,28 +213,26 @@ class MapProbe:
                 v = self.f.vertices
                 now = kernels.nearest_distance(self.s.x, self.d, v)
                 nxt = kernels.nearest_distance(self.s.next, self.d, v)
-                return (nxt < now).astype(np.float64)
-            return (self.distance_next < self.distance_x).astype(np.float64)
+                return nxt < now
+            return self.distance_next < self.distance_x
         if name == "enters":
-            return (~self.over_x & self.over_next).astype(np.float64)
+            return ~self.over_x & self.over_next
         if name == "exits":
-            return (self.over_x & ~self.over_next).astype(np.float64)
+            return self.over_x & ~self.over_next
         if name == "intersects":
-            return self._segment_meets(self.s.next, self.over_next if self.f.kind == AREA else None).astype(
-                np.float64
-            )
+            return self._segment_meets(self.s.next, self.over_next if self.f.kind == AREA else None)
         if name == "crosses":
             touch, proper = self.step_hits
             if self.f.kind == AREA:
-                return ((self.over_x != self.over_next) | proper).astype(np.float64)
-            return proper.astype(np.float64)
+                return (self.over_x != self.over_next) | proper
+            return proper
         if name == "follows":
             return np.clip(self.cos, 0.0, 1.0)
         if name == "opposes":
             return np.clip(-self.cos, 0.0, 1.0)
         if name == "faces":
             meets = self._segment_meets(self.s.ray_end, None)
-            return (meets & self.s.moving[:, None]).astype(np.float64)
+            return meets & self.s.moving[:, None]
         raise KeyError(f"unknown relation {name!r}")
 
 
@@ -206,41 +263,87 @@ class AgentProbe:
         self.config = config
         self.r = agents.radius
         valid = agents.valid  # [A, T]
-        mu = np.where(valid[..., None], agents.positions, _FAR)  # invalid agents parked far away (finite)
-        spread = agents.std * np.sqrt((z**2).sum(-1)).max(axis=0)[:, None]  # [A, T] max sample displacement
-        self.cx = mu[:, :, 0, None] + agents.std[..., None] * z.transpose(1, 0, 2)[:, None, :, 0]  # [A, T, N]
-        self.cy = mu[:, :, 1, None] + agents.std[..., None] * z.transpose(1, 0, 2)[:, None, :, 1]
+        # invalid agents are parked far away (finite); `_parked`: some agent is, at some step
+        self._parked = not np.logical_and.reduce(valid, axis=None)
+        self._mu = np.where(valid[..., None], agents.positions, _FAR) if self._parked else agents.positions
+        self._std = agents.std
+        self._z = z.transpose(1, 0, 2)  # [A, N, 2]
+        self._n = z.shape[0]
         self.velocities = agents.velocities  # [A, T, 2]
         self.valid = valid
-        x = states.x.reshape(k, t, 2)
-        nxt = states.next.reshape(k, t, 2)
-        # [A, K, T] distances of the states (and next states) to the agents' mean positions
-        self._mean_x = np.hypot(x[None, ..., 0] - mu[:, None, :, 0], x[None, ..., 1] - mu[:, None, :, 1])
-        self._mean_next = np.hypot(
-            nxt[None, ..., 0] - mu[:, None, :, 0], nxt[None, ..., 1] - mu[:, None, :, 1]
-        )
-        self._spread = spread[:, None, :]  # [A, 1, T]
-        step_len = np.linalg.norm(nxt - x, axis=-1)  # [K, T]
+        self._centres: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    # --- pruning: which agents can matter -------------------------------------------------
+    @cached_property
+    def _spread(self) -> np.ndarray:
+        """``[A, 1, T]`` the largest sample displacement of each agent at each step."""
+        spread = np.maximum.reduce(np.sqrt(np.add.reduce(self._z * self._z, axis=-1)), axis=1)
+        return (self._std * spread[:, None])[:, None, :]
+
+    def _mean_dist(self, pts: np.ndarray) -> np.ndarray:
+        """``[A, K, T]`` distances of states ``pts`` to the agents' mean positions."""
+        p = pts.reshape(self.k, self.t, 2)
+        mu = self._mu
+        return np.hypot(p[None, ..., 0] - mu[:, None, :, 0], p[None, ..., 1] - mu[:, None, :, 1])
+
+    @cached_property
+    def _mean_x(self) -> np.ndarray:
+        return self._mean_dist(self.s.x)
+
+    @cached_property
+    def _mean_next(self) -> np.ndarray:
+        return self._mean_dist(self.s.next)
+
+    @cached_property
+    def _near_step(self) -> np.ndarray:
+        """Agents whose disc a sampled position can reach within one step of a state."""
+        step = self.s.next - self.s.x
+        step_len = np.sqrt(np.add.reduce(step * step, axis=-1)).reshape(self.k, self.t)
+        return np.logical_or.reduce(
+            self._mean_x - (self.r + self._spread) <= step_len[None], axis=(1, 2)
+        ).nonzero()[0]
+
+    @cached_property
+    def _near_ray(self) -> np.ndarray:
+        """Agents whose disc a sampled position can reach along a look-ahead ray."""
         reach = self.r + self._spread
-        self._near_step = np.flatnonzero((self._mean_x - reach <= step_len[None]).any(axis=(1, 2)))
-        self._near_ray = np.flatnonzero((self._mean_x - reach <= config.faces_range).any(axis=(1, 2)))
+        return np.logical_or.reduce(self._mean_x - reach <= self.config.faces_range, axis=(1, 2)).nonzero()[0]
+
+    @cached_property
+    def _nearest(self) -> np.ndarray:
+        """Agents that can be the nearest one of some sample at x or at x' (lower bound <= best upper bound)."""
         best = []
         for dm in (self._mean_x, self._mean_next):
-            ub = (dm + self._spread).min(axis=0, keepdims=True)
-            best.append(((dm - self._spread) <= ub).any(axis=(1, 2)))
-        self._nearest = np.flatnonzero(best[0] | best[1])
+            ub = np.minimum.reduce(dm + self._spread, axis=0, keepdims=True)
+            best.append(np.logical_or.reduce((dm - self._spread) <= ub, axis=(1, 2)))
+        return (best[0] | best[1]).nonzero()[0]
+
+    def _xy(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``[S, T, N]`` sampled centres of agents ``idx`` (made once per subset)."""
+        key = idx.tobytes()
+        out = self._centres.get(key)
+        if out is None:
+            mu, std, z = self._mu[idx], self._std[idx, :, None], self._z[idx][:, None]
+            out = (mu[:, :, 0, None] + std * z[..., 0], mu[:, :, 1, None] + std * z[..., 1])
+            self._centres[key] = out
+        return out
 
     # --- per-subset distances [S, K, T, N] ------------------------------------------------
     def _d2(self, idx: np.ndarray, pts: np.ndarray) -> np.ndarray:
         p = pts.reshape(self.k, self.t, 2)
-        dx = p[None, :, :, 0, None] - self.cx[idx][:, None]
-        dy = p[None, :, :, 1, None] - self.cy[idx][:, None]
-        return dx * dx + dy * dy
+        cx, cy = self._xy(idx)
+        dx = p[None, :, :, 0, None] - cx[:, None]
+        dy = p[None, :, :, 1, None] - cy[:, None]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return dx
 
     def _seg_d2(self, idx: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         pa, pb = a.reshape(self.k, self.t, 2), b.reshape(self.k, self.t, 2)
         seg = tuple(v[None, :, :, None] for v in (pa[..., 0], pa[..., 1], pb[..., 0], pb[..., 1]))
-        return kernels.point_segment_d2(self.cx[idx][:, None], self.cy[idx][:, None], seg)
+        cx, cy = self._xy(idx)
+        return kernels.point_segment_d2(cx[:, None], cy[:, None], seg)
 
     def _flat(self, v: np.ndarray) -> np.ndarray:
         return v.reshape(self.k * self.t, -1)
@@ -249,9 +352,15 @@ class AgentProbe:
         """``[K, T, N]`` distance to the nearest disc (0 inside)."""
         absent = float(self.config.absent_distance)
         if len(idx) == 0:
-            return np.full((self.k, self.t, self.cx.shape[-1]), absent)
-        d = np.maximum(np.sqrt(np.minimum.reduce(self._d2(idx, pts), axis=0)) - self.r, 0.0)
-        return np.where(d > _FAR / 2, absent, d)  # no valid agent at that step: the absent default
+            return np.full((self.k, self.t, self._n), absent)
+        d2 = self._d2(idx, pts)
+        d = d2[0] if len(idx) == 1 else np.minimum.reduce(d2, axis=0)
+        np.sqrt(d, out=d)
+        d -= self.r
+        np.maximum(d, 0.0, out=d)
+        if self._parked:
+            d = np.where(d > _FAR / 2, absent, d)  # no valid agent at that step: the absent default
+        return d
 
     @cached_property
     def dist_x(self) -> np.ndarray:
@@ -263,34 +372,35 @@ class AgentProbe:
 
     def _any_within(self, idx: np.ndarray, d2: np.ndarray | None) -> np.ndarray:
         if d2 is None or len(idx) == 0:
-            return np.zeros((self.k, self.t, self.cx.shape[-1]), dtype=bool)
+            return np.zeros((self.k, self.t, self._n), dtype=bool)
         return np.logical_or.reduce(d2 <= self.r * self.r, axis=0)
 
     def relation(self, name: str) -> np.ndarray:
-        r = self.r
-        step, ray = self._near_step, self._near_ray
         if name == "distance":
             return self._flat(self.dist_x)
         if name == "approaches":
-            return self._flat(self.dist_next < self.dist_x).astype(np.float64)
+            return self._flat(self.dist_next < self.dist_x)
+        r = self.r
+        step = self._near_step
+        ray = self._near_ray if name == "faces" else step
         if name in ("over", "enters", "exits"):
             a = self._any_within(step, self._d2(step, self.s.x) if len(step) else None)
             if name == "over":
-                return self._flat(a).astype(np.float64)
+                return self._flat(a)
             b = self._any_within(step, self._d2(step, self.s.next) if len(step) else None)
-            return self._flat(~a & b if name == "enters" else a & ~b).astype(np.float64)
+            return self._flat(~a & b if name == "enters" else a & ~b)
         if name == "intersects":
             hit = self._any_within(step, self._seg_d2(step, self.s.x, self.s.next) if len(step) else None)
-            return self._flat(hit).astype(np.float64)
+            return self._flat(hit)
         if name == "crosses":
             if len(step) == 0:
-                return np.zeros((self.k * self.t, self.cx.shape[-1]))
+                return np.zeros((self.k * self.t, self._n))
             seg = self._seg_d2(step, self.s.x, self.s.next) < r * r
             ends = np.maximum(self._d2(step, self.s.x), self._d2(step, self.s.next)) > r * r
-            return self._flat(np.logical_or.reduce(seg & ends, axis=0)).astype(np.float64)
+            return self._flat(np.logical_or.reduce(seg & ends, axis=0))
         if name == "faces":
             hit = self._any_within(ray, self._seg_d2(ray, self.s.x, self.s.ray_end) if len(ray) else None)
-            return self._flat(hit & self.s.moving.reshape(self.k, self.t, 1)).astype(np.float64)
+            return self._flat(hit & self.s.moving.reshape(self.k, self.t, 1))
         if name in ("follows", "opposes"):
             idx = self._nearest
             nearest = idx[np.argmin(self._d2(idx, self.s.x), axis=0)]  # [K, T, N] agent index

@@ -55,18 +55,40 @@ class StarMap:
 
     def __init__(self, config: StarMapConfig | None = None) -> None:
         self.config = config or StarMapConfig()
+        self._draws: dict[tuple, np.ndarray] = {}  # seeded samples, drawn once per config
 
     # --- samples --------------------------------------------------------------------------
+    def _drawn(self, key: tuple, draw: Any) -> np.ndarray:
+        """The samples ``draw()`` for ``key`` under the current config, drawn once (read-only)."""
+        full = (self.config.key, *key)
+        out = self._draws.get(full)
+        if out is None:
+            if len(self._draws) > 256:
+                self._draws.clear()
+            out = draw()
+            out.setflags(write=False)
+            self._draws[full] = out
+        return out
+
     def map_offsets(self, feature: str) -> np.ndarray:
-        """``[N, 2]`` translations of feature type ``feature`` in the N sampled maps (seeded)."""
-        idx = FEATURE_TYPES.index(feature)
-        rng = np.random.default_rng([int(self.config.seed), idx])
-        return rng.standard_normal((self.config.num_samples, 2)) * float(self.config.placement_std[feature])
+        """``[N, 2]`` translations of feature type ``feature`` in the N sampled maps (seeded, read-only)."""
+
+        def draw() -> np.ndarray:
+            rng = np.random.default_rng([int(self.config.seed), FEATURE_TYPES.index(feature)])
+            return rng.standard_normal((self.config.num_samples, 2)) * float(
+                self.config.placement_std[feature]
+            )
+
+        return self._drawn(("map", feature), draw)
 
     def agent_draws(self, cls: str, count: int) -> np.ndarray:
-        """``[N, A, 2]`` standard-normal draws of the A agents of class ``cls`` (scaled by their std)."""
-        rng = np.random.default_rng([int(self.config.seed), FEATURE_TYPES.index(cls)])
-        return rng.standard_normal((self.config.num_samples, count, 2))
+        """``[N, A, 2]`` standard-normal draws of the A agents of class ``cls`` (scaled by their std; read-only)."""
+
+        def draw() -> np.ndarray:
+            rng = np.random.default_rng([int(self.config.seed), FEATURE_TYPES.index(cls)])
+            return rng.standard_normal((self.config.num_samples, count, 2))
+
+        return self._drawn(("agents", cls, int(count)), draw)
 
     # --- features -------------------------------------------------------------------------
     def features(self, scene: Any, other_agents: Any = None, batch_index: int = 0) -> SceneFeatures:
@@ -104,7 +126,8 @@ class StarMap:
         traj, torch_ref = _to_numpy(trajectories)
         if traj.ndim != 3 or traj.shape[-1] != 2 or traj.shape[0] < 1 or traj.shape[1] < 1:
             raise StarMapError(f"Expected `trajectories` of shape [K, T, 2] but got {tuple(traj.shape)}")
-        bad = np.argwhere(~np.isfinite(traj).all(axis=-1))
+        finite = np.isfinite(traj)
+        bad = () if np.logical_and.reduce(finite, axis=None) else np.argwhere(~finite.all(axis=-1))
         if len(bad):
             k, t = bad[0]
             raise StarMapError(
@@ -146,9 +169,12 @@ class StarMap:
         return _convert(out, torch_ref)
 
     # --- internals ------------------------------------------------------------------------
-    def _parse_atoms(self, atoms: Iterable[str] | Mapping[str, SourceKind]) -> dict[str, SourceKind]:
+    def _parse_atoms(
+        self, atoms: Iterable[str] | Mapping[str, SourceKind]
+    ) -> dict[str, tuple[SourceKind, Any]]:
+        """Atom key -> (the kind asked for, its vocabulary entry)."""
         kinds = dict(atoms) if isinstance(atoms, Mapping) else {a: None for a in atoms}
-        parsed: dict[str, SourceKind] = {}
+        parsed: dict[str, tuple[SourceKind, Any]] = {}
         for key, kind in kinds.items():
             voc = lookup(str(key))
             if voc is None:
@@ -156,13 +182,13 @@ class StarMap:
                     f"atom `{key}` is not a StaR Map vocabulary atom; expected a relation(feature) over "
                     f"{list(RELATIONS)} x {list(FEATURE_TYPES)}, one of {list(KINEMATICS)} or {list(CONTEXT_ATOMS)}"
                 )
-            kind = SourceKind(kind) if kind is not None else voc.kind
-            if voc.kind.is_numeric != kind.is_numeric:
+            kind = voc.kind if kind is None else kind if isinstance(kind, SourceKind) else SourceKind(kind)
+            if kind is not voc.kind and voc.kind.is_numeric != kind.is_numeric:
                 raise StarMapError(
                     f"atom `{key}` is a {voc.kind.value} atom but was requested as {kind.value}; "
                     f"declare it as `source(..., {voc.kind.value})`"
                 )
-            parsed[str(key)] = kind
+            parsed[str(key)] = (kind, voc)
         return parsed
 
     def states_sources(
@@ -197,7 +223,11 @@ class StarMap:
         return _convert(self._compute(features, pos, kin, self._parse_atoms(atoms)), torch_ref)
 
     def _compute(
-        self, feats: SceneFeatures, traj: np.ndarray, kin: Kinematics, wanted: dict[str, SourceKind]
+        self,
+        feats: SceneFeatures,
+        traj: np.ndarray,
+        kin: Kinematics,
+        wanted: dict[str, tuple[SourceKind, Any]],
     ) -> dict[str, Any]:
         """All wanted atoms; very many states (grids for pictures) go in chunks of modes to bound memory."""
         k, t = traj.shape[:2]
@@ -222,32 +252,34 @@ class StarMap:
         return out
 
     def _compute_chunk(
-        self, feats: SceneFeatures, traj: np.ndarray, kin: Kinematics, wanted: dict[str, SourceKind]
+        self,
+        feats: SceneFeatures,
+        traj: np.ndarray,
+        kin: Kinematics,
+        wanted: dict[str, tuple[SourceKind, Any]],
     ) -> dict[str, Any]:
         cfg = self.config
         k, t = traj.shape[:2]
         states = _States(traj.reshape(-1, 2), kin.velocity.reshape(-1, 2), kin.moving.reshape(-1), cfg)
         probes: dict[str, Any] = {}
         out: dict[str, Any] = {}
-        for key, kind in wanted.items():
-            voc = lookup(key)
-            assert voc is not None
+        for key, (kind, voc) in wanted.items():
             if voc.name in KINEMATICS:
                 value = getattr(kin, voc.name)
-                out[key] = Normal(value, np.zeros_like(value)) if kind == SourceKind.DENSITY else value
+                out[key] = Normal(value, np.zeros(value.shape)) if kind == SourceKind.DENSITY else value
                 continue
             if voc.name in CONTEXT_ATOMS:
-                out[key] = np.full((k, t), 1.0 if feats.focal_class == CONTEXT_ATOMS[voc.name] else 0.0)
+                out[key] = (np.ones if feats.focal_class == CONTEXT_ATOMS[voc.name] else np.zeros)((k, t))
                 continue
             feature, relation = str(voc.argument), voc.name
             if feature not in probes:
                 probes[feature] = self._probe(feats, feature, states, (k, t))
             probe = probes[feature]
-            if probe is None:
-                samples = np.full((k * t, 1), absent_value(relation, cfg))
-            else:
-                samples = probe.relation(relation)
-            out[key] = self._moments(samples, kind, (k, t))
+            if probe is None:  # the moments of one constant sample
+                value = np.full((k, t), absent_value(relation, cfg))
+                out[key] = Normal(value, np.zeros((k, t))) if kind == SourceKind.DENSITY else value
+                continue
+            out[key] = self._moments(probe.relation(relation), kind, (k, t))
         return out
 
     def _probe(self, feats: SceneFeatures, feature: str, states: _States, shape: tuple[int, int]) -> Any:
@@ -257,17 +289,22 @@ class StarMap:
                 return None
             return AgentProbe(agents, states, shape, self.agent_draws(feature, agents.count), self.config)
         mf = feats.map_features[feature]
-        if not mf.present:
+        if not mf.maybe_present:  # areas: whether the members make any area is learnt when needed
             return None
         return MapProbe(mf, states, self.map_offsets(feature), self.config)
 
     def _moments(self, samples: np.ndarray, kind: SourceKind, shape: tuple[int, int]) -> Any:
-        mean = samples.mean(axis=1).reshape(shape)
+        """Mean (and, for densities, std) over the samples: ``ndarray.mean``/``std``'s own operations, unwrapped."""
+        n = samples.shape[1]
+        total = np.add.reduce(samples, axis=1, dtype=np.float64, keepdims=True)
+        mean = total / n
         if kind == SourceKind.DENSITY:
-            n = samples.shape[1]
             ddof = self.config.std_ddof if n > self.config.std_ddof else 0
-            return Normal(mean, samples.std(axis=1, ddof=ddof).reshape(shape))
-        return mean
+            dev = samples - mean
+            dev *= dev
+            var = np.add.reduce(dev, axis=1) / max(n - ddof, 0)
+            return Normal(mean.reshape(shape), np.sqrt(var).reshape(shape))
+        return mean.reshape(shape)
 
 
 def _convert(values: dict[str, Any], torch_ref: Any) -> dict[str, Any]:

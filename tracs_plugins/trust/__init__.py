@@ -3,12 +3,15 @@
 - :mod:`.features`: the 43 hand-crafted features of Table 3 (+ latents), vectorised.
 - :mod:`.targets`: w* from a 1000-point grid minimising expected ADE.
 - :mod:`.network`: the two-branch MLP (:class:`TrustHead`, plain ``nn.Module``).
-- :mod:`.module`: :class:`TrustHeadModule` (LightningModule) and its datamodule.
 - :mod:`.sweep`: gate policies and the theta sweep for bMinADE1.
 - :mod:`.gate`: :class:`TrustGate`, loaded from the fitted checkpoint.
-- :mod:`.fit` / :mod:`.pipeline` / :mod:`.cli`: ``tracs trust fit`` end to end.
+- :mod:`.inputs` / :mod:`.symbolic`: a split's inputs from its prediction cache and TraCS scores.
+- :mod:`.evaluate` / :mod:`.runs`: a fitted gate on a split (``tracs trust evaluate``).
 
-Names are loaded on first use so ``import tracs_plugins.trust`` stays light.
+The fit trains with Lightning, so it lives in :mod:`tracs_plugins.lightning`
+(:mod:`~tracs_plugins.lightning.trust_module`, :mod:`~tracs_plugins.lightning.trust_fit`);
+nothing in this package imports Lightning. Names are loaded on first use so
+``import tracs_plugins.trust`` stays light.
 """
 
 from __future__ import annotations
@@ -24,15 +27,12 @@ __all__ = [
     "trust_latents",
     "optimal_weights",
     "TrustHead",
-    "TrustHeadModule",
-    "TrustDataModule",
     "TrustConfig",
     "TrustGate",
     "TrustInputs",
     "threshold_sweep",
     "apply_policy",
-    "fit_trust",
-    "run_fit",
+    "load_split",
     "run_evaluate",
 ]
 
@@ -44,16 +44,13 @@ _WHERE = {
     "trust_latents": "features",
     "optimal_weights": "targets",
     "TrustHead": "network",
-    "TrustHeadModule": "module",
-    "TrustDataModule": "module",
     "TrustConfig": "config",
     "TrustGate": "gate",
     "TrustInputs": "inputs",
     "threshold_sweep": "sweep",
     "apply_policy": "sweep",
-    "fit_trust": "fit",
-    "run_fit": "pipeline",
-    "run_evaluate": "pipeline",
+    "load_split": "runs",
+    "run_evaluate": "runs",
 }
 
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from tracs_plugins.config_io import load_config, load_config_file
 
 __all__ = ["TrustConfig", "DEFAULT_THRESHOLDS", "POLICIES", "SELECT_BY"]
 
@@ -38,8 +40,10 @@ class TrustConfig:
         num_workers: DataLoader workers (features are in memory; 0 is fastest).
         scoring_batch_size: scenes per TraCS scorer call when computing symbolic scores.
         scoring_workers: processes computing TraCS scores in parallel (0: in-process).
-        torch_threads: intra-op threads during the fit (None: torch's default). The head
-            is tiny; on shared or small CPUs 1 thread is often several times faster.
+        torch_threads: intra-op threads during the fit. The head has ~27k parameters and
+            batches of 256 rows: one thread is the fastest on any CPU (more threads only add
+            synchronisation, and on a shared machine OpenMP spin-waits cost up to ~30x).
+            None: the cores this process may use (:func:`tracs_plugins.runtime.choose_threads`).
     """
 
     seed: int = 0
@@ -67,7 +71,7 @@ class TrustConfig:
     num_workers: int = 0
     scoring_batch_size: int = 32
     scoring_workers: int = 0
-    torch_threads: int | None = None
+    torch_threads: int | None = 1
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
@@ -93,17 +97,10 @@ class TrustConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> TrustConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown trust settings {unknown}; known: {sorted(known)}")
-        return cls(**data)
+        """Validated settings from a mapping (:func:`tracs_plugins.config_io.load_config`)."""
+        return load_config(cls, data, source=source)
 
     @classmethod
     def from_yaml(cls, path: str | Path, **overrides: Any) -> TrustConfig:
-        """Settings from a YAML mapping (``configs/trust/*.yaml``), then ``overrides``."""
-        from tracs_plugins.config_io import read_yaml_mapping
-
-        data = read_yaml_mapping(path, "trust config")
-        data.update({k: v for k, v in overrides.items() if v is not None})
-        return cls.from_dict(data, source=str(path))
+        """Settings from a YAML mapping (the shipped ``configs/trust/*.yaml``), then ``overrides``."""
+        return load_config_file(cls, path, "trust config", **overrides)

@@ -16,8 +16,9 @@ from typing import Any
 
 import torch
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.files import atomic_write_text
 from tracs_plugins.trust.config import DEFAULT_THRESHOLDS
+from tracs_plugins.trust.csv_io import write_csv, write_sweep_csv
 from tracs_plugins.trust.features import TrustInputError
 from tracs_plugins.trust.gate import TrustGate
 from tracs_plugins.trust.inputs import TrustInputs
@@ -166,8 +167,6 @@ def _markdown(ev: TrustEvaluation, title: str) -> str:
 
 def write_evaluation(ev: TrustEvaluation, out_dir: str | Path, stem: str = "test", title: str = "Trust gate on the test split") -> list[Path]:
     """Write ``<stem>_results.{json,csv,md}``, ``<stem>_scenarios.csv`` and ``sweep_<stem>.csv``."""
-    from tracs_plugins.trust.fit import write_csv, write_sweep_csv
-
     out_dir = Path(out_dir)
     paths = [out_dir / f"{stem}_results.json", out_dir / f"{stem}_results.csv", out_dir / f"{stem}_results.md",
              out_dir / f"{stem}_scenarios.csv", out_dir / f"sweep_{stem}.csv"]

@@ -1,6 +1,6 @@
 """The fitted trust gate: a trust head, its threshold and policy, loaded from one checkpoint.
 
-The checkpoint is a Lightning checkpoint of :class:`~tracs_plugins.trust.module.TrustHeadModule`
+The checkpoint is a Lightning checkpoint of :class:`~tracs_plugins.lightning.trust_module.TrustHeadModule`
 (``state_dict`` + ``hyper_parameters``) with one extra key, :data:`GATE_KEY`, holding
 the selected ``theta``, the default policy, the feature names and latent size the
 head was fitted with, and the sweep that chose theta.
@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from tracs_plugins.cache import atomic_write_bytes
+from tracs_plugins.files import atomic_write_bytes
 from tracs_plugins.trust.config import POLICIES
 from tracs_plugins.trust.features import TRUST_FEATURE_NAMES, TrustInputError
 from tracs_plugins.trust.network import TrustHead

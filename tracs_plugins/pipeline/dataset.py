@@ -1,6 +1,6 @@
 """One split of an AV2-layout folder as a map-style dataset, and the batch collate.
 
-Items are the tensors of :func:`tracs_plugins.lightning.features.extract_features`;
+Items are the tensors of :func:`tracs_plugins.pipeline.features.extract_features`;
 :func:`collate_scenarios` pads agents and polylines to the largest scenario of the
 batch (masks say what is real), so batches carry no fixed-size padding.
 """
@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from tracs_plugins.cache import atomic_write_bytes
-from tracs_plugins.lightning.features import FeatureConfig, extract_features
+from tracs_plugins.files import atomic_write_bytes
+from tracs_plugins.pipeline.features import FeatureConfig, extract_features
 
 __all__ = ["AV2ScenarioDataset", "collate_scenarios", "ChunkKey"]
 

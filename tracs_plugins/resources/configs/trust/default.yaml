@@ -25,4 +25,4 @@ wandb_project: tracs-trust
 num_workers: 0
 scoring_batch_size: 32     # scenes per TraCS scorer call
 scoring_workers: 0         # processes computing TraCS scores in parallel (0: in-process)
-torch_threads: null        # intra-op threads during the fit (null: torch default; 1 is often faster on shared CPUs)
+torch_threads: 1           # intra-op threads during the fit: 1 is fastest for this tiny head (null: automatic)

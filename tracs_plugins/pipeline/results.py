@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import io
 import json
-import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -29,18 +28,16 @@ from typing import Any
 
 import numpy as np
 
-from tracs_plugins.cache import atomic_write_bytes, atomic_write_text
+from tracs_plugins.files import atomic_replace_from, atomic_write_bytes, atomic_write_text
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = [
     "ScenarioResults",
     "aggregate_metrics",
     "write_metrics_files",
-    "write_run_outputs",
     "write_submission",
 ]
 
-logger = logging.getLogger(__name__)
 
 #: The two arms of the comparison (Table 1's Base and +TraCS columns).
 ARMS: tuple[str, ...] = ("base", "tracs")
@@ -223,8 +220,6 @@ def write_submission(
     ``trajectories`` is ``[N, K, 60, 2]``; ``probabilities`` ``[N, K]`` (renormalised
     in float64 so av2's sum check holds after float32 storage). Written atomically.
     """
-    import tempfile
-
     from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
 
     probs = np.asarray(probabilities, dtype=np.float64)
@@ -234,70 +229,5 @@ def write_submission(
         str(s): (probs[i], {str(t): traj[i]}) for i, (s, t) in enumerate(zip(scenario_id, track_id, strict=True))
     }
     submission = ChallengeSubmission(predictions)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".submission.") as tmp:
-        tmp_file = Path(tmp) / path.name
-        submission.to_parquet(tmp_file)
-        atomic_write_bytes(path, tmp_file.read_bytes())
-    return path
-
-
-def _write_table1(metrics: Mapping[str, float], backbone: str, out_dir: Path) -> list[Path]:
-    """Table 1 (Markdown, CSV, LaTeX) through the reports' writer."""
-    try:
-        from tracs_plugins.reports.table1 import write_table1
-    except ImportError as exc:  # the reports are an optional part of an install
-        logger.warning("Table 1 not written: %s (metrics.json/csv hold the same numbers)", exc)
-        return []
-
-    written = write_table1({backbone: dict(metrics)}, out_dir)
-    if isinstance(written, Mapping):
-        return [Path(p) for p in written.values()]
-    if isinstance(written, str | Path):
-        return [Path(written)]
-    return [Path(p) for p in (written or [])]
-
-
-def _log_images(loggers: Sequence[Any], images: Sequence[Path]) -> None:
-    """Pictures to every logger that takes images (wandb); the PNG files are on disk anyway."""
-    for lg in loggers:
-        if images and hasattr(lg, "log_image"):
-            for image in images:
-                lg.log_image(key=f"tracs/{image.stem}", images=[str(image)])
-
-
-def write_run_outputs(
-    out_dir: str | Path,
-    results: ScenarioResults,
-    metrics: Mapping[str, float],
-    info: Mapping[str, Any],
-    backbone: str,
-    loggers: Sequence[Any] = (),
-    plots: bool = True,
-    predictions: tuple[list[str], list[str], np.ndarray, np.ndarray] | None = None,
-) -> dict[str, list[Path]]:
-    """Every file of a TraCS test run, written atomically into ``out_dir``.
-
-    ``results.parquet`` (per-scenario rows), ``metrics.json``/``metrics.csv``,
-    ``table1.*`` (when there are metrics), ``run_info.json``, ``plots/*.png`` (logged to
-    wandb too) and, given ``predictions`` (ids, tracks, trajectories, fused
-    probabilities), ``submission.parquet`` in the AV2 challenge format.
-    """
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written: dict[str, list[Path]] = {"results": [results.write_parquet(out_dir / "results.parquet")]}
-    written["metrics"] = write_metrics_files(metrics, out_dir)
-    atomic_write_text(out_dir / "run_info.json", json.dumps(dict(info), indent=2, sort_keys=True, default=str) + "\n")
-    written["info"] = [out_dir / "run_info.json"]
-    if results.metric_names:
-        written["table1"] = _write_table1(metrics, backbone, out_dir)
-    if plots:
-        from tracs_plugins.lightning.result_plots import write_plots
-
-        written["plots"] = write_plots(results, out_dir / "plots")
-        _log_images(loggers, written["plots"])
-    if predictions is not None:
-        sids, tids, traj, probs = predictions
-        written["submission"] = [write_submission(out_dir / "submission.parquet", sids, tids, traj, probs)]
-    return written
+    atomic_replace_from(path, submission.to_parquet)
+    return Path(path)

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["BackboneCheckpointError", "load_backbone_weights", "extract_backbone_state"]
+__all__ = ["BackboneCheckpointError", "MissingWeightsError", "load_backbone_weights", "extract_backbone_state"]
 
 logger = logging.getLogger(__name__)
 
@@ -24,6 +24,10 @@ _PREFIXES = ("backbone.", "model.", "module.", "net.")
 
 class BackboneCheckpointError(RuntimeError):
     """A checkpoint that does not fit the configured backbone."""
+
+
+class MissingWeightsError(BackboneCheckpointError):
+    """A backbone with parameters asked to predict without trained weights."""
 
 
 def _sample(keys: list[str], n: int = 5) -> str:

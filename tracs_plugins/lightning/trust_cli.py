@@ -3,19 +3,20 @@
 Examples::
 
     tracs trust fit --val-cache cache/val --test-cache cache/test --data-root data \\
-        --rules configs/rules/all.resin --out runs/trust [--seed 0] [--config configs/trust/default.yaml]
+        --rules all --out runs/trust [--seed 0] [--config my_trust.yaml]
     tracs trust evaluate --checkpoint runs/trust/trust_head.ckpt --cache cache/test \\
-        --data-root data --rules configs/rules/all.resin --out runs/trust_eval
+        --data-root data --rules all --out runs/trust_eval
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
 from pathlib import Path
+
+from tracs_plugins.runtime import quiet_libraries
 
 __all__ = ["main", "build_parser"]
 
@@ -29,12 +30,13 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--test-cache", required=True, type=Path, help="prediction cache of the test split")
     fit.add_argument("--out", required=True, type=Path, help="output folder (checkpoint, results, plots)")
     fit.add_argument("--data-root", type=Path, help="AV2-layout data root: <root>/<split>/<scenario_id>/")
-    fit.add_argument("--rules", nargs="+", type=Path, help="Resin rule file(s), e.g. configs/rules/all.resin")
+    fit.add_argument("--rules", nargs="+", help="Resin rule file(s) or a shipped program's name, e.g. all")
     fit.add_argument("--val-split", default=None, help="split folder of the val scenes (default: manifest, else 'val')")
     fit.add_argument("--test-split", default=None, help="split folder of the test scenes (default: manifest, else 'test')")
     fit.add_argument("--symbolic-val", type=Path, help="precomputed TraCS scores of the val cache (.pt)")
     fit.add_argument("--symbolic-test", type=Path, help="precomputed TraCS scores of the test cache (.pt)")
-    fit.add_argument("--config", type=Path, help="YAML of trust settings (configs/trust/default.yaml)")
+    fit.add_argument("--config", type=Path, help="YAML of trust settings (default: the paper's, as in the shipped "
+                     "configs/trust/default.yaml)")
     fit.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
     fit.add_argument("--max-epochs", type=int, default=None, help="overrides the config's max_epochs")
     fit.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline by default)")
@@ -45,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--cache", required=True, type=Path, help="prediction cache to evaluate")
     ev.add_argument("--out", required=True, type=Path)
     ev.add_argument("--data-root", type=Path)
-    ev.add_argument("--rules", nargs="+", type=Path)
+    ev.add_argument("--rules", nargs="+", help="Resin rule file(s) or a shipped program's name, e.g. all")
     ev.add_argument("--split", default=None)
     ev.add_argument("--symbolic", type=Path, help="precomputed TraCS scores of the cache (.pt)")
     ev.add_argument("--config", type=Path)
@@ -60,16 +62,34 @@ def _config(path: Path | None, **overrides):  # noqa: ANN202
     return TrustConfig.from_dict({k: v for k, v in overrides.items() if v is not None})
 
 
+def _summary(summary: dict) -> str:
+    """A few lines instead of the whole summary.json: the gate, its effect on the test split, the files."""
+    test = summary["test"]
+    lines = [
+        f"trust head: best epoch {summary['best_epoch']} (val BCE {summary['best_val_loss']:.5f}, "
+        f"{summary['epochs_run']} epochs), theta = {summary['theta']:.2f} chosen on the internal fold "
+        f"({summary['n_internal_fold']:,} of {summary['n_val']:,} val scenarios)",
+        f"test split: {summary['n_test']:,} scenarios, gate fired on {100 * summary['gate_rate_test']:.0f}%",
+    ]
+    gated = test.get(f"gated_{summary['policy']}", {})
+    for group in ("overall", "balanced"):
+        base, tracs = test["base"].get(f"bMinADE1/{group}"), gated.get(f"bMinADE1/{group}")
+        if base is not None and tracs is not None:
+            lines.append(f"  bMinADE1 {group:<9} Base {base:.4f} -> +TraCS {tracs:.4f} ({100 * (tracs - base) / base:+.2f}%)")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=os.environ.get("TRACS_LOG_LEVEL", "WARNING"), format="%(levelname)s %(name)s: %(message)s")
+    quiet_libraries()
     os.environ.setdefault("WANDB_MODE", "offline")
     from tracs_plugins.cache import CacheError
     from tracs_plugins.trust.features import TrustInputError
 
     try:
         if args.command == "fit":
-            from tracs_plugins.trust.pipeline import run_fit
+            from tracs_plugins.lightning.trust_fit import run_fit
 
             config = _config(args.config, seed=args.seed, max_epochs=args.max_epochs, wandb=args.wandb or None,
                              scoring_workers=args.scoring_workers)
@@ -77,17 +97,19 @@ def main(argv: list[str] | None = None) -> int:
                 args.val_cache, args.test_cache, args.out, args.data_root, args.rules, config,
                 args.val_split, args.test_split, args.symbolic_val, args.symbolic_test,
             )
-            print(json.dumps({k: summary[k] for k in ("checkpoint", "theta", "best_epoch", "n_test", "test")},
-                             indent=2))
-            print(f"results: {args.out / 'test_results.md'}")
+            print(_summary(summary))
+            print(f"results: {args.out / 'test_results.md'} (all numbers: {args.out / 'summary.json'}); "
+                  f"checkpoint: {summary['checkpoint']}")
         else:
-            from tracs_plugins.trust.pipeline import run_evaluate
+            from tracs_plugins.trust.runs import run_evaluate
 
             evaluation = run_evaluate(args.checkpoint, args.cache, args.out, args.data_root, args.rules,
                                       args.split, args.symbolic, _config(args.config))
-            print(json.dumps({"theta": evaluation.theta, "metrics": evaluation.metrics}, indent=2))
+            base, gated = evaluation.metrics["base"], evaluation.metrics[f"gated_{evaluation.policy}"]
+            print(f"theta = {evaluation.theta:.2f}; bMinADE1 overall Base {base['bMinADE1/overall']:.4f} -> "
+                  f"+TraCS {gated['bMinADE1/overall']:.4f}")
             print(f"results: {args.out / 'eval_results.md'}")
     except (TrustInputError, CacheError, ValueError, FileNotFoundError) as exc:
-        print(f"tracs trust {args.command}: error: {exc}", file=sys.stderr)
+        print(f"tracs trust {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     return 0

@@ -11,27 +11,38 @@ writes, under ``out_dir``:
 from __future__ import annotations
 
 import csv
-import io
+import json
 import logging
-import os
 import shutil
 import tempfile
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import lightning.pytorch as pl
 import torch
+from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.loggers import CSVLogger
 
-from tracs_plugins.cache import atomic_write_text
+from tracs_plugins.cache import read_manifest
+from tracs_plugins.files import atomic_write_text
+from tracs_plugins.lightning.loggers import wandb_logger
+from tracs_plugins.lightning.trust_module import TrustDataModule, TrustHeadModule, TrustTensors, split_folds
+from tracs_plugins.reports.trust_plots import plot_learning_curves
+from tracs_plugins.runtime import configure_threads
 from tracs_plugins.trust.config import TrustConfig
+from tracs_plugins.trust.csv_io import write_sweep_csv
+from tracs_plugins.trust.evaluate import evaluate_gate, write_evaluation
 from tracs_plugins.trust.features import TrustInputError, trust_feature_names
 from tracs_plugins.trust.gate import TrustGate, save_gate_checkpoint
 from tracs_plugins.trust.inputs import TrustInputs
+from tracs_plugins.trust.runs import load_split, write_sweep_plots, write_table1_files
 from tracs_plugins.trust.sweep import SweepResult, threshold_sweep
 from tracs_plugins.trust.targets import optimal_weights
 
-__all__ = ["TrustFit", "fit_trust", "read_learning_curves", "write_csv", "write_sweep_csv"]
+__all__ = ["TrustFit", "fit_trust", "read_learning_curves", "run_fit"]
 
 log = logging.getLogger(__name__)
 
@@ -87,40 +98,15 @@ def read_learning_curves(metrics_csv: str | Path) -> list[dict[str, float]]:
     return [by_epoch[e] for e in sorted(by_epoch)]
 
 
-def write_csv(path: str | Path, columns: list[str], rows: list[dict[str, Any]]) -> None:
-    """Atomically write ``rows`` (floats with 6 decimals) under a header of ``columns``."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(columns)
-    for r in rows:
-        writer.writerow([f"{r[c]:.6f}" if isinstance(r[c], float) else r[c] for c in columns])
-    atomic_write_text(path, buffer.getvalue())
-
-
-def write_sweep_csv(sweep: SweepResult, path: str | Path) -> None:
-    cols = ["policy", "theta", "overall", "balanced", "delta_overall", "delta_balanced", "gated_fraction"]
-    write_csv(path, cols, sweep.rows)
-
-
 def _loggers(config: TrustConfig, out_dir: Path) -> list[Any]:
-    from lightning.pytorch.loggers import CSVLogger
-
     loggers: list[Any] = [CSVLogger(save_dir=str(out_dir), name="logs", version="fit")]
     if config.wandb:
-        from lightning.pytorch.loggers import WandbLogger
-
-        offline = os.environ.get("WANDB_MODE", "offline") != "online"
-        loggers.append(WandbLogger(project=config.wandb_project, save_dir=str(out_dir), offline=offline))
+        loggers.append(wandb_logger(config.wandb_project, out_dir))
     return loggers
 
 
 def _train(config: TrustConfig, inputs: TrustInputs, features: torch.Tensor, targets: torch.Tensor,
            train_idx: torch.Tensor, val_idx: torch.Tensor, out_dir: Path, ckpt_dir: Path) -> tuple[Any, Any]:
-    import lightning.pytorch as pl
-    from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
-
-    from tracs_plugins.trust.module import TrustDataModule, TrustHeadModule, TrustTensors
-
     data = TrustTensors(features, inputs.latents, targets)
     datamodule = TrustDataModule(
         data.subset(train_idx), data.subset(val_idx), config.batch_size, config.seed, config.num_workers
@@ -179,8 +165,7 @@ def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: s
     """
     config = config or TrustConfig()
     before = torch.get_num_threads()
-    if config.torch_threads:
-        torch.set_num_threads(int(config.torch_threads))
+    configure_threads(requested=config.torch_threads)
     try:
         return _fit_trust(inputs, config, Path(out_dir))
     finally:
@@ -188,8 +173,6 @@ def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: s
 
 
 def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path) -> TrustFit:
-    from tracs_plugins.trust.module import split_folds
-
     out_dir.mkdir(parents=True, exist_ok=True)
     train_idx, val_idx = split_folds(len(inputs), config.val_fraction, config.seed)
     features = inputs.features().float()
@@ -242,3 +225,56 @@ def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path) -> Trust
     curves = read_learning_curves(out_dir / "logs" / "fit" / "metrics.csv")
     log.info("trust head: best epoch %d (val BCE %.5f), theta = %.2f", best_epoch, best_val, sweep.theta)
     return TrustFit(ckpt_path, gate, sweep, best_epoch, best_val, epochs_run, curves, train_idx, val_idx, targets)
+
+
+def run_fit(
+    val_cache: str | Path,
+    test_cache: str | Path,
+    out: str | Path,
+    data_root: str | Path | None = None,
+    rules: str | Path | Sequence[str | Path] | None = None,
+    config: TrustConfig | None = None,
+    val_split: str | None = None,
+    test_split: str | None = None,
+    symbolic_val: str | Path | None = None,
+    symbolic_test: str | Path | None = None,
+) -> dict[str, Any]:
+    """Fit on the val cache, report on the test cache; returns the summary also written to ``summary.json``."""
+    config = config or TrustConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    val = load_split(val_cache, data_root, val_split, rules, config, symbolic_val, default_split="val")
+    test = load_split(test_cache, data_root, test_split, rules, config, symbolic_test, default_split="test")
+    if test.latent_dim != val.latent_dim:
+        raise TrustInputError(
+            f"{test_cache}: latent size {test.latent_dim} differs from the val cache's {val.latent_dim} "
+            f"({val_cache}); both caches must come from the same backbone"
+        )
+    fit = fit_trust(val, config, out)
+    evaluation = evaluate_gate(fit.gate, test, config.thresholds)
+    files = write_evaluation(evaluation, out)
+    files.append(plot_learning_curves(fit.curves, fit.best_epoch, out / "learning_curves.png"))
+    files += write_sweep_plots(evaluation, out, fit.gate)
+    files += write_table1_files(evaluation, out, str(read_manifest(test_cache).get("backbone") or "backbone"))
+    summary = {
+        "checkpoint": str(fit.checkpoint),
+        "theta": fit.gate.theta,
+        "policy": fit.gate.policy,
+        "best_epoch": fit.best_epoch,
+        "best_val_loss": fit.best_val_loss,
+        "epochs_run": fit.epochs_run,
+        "n_val": len(val),
+        "n_train_fold": len(fit.train_index),
+        "n_internal_fold": len(fit.val_index),
+        "n_test": len(test),
+        "w_star_at_0": float((fit.targets == 0).float().mean()),
+        "w_star_at_1": float((fit.targets == 1).float().mean()),
+        "internal_sweep_best": fit.sweep.best(config.policy, config.select_by),
+        "gate_rate_test": float(sum(r["w_binary"] > 0 for r in evaluation.scenarios) / max(1, len(test))),
+        "test": {m: {k: v for k, v in evaluation.metrics[m].items() if k.startswith(("bMinADE", "bMinFDE"))}
+                 for m in evaluation.metrics},
+        "files": sorted(str(p) for p in files),
+        "config": config.to_dict(),
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+    return summary

@@ -11,11 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracs_plugins.lightning.results import (
+from tracs_plugins.pipeline.outputs import write_run_outputs
+from tracs_plugins.pipeline.results import (
     ScenarioResults,
     aggregate_metrics,
     write_metrics_files,
-    write_run_outputs,
     write_submission,
 )
 from tracs_plugins.vocabulary import AGENT_CLASSES

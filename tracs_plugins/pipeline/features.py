@@ -1,15 +1,14 @@
 """Agent-centric tensors of one AV2 scenario folder, built with array operations.
 
 The reference backbone (and any backbone that wants the same inputs) reads these
-tensors. They are built from the very files :func:`tracs_plugins.scene.load_scene`
-reads (``scenario_<id>.parquet`` and ``log_map_archive_*.json``) but straight from
-the parquet table and the map JSON: av2's object model builds one Python object per
-state; the column arrays used here take ~9 ms for the real AV2 scenario against ~35 ms
-for ``load_scene`` (16 vs 46 ms on the larger SUMO maps), and need no av2 objects.
+tensors. They come from the project's one AV2 reader (:mod:`tracs_plugins.av2io`), the
+same parsed parquet columns and map JSON that :func:`tracs_plugins.scene.load_scene`
+builds av2's objects from, but straight from the column arrays: av2's object model
+builds one Python object per state; the arrays need none.
 
 Frames: everything model-facing is in the focal agent's frame at the last observed
 step (origin = focal position, x axis = focal heading); ``origin`` and ``rotation``
-map it back (``global = local @ rotation.T + origin``).
+map it back (``global = local @ rotation.T + origin``, :mod:`tracs_plugins.frames`).
 """
 
 from __future__ import annotations
@@ -22,11 +21,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
-import torch
 
+from tracs_plugins.av2io import SceneError, find_scenario_files, read_map_file, read_scenario_table
+from tracs_plugins.constants import AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import class_index
-from tracs_plugins.scene import DEFAULT_HISTORY_STEPS, SceneError, find_scenario_files
+from tracs_plugins.frames import to_local
 from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
 
 __all__ = [
@@ -34,8 +33,6 @@ __all__ = [
     "AV2_OBJECT_TYPES",
     "LANE_TYPES",
     "extract_features",
-    "to_global",
-    "to_local",
 ]
 
 logger = logging.getLogger(__name__)
@@ -56,10 +53,6 @@ AV2_OBJECT_TYPES: tuple[str, ...] = (
 #: Polyline kinds of ``lane_type``: the three AV2 lane types, then pedestrian crossings.
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS", "BIKE", "CROSSING")
 
-_COLUMNS = ["track_id", "object_type", "timestep", "position_x", "position_y", "heading",
-            "scenario_id", "focal_track_id"]
-
-
 @dataclass(frozen=True)
 class FeatureConfig:
     """What one scenario item holds.
@@ -75,8 +68,8 @@ class FeatureConfig:
         max_lane_distance: polylines farther than this (metres) from the focal agent are dropped.
     """
 
-    num_history_steps: int = DEFAULT_HISTORY_STEPS
-    num_future_steps: int = 60
+    num_history_steps: int = AV2_HISTORY_STEPS
+    num_future_steps: int = AV2_FUTURE_STEPS
     max_agents: int = 32
     max_lanes: int = 96
     lane_points: int = 20
@@ -95,35 +88,6 @@ class FeatureConfig:
     def digest(self) -> str:
         """Short hash of the settings; part of on-disk feature cache names."""
         return sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
-
-
-def to_local(points: np.ndarray, origin: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """Global ``[..., 2]`` -> agent frame (``rotation`` maps local to global)."""
-    return (points - origin) @ rotation
-
-
-def to_global(points: Any, origin: Any, rotation: Any) -> Any:
-    """Agent frame -> global for batched tensors or arrays.
-
-    ``points`` ``[B, ..., 2]``, ``origin`` ``[B, 2]``, ``rotation`` ``[B, 2, 2]``.
-    """
-    b = points.shape[0]
-    flat = points.reshape(b, -1, 2)
-    if isinstance(points, torch.Tensor):
-        out = flat @ rotation.to(flat.dtype).transpose(-1, -2) + origin.to(flat.dtype)[:, None, :]
-    else:
-        out = flat @ np.swapaxes(rotation, -1, -2) + origin[:, None, :]
-    return out.reshape(points.shape)
-
-
-def _read_table(parquet: Path) -> pd.DataFrame:
-    try:
-        df = pd.read_parquet(parquet, columns=_COLUMNS)
-    except Exception as exc:  # pyarrow raises ArrowInvalid / KeyError for foreign files
-        raise SceneError(f"{parquet}: not an AV2 scenario parquet ({type(exc).__name__}: {exc})") from exc
-    if df.empty:
-        raise SceneError(f"{parquet}: the scenario table is empty")
-    return df
 
 
 def _polylines(map_json: dict[str, Any], map_path: Path) -> tuple[list[np.ndarray], list[int], list[bool]]:
@@ -197,26 +161,24 @@ def extract_features(scenario_dir: str | Path, config: FeatureConfig | None = No
     """
     config = config or FeatureConfig()
     parquet, map_path = find_scenario_files(scenario_dir)
-    df = _read_table(parquet)
-    try:
-        with open(map_path, encoding="utf-8") as fh:
-            map_json = json.load(fh)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SceneError(f"{map_path}: cannot read the map JSON ({exc})") from exc
+    table = read_scenario_table(parquet)
+    map_json = read_map_file(map_path).json
 
     h, t_future = config.num_history_steps, config.num_future_steps
     steps = h + t_future
-    codes, uniques = pd.factorize(df["track_id"], sort=False)
-    ts = df["timestep"].to_numpy(dtype=np.int64)
+    # agents indexed in order of first appearance in the file (the order of the tensors)
+    codes = table.appearance_rank[table.row_track]
+    uniques = table.tracks[np.argsort(table.appearance_rank)]
+    ts = table.timestep
     keep = (ts >= 0) & (ts < steps)
     pos = np.full((len(uniques), steps, 2), np.nan)
     heading = np.full((len(uniques), steps), np.nan)
-    pos[codes[keep], ts[keep]] = df[["position_x", "position_y"]].to_numpy(dtype=float)[keep]
-    heading[codes[keep], ts[keep]] = df["heading"].to_numpy(dtype=float)[keep]
+    pos[codes[keep], ts[keep]] = table.position[keep]
+    heading[codes[keep], ts[keep]] = table.heading[keep]
     valid = ~np.isnan(pos[..., 0])
 
-    focal_id = str(df["focal_track_id"].iloc[0])
-    matches = np.flatnonzero(np.asarray(uniques.astype(str)) == focal_id)
+    focal_id = table.focal_track_id
+    matches = np.flatnonzero(uniques == focal_id)
     if len(matches) == 0:
         raise SceneError(f"{parquet}: focal track {focal_id!r} has no rows; the file is corrupt")
     f = int(matches[0])
@@ -242,8 +204,9 @@ def extract_features(scenario_dir: str | Path, config: FeatureConfig | None = No
     agent_xy = to_local(np.nan_to_num(pos[order, :h]), origin, rotation)
     agent_valid = hist_valid[order]
     agent_xy[~agent_valid] = 0.0
-    types = df.groupby(codes, sort=True)["object_type"].first()
-    type_names = types.to_numpy(dtype=str)[order]
+    first_type = np.empty(len(uniques), dtype=object)  # a track's type: that of its first row
+    first_type[table.appearance_rank] = table.object_type[table.track_start]
+    type_names = first_type.astype(str)[order]
     type_index = {name: i for i, name in enumerate(AV2_OBJECT_TYPES)}
     agent_type = np.array([type_index.get(t, type_index["unknown"]) for t in type_names], dtype=np.int64)
     focal_type = str(type_names[0])
@@ -269,7 +232,7 @@ def extract_features(scenario_dir: str | Path, config: FeatureConfig | None = No
 
     future = pos[f, h:]
     return {
-        "scenario_id": str(df["scenario_id"].iloc[0]),
+        "scenario_id": table.scenario_id,
         "track_id": focal_id,
         "agent_class": class_index(focal_class) if focal_class is not None else -1,
         "history": pos[f, :h].astype(np.float32),

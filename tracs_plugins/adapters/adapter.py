@@ -20,7 +20,7 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
-from tracs_plugins.lightning.features import to_global
+from tracs_plugins.frames import to_global
 
 __all__ = ["AdapterOutput", "BackboneAdapter", "Frame"]
 

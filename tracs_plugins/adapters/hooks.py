@@ -19,7 +19,15 @@ __all__ = ["HookPathError", "LatentHooks", "resolve_module"]
 
 
 class HookPathError(AttributeError):
-    """A hook path that names no submodule of the backbone; lists the closest names."""
+    """A hook path that names no submodule of the backbone; lists the closest names.
+
+    Attributes:
+        path: the dotted module path that was asked for.
+    """
+
+    def __init__(self, message: str, path: str = "") -> None:
+        super().__init__(message)
+        self.path = path
 
 
 def resolve_module(root: nn.Module, path: str, what: str = "hook") -> nn.Module:
@@ -38,7 +46,8 @@ def resolve_module(root: nn.Module, path: str, what: str = "hook") -> nn.Module:
         raise HookPathError(
             f"{what} path {path!r} is not a submodule of {type(root).__name__}; "
             f"closest module names: {hint}. List them all with "
-            f"`[n for n, _ in backbone.named_modules()]`"
+            f"`[n for n, _ in backbone.named_modules()]`",
+            path=path,
         ) from None
 
 

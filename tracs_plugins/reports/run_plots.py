@@ -9,13 +9,12 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 
-from tracs_plugins.cache import atomic_write_bytes
-from tracs_plugins.lightning.results import ScenarioResults
+from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.reports.figures import new_figure, save_png
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["plot_delta_by_class", "plot_tail_risk", "write_plots"]
@@ -23,35 +22,15 @@ __all__ = ["plot_delta_by_class", "plot_tail_risk", "write_plots"]
 _METRIC = "bMinADE1"
 
 
-def _figure():  # noqa: ANN202 - matplotlib types
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(plt, fig, path: Path) -> Path:  # noqa: ANN001 - matplotlib types
-    """PNG written atomically (no half-written picture if the run is killed)."""
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=120)
-    plt.close(fig)
-    atomic_write_bytes(path, buffer.getvalue())
-    return path
-
-
 def plot_delta_by_class(results: ScenarioResults, path: Path, metric: str = _METRIC) -> Path | None:
     """Histogram of the per-scenario change per class where the gate fired; None without metrics."""
     if f"base_{metric}" not in results.columns:
         return None
-    plt = _figure()
     delta = results[f"tracs_{metric}"] - results[f"base_{metric}"]
     fired = results["gate"].astype(np.float64) > 0
     cls = results["agent_class"].astype(str)
     classes = [c for c in AGENT_CLASSES if bool((cls == c).any())]
-    fig, axes = plt.subplots(1, max(1, len(classes)), figsize=(3.2 * max(1, len(classes)), 3.0), squeeze=False)
+    fig, axes = new_figure(1, max(1, len(classes)), figsize=(3.2 * max(1, len(classes)), 3.0), squeeze=False)
     for ax, c in zip(axes[0], classes, strict=False):
         d = delta[(cls == c) & fired]
         if d.size:
@@ -64,14 +43,13 @@ def plot_delta_by_class(results: ScenarioResults, path: Path, metric: str = _MET
         ax.set_title(f"{c} (n={d.size})", fontsize=9)
         ax.set_xlabel(f"Δ {metric}")
     axes[0][0].set_ylabel("scenarios (gate fired)")
-    return _save(plt, fig, path)
+    return save_png(fig, path, dpi=120)
 
 
 def plot_tail_risk(results: ScenarioResults, path: Path, metric: str = _METRIC, bins: int = 10) -> Path | None:
     """Mean change per percentile bin of the backbone's own error; None without metrics."""
     if f"base_{metric}" not in results.columns or len(results) < 2:
         return None
-    plt = _figure()
     base = results[f"base_{metric}"].astype(np.float64)
     delta = results[f"tracs_{metric}"].astype(np.float64) - base
     rank = np.argsort(np.argsort(base, kind="stable"), kind="stable")
@@ -81,13 +59,13 @@ def plot_tail_risk(results: ScenarioResults, path: Path, metric: str = _METRIC, 
     counts = np.bincount(which, minlength=bins)
     means = np.bincount(which, weights=delta, minlength=bins) / np.maximum(counts, 1)
     centres = 0.5 * (edges[:-1] + edges[1:])
-    fig, ax = plt.subplots(figsize=(5.0, 3.0))
+    fig, ax = new_figure(figsize=(5.0, 3.0))
     colors = ["tab:green" if m < 0 else "tab:red" for m in means]
     ax.bar(centres, means, width=100.0 / bins * 0.9, color=colors)
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.set_xlabel("backbone-error percentile (Base " + metric + ")")
     ax.set_ylabel(f"mean Δ {metric}")
-    return _save(plt, fig, path)
+    return save_png(fig, path, dpi=120)
 
 
 def write_plots(results: ScenarioResults, out_dir: Path) -> list[Path]:

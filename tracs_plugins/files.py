@@ -1,0 +1,70 @@
+"""Writing files so that nothing already written is lost: atomically, with the umask's mode.
+
+A reader sees the old file or the new one, never half of one: the bytes go to a
+temporary file in the same folder, are flushed to disk, and replace the target with
+one ``os.replace``. The temporary file is created with mode ``0o666`` filtered by the
+process umask (what ``open()`` gives), not ``mkstemp``'s private ``0o600``, so result
+files, tables, pictures and caches are readable by whoever the user's umask allows.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from pathlib import Path
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_replace_from"]
+
+_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+
+
+def _temporary(path: Path) -> tuple[int, Path]:
+    """A new, exclusive temporary file beside ``path`` (mode 0o666 & ~umask)."""
+    for _ in range(100):
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
+        try:
+            return os.open(tmp, _FLAGS, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path.parent}: cannot create a temporary file for {path.name}")
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that readers see the old file or the new one, never half."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = _temporary(path)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """:func:`atomic_write_bytes` of ``text`` in UTF-8."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_replace_from(path: str | Path, write: object) -> None:
+    """Let ``write(tmp_path)`` produce the file (a library that only writes to paths), then replace.
+
+    ``write`` is called with the temporary path; the result gets the umask's mode like
+    every other file this project writes.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = _temporary(path)
+    os.close(fd)
+    try:
+        write(tmp)  # type: ignore[operator]
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
