@@ -19,13 +19,15 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import functools
+import re
 import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-__all__ = ["ConfigError", "closest_names", "read_yaml_mapping", "load_config", "load_config_file", "unknown_keys"]
+__all__ = ["ConfigError", "closest_names", "read_yaml_mapping", "load_config", "load_config_file", "unknown_keys",
+           "type_error_reason"]
 
 T = TypeVar("T")
 
@@ -109,16 +111,18 @@ def _one_line(text: str) -> str:
     return " ".join(str(text).split())
 
 
+def type_error_reason(text: str) -> str:
+    """jsonargparse's "Expected a <class 'int'>. Got value: abc" as "expected int, got abc" (one line)."""
+    reason = re.sub(r"<class '([\w.]+)'>", r"\1", _one_line(text))
+    return reason.replace("Expected a ", "expected ").replace(". Got value: ", ", got ")
+
+
 def _type_error(message: str, prefix: str) -> tuple[str | None, str]:
     """jsonargparse's 'Parser key "config.x": Expected ...' as (key path, reason)."""
-    import re
-
     m = re.search(r'Parser key "config\.([^"]+)":\s*(.*)', message, flags=re.S)
     if m is None:
         return None, _one_line(message)
-    reason = re.sub(r"<class '([\w.]+)'>", r"\1", _one_line(m.group(2)))
-    reason = reason.replace("Expected a ", "expected ").replace(". Got value: ", ", got ")
-    return prefix + m.group(1), reason
+    return prefix + m.group(1), type_error_reason(m.group(2))
 
 
 def load_config(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import secrets
+from collections.abc import Callable
 from pathlib import Path
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_replace_from"]
@@ -50,7 +51,7 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_replace_from(path: str | Path, write: object) -> None:
+def atomic_replace_from(path: str | Path, write: Callable[[Path], object]) -> None:
     """Let ``write(tmp_path)`` produce the file (a library that only writes to paths), then replace.
 
     ``write`` is called with the temporary path; the result gets the umask's mode like
@@ -61,7 +62,7 @@ def atomic_replace_from(path: str | Path, write: object) -> None:
     fd, tmp = _temporary(path)
     os.close(fd)
     try:
-        write(tmp)  # type: ignore[operator]
+        write(tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)

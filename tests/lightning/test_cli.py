@@ -114,7 +114,7 @@ def test_typos_in_yaml_are_one_line_with_file_key_and_closest_name(synthetic_roo
         ({"model": {"backbone": {"class_path": REFERENCE["class_path"], "init_args": {"hidden_dimm": 8}}}},
          ["unknown key 'model.backbone.init_args.hidden_dimm'", "'hidden_dim'"]),
         ({"model": {"hooks": {"focal_embeding": "focal_head_in"}}},
-         ["unknown hook name 'model.hooks.focal_embeding'", "did you mean 'model.hooks.focal_embedding'"]),
+         ["'model.hooks.focal_embeding': unknown hook name 'focal_embeding'", "did you mean 'focal_embedding'"]),
         ({"model": {"hooks": {"scene_embedding": "scene_pol"}}}, ["'model.hooks.scene_embedding'", "scene_pool"]),
         ({"data": {"batch_size": "many"}}, ["'data.batch_size': expected int, got many"]),
     ]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from tracs_plugins.adapters.adapter import AdapterOutput, BackboneAdapter, Frame
 from tracs_plugins.adapters.checkpoint import (
+    RANDOM_WEIGHTS,
     BackboneCheckpointError,
     MissingWeightsError,
     extract_backbone_state,
@@ -29,6 +30,7 @@ __all__ = [
     "HookPathError",
     "LatentHooks",
     "MissingWeightsError",
+    "RANDOM_WEIGHTS",
     "extract_backbone_state",
     "load_backbone_weights",
     "resolve_module",

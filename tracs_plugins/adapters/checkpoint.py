@@ -15,7 +15,11 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["BackboneCheckpointError", "MissingWeightsError", "load_backbone_weights", "extract_backbone_state"]
+__all__ = ["BackboneCheckpointError", "MissingWeightsError", "RANDOM_WEIGHTS", "load_backbone_weights",
+           "extract_backbone_state"]
+
+#: The weights source of a backbone nobody trained (recorded in prediction-cache manifests).
+RANDOM_WEIGHTS = "random initialisation"
 
 logger = logging.getLogger(__name__)
 

@@ -29,7 +29,7 @@ from jsonargparse import ArgumentError, DefaultHelpFormatter
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from typing_extensions import override
 
-from tracs_plugins.config_io import ConfigError, closest_names, read_yaml_mapping
+from tracs_plugins.config_io import ConfigError, closest_names, read_yaml_mapping, type_error_reason
 from tracs_plugins.lightning.loggers import build_loggers
 from tracs_plugins.runtime import configure_threads, quiet_libraries
 
@@ -88,23 +88,6 @@ class TracsCLI(LightningCLI):
             raise _config_error(str(exc), list(args or []), self) from None
 
     @override
-    def before_instantiate_classes(self) -> None:
-        from tracs_plugins.lightning.wrapper import HOOK_NAMES
-
-        cfg = self._subconfig()
-        hooks = dict(cfg["model"].get("hooks") or {})
-        for name in hooks:
-            if name not in HOOK_NAMES:
-                close = closest_names(name, HOOK_NAMES)
-                key = f"model.hooks.{name}"
-                raise ConfigError(
-                    f"{_where(self._args, key)}: unknown hook name '{key}'"
-                    f"{'; did you mean ' + repr('model.hooks.' + close[0]) + '?' if close else ''} "
-                    f"(hook names: {', '.join(HOOK_NAMES)})",
-                    key=key,
-                )
-
-    @override
     def instantiate_classes(self) -> None:
         from tracs_plugins.adapters import HookPathError
 
@@ -115,9 +98,11 @@ class TracsCLI(LightningCLI):
             name = next((n for n, path in hooks.items() if path == exc.path), None)
             key = f"model.hooks.{name}" if name else "model.hooks"
             raise ConfigError(f"{_where(self._args, key)}: '{key}': {exc}", key=key) from None
-        except ConfigError as exc:
-            where = _where(self._args, exc.key) if exc.key else _sources(self._args)
-            raise ConfigError(f"{where}: {exc}", key=exc.key) from None
+        except ConfigError as exc:  # a constructor's check with a key relative to its section
+            if not exc.key:
+                raise ConfigError(f"{_sources(self._args)}: {exc}") from None
+            where, key = _locate(self._args, exc.key)
+            raise ConfigError(f"{where}: '{key}': {exc}", key=key) from None
         except (ValueError, TypeError) as exc:  # a constructor's own check of its arguments
             raise ConfigError(f"{_sources(self._args)}: {exc}") from None
         cfg = self._subconfig()
@@ -181,18 +166,25 @@ def _walk(node: Any, parts: list[str]) -> bool:
     return "init_args" in node and _walk(node["init_args"], parts)
 
 
+def _locate(args: list[str], key: str) -> tuple[str, str]:
+    """``(where, full key path)`` of ``key``: the config file that sets it (later files override earlier
+    ones), or the command line. A key relative to a section (a constructor's ``hooks.x``) is looked up
+    under each section too (``model.hooks.x``)."""
+    files = list(reversed(_config_files(args)))
+    for full in (key, *(f"{section}.{key}" for section in ("model", "data", "trainer"))):
+        for path in files:
+            try:
+                if _walk(read_yaml_mapping(path, "config"), full.split(".")):
+                    return str(path), full
+            except ConfigError:
+                continue
+        if any(a.startswith(f"--{full}") for a in args):
+            return "command line", full
+    return _sources(args), key
+
+
 def _where(args: list[str], key: str) -> str:
-    """The config file (or the command line) that sets ``key``."""
-    parts = [p for p in key.replace("init_args.", "").split(".") if p]
-    for path in reversed(_config_files(args)):  # later files override earlier ones
-        try:
-            if _walk(read_yaml_mapping(path, "config"), parts):
-                return str(path)
-        except ConfigError:
-            continue
-    if any(a.startswith(f"--{key}") for a in args):
-        return "command line"
-    return _sources(args)
+    return _locate(args, key)[0]
 
 
 def _sources(args: list[str]) -> str:
@@ -215,23 +207,18 @@ def _keys_of(cli: TracsCLI, section: str) -> list[str]:
 
 
 def _class_keys(class_path: str) -> list[str]:
-    import importlib
-    import inspect
+    from tracs_plugins.lightning.wrapper import backbone_arguments
 
-    module, _, name = class_path.rpartition(".")
     try:
-        cls = getattr(importlib.import_module(module), name)
-        return [p for p in inspect.signature(cls).parameters if p not in ("self", "args", "kwargs")]
-    except (ImportError, AttributeError, TypeError, ValueError):
+        return sorted(backbone_arguments(class_path))
+    except (ImportError, TypeError, ValueError):  # not importable: no suggestions, the message still names it
         return []
 
 
 def _config_error(message: str, args: list[str], cli: TracsCLI) -> ConfigError:
     """jsonargparse's multi-line parse error as one line: file, key path, closest valid names."""
     text = " ".join(message.split())
-    unknown = re.search(r"(?:Subcommand '\w+'|Group '[\w.]+'|Parser) does not accept option '([\w.]+)'", text)
-    if unknown is None:
-        unknown = re.search(r"does not accept option '([\w.]+)'", text)
+    unknown = re.search(r"does not accept option '([\w.]+)'", text)  # Subcommand / Group / Parser ...
     if unknown:
         key = unknown.group(1)
         section, _, leaf = key.rpartition(".")
@@ -253,8 +240,7 @@ def _config_error(message: str, args: list[str], cli: TracsCLI) -> ConfigError:
     typed = re.search(r'Parser key "([\w.]+)": (.*)', text)
     if typed:
         key, reason = typed.groups()
-        reason = re.sub(r"<class '([\w.]+)'>", r"\1", reason).replace("Expected a ", "expected ")
-        return ConfigError(f"{_where(args, key)}: '{key}': {reason.replace('. Got value: ', ', got ')}", key=key)
+        return ConfigError(f"{_where(args, key)}: '{key}': {type_error_reason(reason)}", key=key)
     return ConfigError(f"{_sources(args)}: {text}")
 
 

@@ -27,6 +27,7 @@ from torch import nn
 from typing_extensions import override
 
 from tracs_plugins.adapters import (
+    RANDOM_WEIGHTS,
     AdapterOutput,
     BackboneAdapter,
     LatentHooks,
@@ -270,10 +271,10 @@ class BackboneWrapper(pl.LightningModule):
             return "restored by Lightning (fit in this run, or ckpt_path)"
         if not any(True for _ in self.backbone.parameters()):
             return "none needed (no parameters)"
-        return "random initialisation"
+        return RANDOM_WEIGHTS
 
     def _require_weights(self, stage: str) -> None:
-        if self.weights_source == "random initialisation" and not self.allow_random_weights:
+        if self.weights_source == RANDOM_WEIGHTS and not self.allow_random_weights:
             raise MissingWeightsError(
                 f"{stage}: {self.backbone_class} has no trained weights (no checkpoint_path, and it was not fitted "
                 "in this run); pass --model.checkpoint_path <checkpoint> (an upstream checkpoint, or the best.ckpt "

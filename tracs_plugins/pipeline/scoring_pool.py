@@ -17,7 +17,8 @@ import gc
 import logging
 import multiprocessing
 import threading
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -193,6 +194,20 @@ class ScoringPool:
         except BaseException as exc:  # delivered through the future, like the pooled path
             future.set_exception(exc)
         return future
+
+    def score_in_order(
+        self, jobs: Iterable[tuple[Forecast, Sequence[str | Path]]], in_flight: int | None = None
+    ) -> Iterator[SymbolicBatch]:
+        """Each job's result, in job order, with at most ``in_flight`` batches submitted ahead
+        (default ``2 * workers``: every worker busy, memory bounded)."""
+        limit = max(1, 2 * self.workers) if in_flight is None else max(1, int(in_flight))
+        pending: deque[Future[SymbolicBatch]] = deque()
+        for forecast, dirs in jobs:
+            pending.append(self.submit(forecast, scenario_dirs=dirs))
+            if len(pending) > limit:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
     def close(self) -> None:
         if self._executor is not None:

@@ -10,6 +10,7 @@ import logging
 from collections.abc import Sequence
 from pathlib import Path
 
+from tracs_plugins.adapters import RANDOM_WEIGHTS
 from tracs_plugins.cache import load_cache, read_manifest
 from tracs_plugins.constants import AV2_HISTORY_STEPS
 from tracs_plugins.pipeline.scoring_pool import ScoringSpec
@@ -54,7 +55,7 @@ def load_split(
                 f"{cache_dir}: TraCS scores need --data-root and --rules (or pass precomputed --symbolic-* files)"
             )
         manifest = read_manifest(cache_dir)
-        if manifest.get("weights") == "random initialisation":
+        if manifest.get("weights") == RANDOM_WEIGHTS:
             log.warning("%s was filled by a backbone on random weights (--model.allow_random_weights)", cache_dir)
         split = split or manifest.get("split") or default_split
         spec = ScoringSpec(resolve_rules(rules), num_history_steps=int(manifest.get("num_history_steps")

@@ -16,9 +16,7 @@ import io
 import json
 import logging
 import shutil
-from collections import deque
 from collections.abc import Sequence
-from concurrent.futures import Future
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -122,17 +120,10 @@ def compute_symbolic(
             _save(part, {"scenario_id": forecast.scenario_id, "symbolic": value[0], "origin": value[1]})
         log.info("TraCS scores: %d / %d chunks", len(results), len(starts))
 
-    in_flight = max(1, 2 * workers)
-    pending: deque[tuple[Future[SymbolicBatch], int, Forecast, Path | None]] = deque()
     with ScoringPool(spec, workers if len(todo) > 1 else 0) as pool:
-        for i, dirs, forecast, part in todo:
-            pending.append((pool.submit(forecast, scenario_dirs=dirs), i, forecast, part))
-            while len(pending) > in_flight or (pending and pending[0][0].done()):
-                future, *rest = pending.popleft()
-                finish(rest[0], future.result(), rest[1], rest[2])
-        while pending:
-            future, *rest = pending.popleft()
-            finish(rest[0], future.result(), rest[1], rest[2])
+        batches = pool.score_in_order((forecast, dirs) for _, dirs, forecast, _ in todo)
+        for (i, _, forecast, part), batch in zip(todo, batches, strict=True):
+            finish(i, batch, forecast, part)
     symbolic = torch.cat([results[i][0] for i in range(len(starts))])
     origin = torch.cat([results[i][1] for i in range(len(starts))])
     return SymbolicScores(list(fc.scenario_id), symbolic, origin)
