@@ -252,3 +252,52 @@ def test_real_scenario_runs_through_the_wrapper(real_root: Path, backbone: str) 
     start = forecast.trajectories[0, :, 0]
     last = cb.outputs[0]["batch"]["history"][0, -1]
     assert float((start - last).norm(dim=-1).min()) < (50.0 if backbone == "reference" else 3.0)
+
+
+def test_input_hook_captures_what_enters_a_module(dm: AV2DataModule) -> None:
+    """``path:input`` records a module's first input (QCNet's mode queries enter ``decoder.to_pi``)."""
+    backbone = _small_reference()
+    hooks = {"focal_embedding": "mode_head:input", "scene_embedding": "scene_pool", "mode_logits": "mode_head"}
+    seen: dict[str, torch.Tensor] = {}
+    backbone.mode_head.register_forward_pre_hook(lambda m, args: seen.__setitem__("x", args[0]))
+    wrapper = BackboneWrapper(backbone, hooks=hooks, adapter=_MeanOverModes(), allow_random_weights=True)
+    dm.setup("test")
+    batch = next(iter(dm.test_dataloader()))
+    with torch.no_grad():
+        forecast, _, _ = wrapper.forecast(batch)
+    assert batch["scenario_dir"] == [str(dm.scenario_dir(i, "test")) for i in batch["scenario_id"]]
+    torch.testing.assert_close(forecast.focal_embedding, seen["x"].mean(1) if seen["x"].ndim == 3 else seen["x"])
+    with pytest.raises(HookPathError, match="closest module names"):
+        BackboneWrapper(_small_reference(), hooks={"focal_embedding": "mode_haed:input"})
+
+
+class _MeanOverModes(BackboneAdapter):
+    def select(self, name, value, batch):
+        return value.mean(1) if value.ndim == 3 else value
+
+
+def test_other_agents_from_the_adapter_reach_the_forecast(dm: AV2DataModule) -> None:
+    from tracs_plugins.contracts import OtherAgentsForecast
+
+    class WithOthers(BackboneAdapter):
+        def run(self, backbone, batch):
+            out = dict(backbone(batch))
+            b = len(batch["scenario_id"])
+            out["other_agents"] = OtherAgentsForecast(torch.zeros(b, 2, 60, 2), torch.ones(b, 2, dtype=torch.bool),
+                                                      torch.zeros(b, 2, dtype=torch.long))
+            return out
+
+    wrapper = BackboneWrapper(_small_reference(), hooks=HOOKS, adapter=WithOthers(frame="agent"),
+                              allow_random_weights=True)
+    dm.setup("test")
+    with torch.no_grad():
+        forecast, _, _ = wrapper.forecast(next(iter(dm.test_dataloader())))
+    assert forecast.other_agents is not None and forecast.other_agents.positions.shape[1:] == (2, 60, 2)
+
+    class Wrong(WithOthers):
+        def run(self, backbone, batch):
+            return {**super().run(backbone, batch), "other_agents": "nope"}
+
+    with pytest.raises(TypeError, match="OtherAgentsForecast"):
+        BackboneWrapper(_small_reference(), hooks=HOOKS, adapter=Wrong(frame="agent"),
+                        allow_random_weights=True).forecast(next(iter(dm.test_dataloader())))

@@ -158,19 +158,23 @@ def test_other_config_in_same_root_is_refused(sim_root: Path, tmp_path: Path) ->
 def test_fast_writer_matches_av2_serializer(episode, tmp_path: Path) -> None:
     from tracs_plugins.sim.mapconv import AV2Map
     from tracs_plugins.sim.scenario import build_scenario, scenario_table, write_scenario
-    from tracs_plugins.sim.windows import candidate_windows, select_windows, track_categories
+    from tracs_plugins.sim.windows import candidate_windows, choose_ego, select_windows, track_categories
 
     cfg = episode.cfg.window
     cands = candidate_windows(episode.traj, episode.agent_class, cfg, 200)
     av2_map = AV2Map(episode.net)
     for window in select_windows(cands, 3, cfg, np.random.default_rng(0)):
         kept, cats = track_categories(episode.traj, window, cfg)
-        args = (episode.traj, window, kept, cats, episode.agent_class, cfg, "sid", "sumo")
+        ids = np.array([str(episode.traj.agent_ids[a]) for a in kept], dtype=object)
+        ego = choose_ego(episode.traj, window, kept, episode.agent_class, cfg)
+        ids[ego], cats[ego] = "AV", 1
+        args = (episode.traj, window, kept, cats, episode.agent_class, cfg, "sid", "sumo", ids)
         write_scenario(tmp_path / "fast", "sid", scenario_table(*args), av2_map, (0, 0, 1, 1))
         write_scenario(tmp_path / "av2", "sid", build_scenario(*args), av2_map, (0, 0, 1, 1))
         fast = pd.read_parquet(tmp_path / "fast" / "scenario_sid.parquet")
         ref = pd.read_parquet(tmp_path / "av2" / "scenario_sid.parquet")
         pd.testing.assert_frame_equal(fast, ref, check_exact=True)
+        assert (fast["track_id"] == "AV").any()
         import pyarrow.parquet as pq
 
         assert pq.read_schema(tmp_path / "fast" / "scenario_sid.parquet").remove_metadata() == pq.read_schema(
@@ -190,3 +194,23 @@ def test_user_network_file(tmp_path: Path) -> None:
     assert m["num_scenarios"] == 3 and {s["network"] for s in m["scenarios"].values()} == {"user"}
     for folder in (root / "train").iterdir():
         assert load_scene(folder).num_steps == 110
+
+
+def test_every_scenario_has_an_ego_track_as_av2_does(sim_root: Path) -> None:
+    """AV2 scenarios hold the recording vehicle as track ``AV`` (unscored, a vehicle, seen now)."""
+    seen = 0
+    for parquet in sorted(sim_root.glob("*/*/scenario_*.parquet")):
+        df = pd.read_parquet(parquet)
+        ego = df[df["track_id"] == "AV"]
+        if ego.empty:  # only where the window holds no other vehicle observed at the last history step
+            now = df[(df["timestep"] == 49) & (df["object_type"] == "vehicle") & (df["object_category"] != 3)]
+            assert now.empty, parquet
+            continue
+        seen += 1
+        assert set(ego["object_type"]) == {"vehicle"} and set(ego["object_category"]) == {1}
+        assert 49 in set(ego["timestep"]) and ego["track_id"].iloc[0] != df["focal_track_id"].iloc[0]
+        # the most-observed such vehicle: no other non-focal vehicle seen at step 49 has more steps
+        steps = df[(df["object_type"] == "vehicle") & (df["object_category"] != 3)].groupby("track_id").size()
+        now_ids = set(df[(df["timestep"] == 49)]["track_id"])
+        assert steps["AV"] == max(n for t, n in steps.items() if t in now_ids)
+    assert seen > 0

@@ -20,6 +20,7 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
+from tracs_plugins.contracts import OtherAgentsForecast
 from tracs_plugins.frames import to_global
 
 __all__ = ["AdapterOutput", "BackboneAdapter", "Frame"]
@@ -36,12 +37,15 @@ class AdapterOutput:
         logits: ``[B, K]`` mode logits (softmax gives the probabilities) or None.
         latents: optional ``focal_embedding`` / ``scene_embedding`` ``[B, D]`` from the output.
         raw: the backbone's own output (the training loss reads it).
+        other_agents: the backbone's forecasts of the other agents (global frame), where it
+            makes them (QCNet: every agent; DeMo / Polaris: their dense predictor).
     """
 
     trajectories: torch.Tensor
     logits: torch.Tensor | None
     latents: dict[str, torch.Tensor] = field(default_factory=dict)
     raw: Any = None
+    other_agents: OtherAgentsForecast | None = None
 
 
 class BackboneAdapter:
@@ -92,7 +96,11 @@ class BackboneAdapter:
         if frame == "agent":
             traj = to_global(traj, batch["origin"], batch["rotation"])
         latents = {k: raw[k] for k in ("focal_embedding", "scene_embedding") if k in raw}
-        return AdapterOutput(traj, raw.get(self.logits_key), latents, raw)
+        other = raw.get("other_agents")
+        if other is not None and not isinstance(other, OtherAgentsForecast):
+            raise TypeError(f"{type(backbone).__name__} output 'other_agents' is a {type(other).__name__}, "
+                            "expected a tracs_plugins.contracts.OtherAgentsForecast")
+        return AdapterOutput(traj, raw.get(self.logits_key), latents, raw, other)
 
     def select(self, name: str, value: torch.Tensor, batch: Mapping[str, Any]) -> torch.Tensor:
         """Reduce a hook output to ``[B, D]`` (``[B, K]`` for mode_logits); default: as is.

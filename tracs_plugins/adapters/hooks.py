@@ -3,6 +3,9 @@
 ``LatentHooks(backbone, {"focal_embedding": "decoder.focal_proj"})`` checks every path
 at construction (an unknown path raises :class:`HookPathError` with the closest module
 names, before any data is loaded) and records each module's output on every forward.
+A path ending in ``:input`` records the module's first positional *input* instead (a
+forward pre-hook): QCNet's mode queries are what enters ``decoder.to_pi``, not what
+leaves it.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import torch
 from torch import nn
 from torch.utils.hooks import RemovableHandle
 
-__all__ = ["HookPathError", "LatentHooks", "resolve_module"]
+__all__ = ["INPUT_SUFFIX", "HookPathError", "LatentHooks", "resolve_module"]
 
 
 class HookPathError(AttributeError):
@@ -72,12 +75,24 @@ class _Capture:
         self.store[self.name] = _first_tensor(output, self.name, self.path)
 
 
+class _CaptureInput(_Capture):
+    """Pre-hook variant: records the first positional argument of the call."""
+
+    def __call__(self, module: nn.Module, args: Any) -> None:  # type: ignore[override]
+        self.store[self.name] = _first_tensor(args, self.name, self.path)
+
+
+#: Suffix of a hook path that captures the module's input rather than its output.
+INPUT_SUFFIX = ":input"
+
+
 class LatentHooks:
     """Capture the outputs of named submodules on every forward.
 
     Args:
         root: the backbone.
-        paths: capture name -> dotted module path, e.g. ``{"focal_embedding": "focal_head_in"}``.
+        paths: capture name -> dotted module path, e.g. ``{"focal_embedding": "focal_head_in"}``;
+            ``"decoder.to_pi:input"`` captures that module's first input instead of its output.
 
     The last output of each module is in :attr:`outputs` (cleared by :meth:`clear`).
     A module called several times in one forward keeps its last output.
@@ -85,11 +100,17 @@ class LatentHooks:
 
     def __init__(self, root: nn.Module, paths: Mapping[str, str]) -> None:
         self.paths = dict(paths)
-        self.modules = {name: resolve_module(root, path) for name, path in self.paths.items()}
+        self.modules = {name: resolve_module(root, path.removesuffix(INPUT_SUFFIX))
+                        for name, path in self.paths.items()}
         self.outputs: dict[str, torch.Tensor] = {}
         self._handles: list[RemovableHandle] = []
         for name, module in self.modules.items():
-            self._handles.append(module.register_forward_hook(_Capture(self.outputs, name, self.paths[name])))
+            path = self.paths[name]
+            if path.endswith(INPUT_SUFFIX):
+                handle = module.register_forward_pre_hook(_CaptureInput(self.outputs, name, path))
+            else:
+                handle = module.register_forward_hook(_Capture(self.outputs, name, path))
+            self._handles.append(handle)
 
     def clear(self) -> None:
         self.outputs.clear()  # in place: the hooks hold this dict

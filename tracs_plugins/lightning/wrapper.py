@@ -203,6 +203,7 @@ class BackboneWrapper(pl.LightningModule):
             probabilities=torch.softmax(logits.float(), dim=-1),
             focal_embedding=latents["focal_embedding"].float(),
             scene_embedding=latents["scene_embedding"].float(),
+            other_agents=out.other_agents,
         )
         truth = None
         if "future" in batch and bool(batch["future_valid"].any()):

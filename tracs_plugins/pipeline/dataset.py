@@ -27,7 +27,7 @@ logger = logging.getLogger(__name__)
 #: A dataset key that also names the prediction-cache chunk its batch belongs to.
 ChunkKey = tuple[int, int]
 
-_STRING_KEYS = ("scenario_id", "track_id")
+_STRING_KEYS = ("scenario_id", "track_id", "scenario_dir")
 #: Variable-length per-scenario arrays, padded in the collate, and the mask key each gets.
 _PADDED = {
     "agent_positions": "agent_mask",
@@ -98,6 +98,8 @@ class AV2ScenarioDataset(Dataset):
         item = dict(self._load(index))
         item["index"] = index
         item["split"] = self.split
+        # upstream adapters (QCNet, DeMo, Polaris) run their own preprocessing on the folder
+        item["scenario_dir"] = str(self.scenario_dir(index))
         if chunk is not None:
             item["chunk_index"] = chunk
         return item

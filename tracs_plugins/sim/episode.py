@@ -21,7 +21,14 @@ from tracs_plugins.sim.network import build_network
 from tracs_plugins.sim.observed import MEASURED, LocationTable, observed_violations
 from tracs_plugins.sim.scenario import build_scenario, is_complete, scenario_table, write_scenario
 from tracs_plugins.sim.simulate import read_fcd, run_sumo
-from tracs_plugins.sim.windows import Window, candidate_windows, select_windows, track_categories
+from tracs_plugins.sim.windows import (
+    EGO_TRACK_ID,
+    Window,
+    candidate_windows,
+    choose_ego,
+    select_windows,
+    track_categories,
+)
 
 __all__ = ["EpisodeSpec", "run_episode", "scenario_id"]
 
@@ -83,14 +90,19 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
     for k, window in enumerate(windows):
         sid = scenario_id(cfg.seed, spec.index, k)
         kept, cats = track_categories(traj, window, cfg.window)
+        track_ids = np.array([str(traj.agent_ids[a]) for a in kept.tolist()], dtype=object)
+        ego = choose_ego(traj, window, kept, agent_class, cfg.window)
+        if ego >= 0:  # AV2's ego vehicle: always "AV", unscored
+            track_ids[ego], cats[ego] = EGO_TRACK_ID, 1
         steps = slice(window.start, window.start + cfg.window.num_steps)
         directory = split_dir / sid
         if not is_complete(directory, sid):
             make = scenario_table if cfg.writer == "fast" else build_scenario
-            payload = make(traj, window, kept, cats, agent_class, cfg.window, sid, cfg.city_name)
+            payload = make(traj, window, kept, cats, agent_class, cfg.window, sid, cfg.city_name, track_ids)
             write_scenario(directory, sid, payload, av2_map, map_bbox(traj, window, kept, steps, cfg.window))
         observed = observed_violations(traj, table, kept, agent_class, steps)
-        ids = traj.agent_ids
+        ids = np.array([str(i) for i in traj.agent_ids], dtype=object)
+        ids[kept] = track_ids
         scenarios[sid] = {
             "split": spec.split,
             "episode": spec.index,

@@ -35,6 +35,13 @@ def _timestamps(window: Window, episode_dt: float, cfg: WindowConfig) -> np.ndar
     return t0 + np.rint(np.arange(cfg.num_steps) * cfg.dt * 1e9)
 
 
+def _track_ids(traj: Trajectories, kept: np.ndarray, track_ids: np.ndarray | None) -> np.ndarray:
+    """Track ids of the kept agents (``track_ids`` renames some, e.g. the ego to ``"AV"``)."""
+    if track_ids is not None:
+        return np.asarray(track_ids, dtype=object)
+    return np.array([str(traj.agent_ids[a]) for a in kept.tolist()], dtype=object)
+
+
 def scenario_table(
     traj: Trajectories,
     window: Window,
@@ -44,6 +51,7 @@ def scenario_table(
     cfg: WindowConfig,
     scenario_id: str,
     city_name: str,
+    track_ids: np.ndarray | None = None,
 ):
     """The DataFrame av2's serializer writes for :func:`build_scenario`'s scenario, built column-wise.
 
@@ -59,7 +67,7 @@ def scenario_table(
     x, y = traj.x[kept, sl][rows, steps], traj.y[kept, sl][rows, steps]
     heading = traj.heading[kept, sl][rows, steps].astype(np.float64)
     speed = traj.speed[kept, sl][rows, steps].astype(np.float64)
-    ids = np.array([str(traj.agent_ids[a]) for a in kept.tolist()], dtype=object)
+    ids = _track_ids(traj, kept, track_ids)
     types = np.array([str(agent_class[a]) for a in kept.tolist()], dtype=object)
     ts = _timestamps(window, traj.dt, cfg)
     df = pd.DataFrame({
@@ -92,6 +100,7 @@ def build_scenario(
     cfg: WindowConfig,
     scenario_id: str,
     city_name: str,
+    track_ids: np.ndarray | None = None,
 ):
     """The ``av2`` ``ArgoverseScenario`` of one window (timesteps relative to its start)."""
     from av2.datasets.motion_forecasting.data_schema import (
@@ -110,6 +119,7 @@ def build_scenario(
     speed = traj.speed[kept, sl].astype(np.float64)
     vx, vy = speed * np.cos(heading), speed * np.sin(heading)
     tracks = []
+    ids = _track_ids(traj, kept, track_ids)
     for row, agent in enumerate(kept.tolist()):
         steps = np.flatnonzero(valid[row])
         rx, ry, rh = x[row, steps].tolist(), y[row, steps].tolist(), heading[row, steps].tolist()
@@ -119,7 +129,7 @@ def build_scenario(
             for t, px, py, hd, ux, uy in zip(steps.tolist(), rx, ry, rh, rvx, rvy, strict=True)
         ]
         tracks.append(Track(
-            track_id=str(traj.agent_ids[agent]), object_states=states,
+            track_id=str(ids[row]), object_states=states,
             object_type=ObjectType(str(agent_class[agent])), category=TrackCategory(int(categories[row])),
         ))
     timestamps = _timestamps(window, traj.dt, cfg)

@@ -10,7 +10,7 @@ from tracs_plugins.sim.config import WindowConfig
 from tracs_plugins.sim.simulate import Trajectories
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
-__all__ = ["Window", "candidate_windows", "select_windows", "track_categories", "quotas"]
+__all__ = ["Window", "candidate_windows", "choose_ego", "select_windows", "track_categories", "quotas"]
 
 #: Candidate window starts are tried on this step grid (1 s at 10 Hz) to keep the search small.
 START_STRIDE = 10
@@ -130,3 +130,28 @@ def track_categories(
     cat[(present == cfg.num_steps) & (np.nan_to_num(d_last, nan=np.inf) <= cfg.scored_radius_m)] = 2
     cat[kept == window.focal] = 3
     return kept, cat
+
+
+#: AV2's track id of the ego vehicle (every real scenario has one; QCNet and DeMo index it).
+EGO_TRACK_ID = "AV"
+
+
+def choose_ego(traj: Trajectories, window: Window, kept: np.ndarray, agent_class: np.ndarray,
+               cfg: WindowConfig) -> int:
+    """Row of ``kept`` that plays AV2's ego vehicle ``"AV"``, or -1 where no vehicle can.
+
+    Real AV2 scenarios always hold the recording vehicle, observed at every step; upstream
+    preprocessing (QCNet's ``agent_ids.index('AV')``) relies on it. The stand-in is the
+    non-focal vehicle observed at the last history step for the most steps of the window,
+    the nearest to the focal agent there among equals.
+    """
+    sl = slice(window.start, window.start + cfg.num_steps)
+    valid = traj.valid[kept, sl]
+    last = cfg.history_steps - 1
+    candidate = (np.asarray(agent_class[kept], dtype=object) == "vehicle") & (kept != window.focal) & valid[:, last]
+    if not candidate.any():
+        return -1
+    dist = np.hypot(traj.x[kept, window.start + last] - traj.x[window.focal, window.start + last],
+                    traj.y[kept, window.start + last] - traj.y[window.focal, window.start + last])
+    order = np.lexsort((np.nan_to_num(dist, nan=np.inf), -valid.sum(axis=1)))  # most steps, then nearest
+    return int(next(i for i in order if candidate[i]))
