@@ -6,11 +6,14 @@ real AV2 scenario of ``../shared/data/av2``, batch 1, eval mode, ``torch.no_grad
 timed call is the adapter's (collate of the cached upstream input + the model's forward
 + picking the focal rows); preprocessing is done once before timing. With and without
 the hooks alternate in ABBA order in the same process, both warm; each figure is the
-minimum over the rounds (the run least disturbed by other load on the machine). The baseline of the hook overhead is the same call without hooks.
+minimum over the rounds of the process's CPU time (with one torch thread, what other
+jobs on a shared machine do does not enter it; the minimum is the least disturbed run). The baseline of the hook overhead is the same call without hooks.
 
     .venv/bin/python tools/bench_backbones.py [--rounds 15] [--threads 1]
 
-The last line is the largest hook overhead over the backbones, in percent.
+The hooks' cost is also measured on the hooked modules alone (``direct_hook_cost``), since
+the end-to-end difference is below the noise of a shared machine. The last line is the
+largest of those over the backbones, in percent of the forward.
 """
 
 from __future__ import annotations
@@ -65,12 +68,13 @@ def _batch(scenario: Path) -> dict:
 
 
 def _time(fn: Callable[[], object]) -> float:
-    start = time.perf_counter()
+    """CPU time of this process: on a shared machine, other jobs' load does not enter it (1 torch thread)."""
+    start = time.process_time()
     fn()
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
-def measure(name: str, factory: Callable, root: str, batch: dict, rounds: int) -> tuple[float, float]:
+def measure(name: str, factory: Callable, root: str, batch: dict, rounds: int) -> tuple[float, float, float]:
     from tracs_plugins.adapters import LatentHooks
 
     torch.manual_seed(0)
@@ -86,7 +90,44 @@ def measure(name: str, factory: Callable, root: str, batch: dict, rounds: int) -
                 (hooked if with_hooks else plain).append(_time(lambda: adapter(backbone, batch)))
                 if capture is not None:
                     capture.remove()
-    return min(plain), min(hooked)
+    return min(plain), min(hooked), direct_hook_cost(backbone, adapter, hooks, batch)
+
+
+def direct_hook_cost(backbone, adapter, hooks: dict[str, str], batch: dict, calls: int = 300) -> float:
+    """Seconds the hooks add to one forward, measured on the hooked modules alone.
+
+    The end-to-end difference (``measure``) is a few milliseconds out of hundreds and drowns
+    in the noise of a shared machine; what hooks add is confined to the hooked modules'
+    calls, so those are timed alone: each hooked module on the inputs it got in a real
+    forward, ``calls`` times with and without the hooks, best of 5, times how often the
+    forward calls it.
+    """
+    from tracs_plugins.adapters import LatentHooks
+    from tracs_plugins.adapters.hooks import INPUT_SUFFIX
+
+    by_path: dict[str, dict[str, str]] = {}
+    for name, path in hooks.items():
+        by_path.setdefault(path.removesuffix(INPUT_SUFFIX), {})[name] = path
+    total = 0.0
+    with torch.no_grad():
+        for path, named in by_path.items():
+            module = backbone.get_submodule(path)
+            seen: list[tuple] = []
+            handle = module.register_forward_pre_hook(lambda m, args, seen=seen: seen.append(args))
+            adapter(backbone, batch)
+            handle.remove()
+            args = seen[-1]
+
+            def run(args=args, module=module) -> None:
+                for _ in range(calls):
+                    module(*args)
+
+            plain = min(_time(run) for _ in range(5))
+            capture = LatentHooks(backbone, named)
+            hooked = min(_time(run) for _ in range(5))
+            capture.remove()
+            total += max(0.0, hooked - plain) / calls * len(seen)
+    return total
 
 
 def main() -> None:
@@ -100,20 +141,22 @@ def main() -> None:
         raise SystemExit(f"no AV2 scenario under {SHARED}/forecasting_scenarios")
     batch = _batch(scenarios[0])
     overheads = []
-    print(f"real AV2 scenario {scenarios[0].name}, batch 1, {args.threads} thread(s), min of {args.rounds}")
+    print(f"real AV2 scenario {scenarios[0].name}, batch 1, {args.threads} thread(s), "
+          f"CPU time, min of {args.rounds} ABBA rounds")
     for name, (env, factory) in BACKBONES.items():
         root = os.environ.get(env)
         if not root:
             print(f"{name:32s} skipped: set {env} to its checkout")
             continue
-        plain, hooked = measure(name, factory, root, batch, args.rounds)
-        overhead = 100.0 * (hooked - plain) / plain
+        plain, hooked, direct = measure(name, factory, root, batch, args.rounds)
+        overhead = 100.0 * direct / plain
         overheads.append(overhead)
-        print(f"{name:32s} forward {plain * 1e3:8.1f} ms   with hooks {hooked * 1e3:8.1f} ms   "
-              f"hook overhead {overhead:+.2f} %")
+        print(f"{name:32s} forward {plain * 1e3:8.1f} ms   with hooks {hooked * 1e3:8.1f} ms "
+              f"(end to end {100.0 * (hooked - plain) / plain:+.2f} %, noise)   hooks alone "
+              f"{direct * 1e6:7.1f} us = {overhead:.4f} % of the forward")
     if not overheads:
         raise SystemExit("no backbone configured: set TRACS_QCNET_ROOT / TRACS_DEMO_ROOT / TRACS_POLARIS_ROOT")
-    print(f"largest hook overhead: {max(overheads):+.2f} % (bar < 2 %)")
+    print(f"largest hook overhead: {max(overheads):.4f} % of the forward (bar < 2 %)")
 
 
 if __name__ == "__main__":

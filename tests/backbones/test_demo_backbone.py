@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from upstream_helpers import first_batch, wrap
 
 ROOT = os.environ.get("TRACS_DEMO_ROOT")
 ENABLE = "set TRACS_DEMO_ROOT to a fudan-zvg/DeMo checkout to enable (docs/backbones.md)"
@@ -40,19 +41,6 @@ def _forecaster(seed: int = 0, **kwargs):
     return DeMoForecaster(cpu_kernels=True, **kwargs).eval()
 
 
-def _wrapper(backbone, **kwargs):
-    from backbones.demo import HOOKS, DeMoAdapter
-    from tracs_plugins.lightning import BackboneWrapper
-
-    return BackboneWrapper(backbone, hooks=HOOKS, adapter=DeMoAdapter(), **kwargs)
-
-
-def _batch(root: Path, n: int):
-    from tracs_plugins.lightning.datamodule import AV2DataModule
-
-    dm = AV2DataModule(root, batch_size=n, test_subset=n)
-    dm.setup("test")
-    return next(iter(dm.test_dataloader()))
 
 
 def _upstream(*modules: str):
@@ -70,15 +58,15 @@ def demo():
 
 @pytest.fixture(scope="module")
 def synthetic_batch(synthetic_root):
-    return _batch(synthetic_root, 3)
+    return first_batch(synthetic_root, 3)
 
 
 @pytest.mark.parametrize("source", ["real", "synthetic"])
 def test_forecast_contract(source, demo, request) -> None:
     root = request.getfixturevalue("real_root" if source == "real" else "synthetic_root")
-    batch = _batch(root, 1 if source == "real" else 3)
+    batch = first_batch(root, 1 if source == "real" else 3)
     with torch.no_grad():
-        forecast, _, out = _wrapper(demo, allow_random_weights=True).forecast(batch)
+        forecast, _, out = wrap(demo, "demo", allow_random_weights=True).forecast(batch)
     b = len(batch["scenario_id"])
     assert forecast.trajectories.shape == (b, 6, 60, 2) and forecast.trajectories.dtype == torch.float32
     torch.testing.assert_close(forecast.probabilities.sum(-1), torch.ones(b))
@@ -96,9 +84,9 @@ def test_test_split_scenario_without_future(demo, tmp_path) -> None:
     from synthetic_av2 import write_scenario
 
     write_scenario(tmp_path / "test", 0, np.random.default_rng(3), with_future=False)
-    batch = _batch(tmp_path, 1)
+    batch = first_batch(tmp_path, 1)
     with torch.no_grad():
-        forecast, truth, _ = _wrapper(demo, allow_random_weights=True).forecast(batch)
+        forecast, truth, _ = wrap(demo, "demo", allow_random_weights=True).forecast(batch)
     assert truth is None and forecast.trajectories.shape == (1, 6, 60, 2)
     assert torch.isfinite(forecast.trajectories).all()
 
@@ -133,7 +121,7 @@ def test_hooks_leave_outputs_bit_identical(demo, synthetic_batch) -> None:
         plain = DeMoAdapter()(demo, synthetic_batch)  # no hook on the backbone yet
     seen = {}
     handle = demo.net.time_decoder.register_forward_pre_hook(lambda m, args: seen.update(encoding=args[1]))
-    wrapper = _wrapper(demo, allow_random_weights=True)
+    wrapper = wrap(demo, "demo", allow_random_weights=True)
     try:
         with torch.no_grad():
             forecast, _, hooked = wrapper.forecast(synthetic_batch)
@@ -179,7 +167,7 @@ def test_upstream_lightning_checkpoint_loads_unchanged(demo, synthetic_batch, tm
     backbone = _forecaster(seed=7)
     key = "net.time_decoder.predictor_dense.score.2.weight"
     assert not torch.equal(backbone.state_dict()[key], saved["state_dict"][key])
-    wrapper = _wrapper(backbone, checkpoint_path=str(path))
+    wrapper = wrap(backbone, "demo", checkpoint_path=str(path))
     assert wrapper.weights_source == str(path)
     try:
         with torch.no_grad():

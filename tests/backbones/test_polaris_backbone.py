@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from upstream_helpers import first_batch, wrap
 
 REPO = Path(__file__).resolve().parents[2]
 DOC = "docs/backbones.md"
@@ -47,19 +48,6 @@ def _forecaster(root: Path, seed: int = 0, **kwargs):
     return PolarisForecaster(upstream_root=str(root), cpu_kernels=True, **kwargs).eval()
 
 
-def _wrapper(backbone, **kwargs):
-    from backbones.polaris import HOOKS, PolarisAdapter
-    from tracs_plugins.lightning import BackboneWrapper
-
-    return BackboneWrapper(backbone, hooks=HOOKS, adapter=PolarisAdapter(), **kwargs)
-
-
-def _batch(root: Path, n: int):
-    from tracs_plugins.lightning.datamodule import AV2DataModule
-
-    dm = AV2DataModule(root, batch_size=n, test_subset=n)
-    dm.setup("test")
-    return next(iter(dm.test_dataloader()))
 
 
 def _upstream(root: Path, *modules: str):
@@ -90,7 +78,7 @@ def polaris(branch):
 
 @pytest.fixture(scope="module")
 def synthetic_batch(synthetic_root):
-    return _batch(synthetic_root, 3)
+    return first_batch(synthetic_root, 3)
 
 
 def test_branch_is_detected(branch, polaris) -> None:
@@ -106,8 +94,8 @@ def test_branch_is_detected(branch, polaris) -> None:
 @pytest.mark.parametrize("source", ["real", "synthetic"])
 def test_forecast_contract(source, polaris, request) -> None:
     root = request.getfixturevalue("real_root" if source == "real" else "synthetic_root")
-    batch = _batch(root, 1 if source == "real" else 3)
-    wrapper = _wrapper(polaris, allow_random_weights=True)
+    batch = first_batch(root, 1 if source == "real" else 3)
+    wrapper = wrap(polaris, "polaris", allow_random_weights=True)
     try:
         with torch.no_grad():
             forecast, _, out = wrapper.forecast(batch)
@@ -132,7 +120,7 @@ def test_global_frame_is_the_upstream_submission_conversion(source, branch, pola
 
     (submission,) = _upstream(branch[1], "src.utils.submission_av2")
     batch = request.getfixturevalue("synthetic_batch") if source == "synthetic" else \
-        _batch(request.getfixturevalue("real_root"), 1)
+        first_batch(request.getfixturevalue("real_root"), 1)
     with torch.no_grad():
         out = PolarisAdapter()(polaris, batch)
     data, up = out.raw["polaris_input"], out.raw["polaris"]
@@ -164,7 +152,7 @@ def test_hooks_leave_outputs_bit_identical(polaris, synthetic_batch) -> None:
         plain = PolarisAdapter()(polaris, synthetic_batch)  # no hook on the backbone yet
     seen = {}
     handle = polaris.net.wo_time_decoder.register_forward_pre_hook(lambda m, args: seen.update(encoding=args[0]))
-    wrapper = _wrapper(polaris, allow_random_weights=True)
+    wrapper = wrap(polaris, "polaris", allow_random_weights=True)
     try:
         with torch.no_grad():
             forecast, _, hooked = wrapper.forecast(synthetic_batch)
@@ -233,7 +221,7 @@ def test_upstream_lightning_checkpoint_loads_unchanged(branch, synthetic_batch, 
     key = ("net.hist_embed_mamba.0.mixer.x_proj_b.weight" if backbone.branch == "mamba"
            else "net.hist_embed.levels.0.blocks.0.attn.qkv.weight")
     assert not torch.equal(backbone.state_dict()[key], saved["state_dict"][key])
-    wrapper = _wrapper(backbone, checkpoint_path=str(path))
+    wrapper = wrap(backbone, "polaris", checkpoint_path=str(path))
     assert wrapper.weights_source == str(path)
     try:
         with torch.no_grad():
@@ -258,7 +246,7 @@ def test_preprocessing_is_cached_per_scenario(branch, synthetic_root, tmp_path, 
     calls = []
     extract = backbone.extractor.get_data
     monkeypatch.setattr(backbone.extractor, "get_data", lambda path: calls.append(path) or extract(path))
-    wrapper = _wrapper(backbone, allow_random_weights=True)
+    wrapper = wrap(backbone, "polaris", allow_random_weights=True)
     dm = AV2DataModule(synthetic_root, batch_size=2, test_subset=4)
     dm.setup("test")
     outputs = []

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
+from upstream_helpers import first_batch, wrap
 
 ROOT = os.environ.get("TRACS_QCNET_ROOT")
 ENABLE = ("set TRACS_QCNET_ROOT to a ZikangZhou/QCNet checkout to enable (docs/backbones.md, 'QCNet')")
@@ -34,20 +35,6 @@ def _forecaster(seed: int = 0, **kwargs):
     return QCNetForecaster(**kwargs).eval()
 
 
-def _wrapper(backbone=None, **kwargs):
-    from backbones.qcnet import HOOKS, QCNetAdapter
-    from tracs_plugins.lightning import BackboneWrapper
-
-    return BackboneWrapper(backbone or _forecaster(), hooks=HOOKS, adapter=QCNetAdapter(), **kwargs)
-
-
-def _batch(root: Path, split: str, n: int):
-    from tracs_plugins.lightning.datamodule import AV2DataModule
-
-    dm = AV2DataModule(root, batch_size=n, **{f"{split}_subset": n})
-    dm.setup("test" if split == "test" else "validate")
-    loader = dm.test_dataloader() if split == "test" else dm.val_dataloader()
-    return next(iter(loader))
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +58,8 @@ def sim_root(tmp_path_factory):
 def test_forecast_contract(source, qcnet, request) -> None:
     root = request.getfixturevalue("real_root" if source == "real" else "sim_root")
     split = "test" if source == "real" else "val"
-    batch = _batch(root, split, 1 if source == "real" else 3)
-    wrapper = _wrapper(qcnet, allow_random_weights=True)
+    batch = first_batch(root, 1 if source == "real" else 3, split)
+    wrapper = wrap(qcnet, "qcnet", allow_random_weights=True)
     with torch.no_grad():
         forecast, _, out = wrapper.forecast(batch)
     b = len(batch["scenario_id"])
@@ -118,7 +105,7 @@ def test_hooks_leave_outputs_bit_identical(qcnet, real_root) -> None:
     from backbones.qcnet import HOOKS
     from tracs_plugins.adapters import LatentHooks
 
-    batch = _batch(real_root, "test", 1)
+    batch = first_batch(real_root, 1, "test")
     data = qcnet.make_batch(batch["scenario_dir"], ["test"])
     with torch.no_grad():
         plain = qcnet(data.clone())
@@ -146,9 +133,9 @@ def test_lightning_checkpoint_loads_and_gives_identical_outputs(qcnet, real_root
     trainer.strategy.connect(UpstreamLayout(source))
     ckpt = tmp_path / "qcnet.ckpt"
     trainer.save_checkpoint(ckpt)
-    batch = _batch(real_root, "test", 1)
-    loaded = _wrapper(_forecaster(seed=2), checkpoint_path=str(ckpt))
-    reference = _wrapper(source, allow_random_weights=True)
+    batch = first_batch(real_root, 1, "test")
+    loaded = wrap(_forecaster(seed=2), "qcnet", checkpoint_path=str(ckpt))
+    reference = wrap(source, "qcnet", allow_random_weights=True)
     with torch.no_grad():
         a, b = loaded.forecast(batch)[0], reference.forecast(batch)[0]
     assert torch.equal(a.trajectories, b.trajectories) and torch.equal(a.probabilities, b.probabilities)
@@ -161,7 +148,7 @@ def test_upstream_lightning_module_checkpoint_loads(real_root, tmp_path) -> None
     import pytorch_lightning as upstream_pl
 
     from backbones.qcnet import AV2_REQUIRED, QCNET_REPO, upstream_defaults
-    from backbones.upstream import import_upstream, resolve_root
+    from backbones.upstream import import_upstream, resolve_root, upstream_context
 
     root = resolve_root(QCNET_REPO, None)
     predictors = import_upstream(QCNET_REPO, root, ["predictors"])["predictors"]
@@ -169,15 +156,16 @@ def test_upstream_lightning_module_checkpoint_loads(real_root, tmp_path) -> None
     hp = {**upstream_defaults(root), **AV2_REQUIRED, "num_historical_steps": 50, "num_future_steps": 60,
           "lr": 5e-4, "weight_decay": 1e-4, "T_max": 64, "submission_dir": str(tmp_path),
           "submission_file_name": "s"}
-    module = predictors.QCNet(**hp)
+    with upstream_context(QCNET_REPO, root):  # PyG looks the layers' modules up by name
+        module = predictors.QCNet(**hp)
     trainer = upstream_pl.Trainer(logger=False, enable_checkpointing=False, accelerator="cpu")
     trainer.strategy.connect(module)
     ckpt = tmp_path / "upstream.ckpt"
     trainer.save_checkpoint(ckpt)
-    batch = _batch(real_root, "test", 1)
-    wrapper = _wrapper(_forecaster(seed=4), checkpoint_path=str(ckpt))
+    batch = first_batch(real_root, 1, "test")
+    wrapper = wrap(_forecaster(seed=4), "qcnet", checkpoint_path=str(ckpt))
     data = wrapper.backbone.make_batch(batch["scenario_dir"], ["test"])
-    with torch.no_grad():
+    with torch.no_grad(), upstream_context(QCNET_REPO, root):
         ours, theirs = wrapper.backbone(data.clone()), module.eval()(data.clone())
     assert torch.equal(ours["loc_refine_pos"], theirs["loc_refine_pos"]) and torch.equal(ours["pi"], theirs["pi"])
 
