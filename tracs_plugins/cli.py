@@ -16,10 +16,12 @@ __all__ = ["main", "COMMANDS"]
 COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("rules",): ("tracs_plugins.resin.cli", "check and evaluate Resin rule programs"),
     ("rules", "landscape"): ("tracs_plugins.starmap.landscape_cli", "draw P(target) over a scene"),
+    ("agent",): ("tracs_plugins.agentic.cli", "write Resin rules from regulations with LLMs (coder/judge loop)"),
     ("starmap",): ("tracs_plugins.starmap.cli", "compute and draw Transitional StaR Map relations"),
     ("sim",): ("tracs_plugins.sim.cli", "generate AV2-format scenarios with Eclipse SUMO"),
     ("trust",): ("tracs_plugins.lightning.trust_cli", "fit and evaluate the trust gate"),
     ("report",): ("tracs_plugins.reports.cli", "tables and plots from result files"),
+    ("stream",): ("tracs_plugins.stream.cli", "reactive scoring frame by frame (`tracs stream replay DIR`)"),
     ("demo",): ("tracs_plugins.lightning.demo", "run the whole pipeline on the embedded default"),
     ("fit",): ("tracs_plugins.lightning.cli", "LightningCLI: train (reference backbone, trust head)"),
     ("validate",): ("tracs_plugins.lightning.cli", "LightningCLI: validate"),

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
@@ -26,6 +26,7 @@ import torch
 
 from tracs_plugins.config_io import load_config
 from tracs_plugins.contracts import Forecast
+from tracs_plugins.other_agents import AgentSelection, select_other_agents
 from tracs_plugins.resin import CompiledProgram, load_rules
 from tracs_plugins.scoring import DEFAULT_EPS, fuse, trajectory_scores
 from tracs_plugins.sources import Normal
@@ -117,10 +118,19 @@ class TraCSScorer:
         eps: clamp of P(C) before the log of eq. 3 (see ``docs/scoring.md``).
         target: the program target to score (None: the program's default, e.g. the
             conjunction of all targets of ``all.resin``).
+        agent_selection: which of the forecast's ``other_agents`` the StaR Map sees when the
+            backbone predicts them (:class:`~tracs_plugins.other_agents.AgentSelection`;
+            ``AgentSelection()`` is the TraCS authors' filter); None keeps every valid one.
+            Forecasts without ``other_agents`` use constant-velocity extrapolation either way.
     """
 
     def __init__(
-        self, rules: Rules, starmap: StarMapSettings = None, eps: float = DEFAULT_EPS, target: str | None = None
+        self,
+        rules: Rules,
+        starmap: StarMapSettings = None,
+        eps: float = DEFAULT_EPS,
+        target: str | None = None,
+        agent_selection: AgentSelection | None = None,
     ) -> None:
         if not 0.0 < eps < 1.0:
             raise ValueError(f"Expected `eps` to be in (0, 1) but got {eps}")
@@ -133,6 +143,11 @@ class TraCSScorer:
         self.starmap, self.starmap_config = _make_starmap(starmap)
         self.eps = float(eps)
         self.target = target
+        if agent_selection is not None and not isinstance(agent_selection, AgentSelection):
+            raise TypeError(
+                f"Expected `agent_selection` to be an AgentSelection or None but got {type(agent_selection).__name__}"
+            )
+        self.agent_selection = agent_selection
 
     def __repr__(self) -> str:
         return (
@@ -196,6 +211,9 @@ class TraCSScorer:
             raise ScorerError(
                 f"Expected one scene per forecast row ({forecast.batch_size}) but got {len(scenes)} scenes"
             )
+        if forecast.other_agents is not None and self.agent_selection is not None:
+            forecast = replace(forecast, other_agents=select_other_agents(
+                forecast.other_agents, forecast.trajectories, forecast.probabilities, self.agent_selection))
         per_scene = []
         for b, scene in enumerate(scenes):
             sid = str(getattr(scene, "scenario_id", forecast.scenario_id[b]))

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from tracs_plugins.config_io import ConfigError
 from tracs_plugins.lightning import demo
 from tracs_plugins.lightning.demo_config import load_demo_config
 from tracs_plugins.pipeline.results import write_metrics_files
@@ -47,7 +48,7 @@ def test_rerun_skips_finished_stages(tmp_path: Path, monkeypatch: pytest.MonkeyP
     calls.clear()
     _fake_stages(monkeypatch, calls)
     assert demo.main(["--run-dir", str(run), "--no-wandb"]) == 0
-    assert calls == ["trust", "test"]  # the interrupted stage and the rest, nothing twice
+    assert calls == ["trust", "test", "compare"]  # the interrupted stage and the rest, nothing twice
     out = capsys.readouterr().out
     assert "data: done earlier, skipped" in out and "run folder:" in out and "theta = 0.5" in out
 
@@ -90,6 +91,12 @@ def test_shipped_config_is_valid_and_names_shipped_rules() -> None:
     assert demo.time_axis(cfg) == {"num_history_steps": 50, "num_future_steps": 60, "dt": 0.1}
     spec = demo.backbone_spec(cfg)  # the data's time axis reaches the backbone's arguments
     assert spec["init_args"]["num_history_steps"] == 50 and spec["init_args"]["num_future_steps"] == 60
+    # the compare stage re-scores with the class-guarded program; both conventions are selectable
+    assert "vehicles_guarded" in cfg.compare.rules and "vehicles" not in cfg.compare.rules
+    assert all(Path(p).is_file() for p in resolve_rules(cfg.compare.rules))
+    assert cfg.test.callback.metric_convention == cfg.compare.metric_convention == "av2"
+    with pytest.raises(ConfigError, match="compare.metric_convention"):
+        load_demo_config(overrides={"compare": {"metric_convention": "official"}})
 
 
 @pytest.mark.slow
@@ -115,3 +122,7 @@ def test_tiny_demo_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
     assert list((run / "logs").rglob("offline-run-*")), "no wandb offline run"
     printed = capsys.readouterr().out
     assert "Overall" in printed and str(out / "metrics.json") in printed
+    compare = json.loads((run / "compare" / "compare.json").read_text())  # both programs, re-scored only
+    assert sorted(compare["metrics"]) == ["guarded", "paper"] and compare["metric_convention"] == "av2"
+    assert compare["metrics"]["paper"]["base"] == compare["metrics"]["guarded"]["base"]
+    assert "Second program on the same cached test predictions" in printed and "guarded ungated" in printed

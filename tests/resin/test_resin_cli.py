@@ -14,9 +14,11 @@ GOLDEN = Path(__file__).parent / "golden"
 
 
 def test_check_shipped_rules_ok(capsys: pytest.CaptureFixture[str]) -> None:
-    assert tracs(["rules", "check", *map(str, sorted(RULES.glob("*.resin")))]) == 0
+    files = sorted(RULES.glob("*.resin"))
+    assert len(files) == 9  # the paper's 7 listings, their conjunction `all`, `vehicles_guarded`
+    assert tracs(["rules", "check", *map(str, files)]) == 0
     out = capsys.readouterr().out
-    assert out.count(": ok: targets landscape") == 8
+    assert out.count(": ok: targets landscape") == len(files)
 
 
 def test_check_reports_every_error_and_fails(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

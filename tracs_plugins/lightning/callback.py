@@ -40,6 +40,8 @@ from typing_extensions import override
 from tracs_plugins.config_io import ConfigError, load_config
 from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import Forecast, GroundTruth
+from tracs_plugins.metrics.functional import check_convention
+from tracs_plugins.other_agents import AgentSelection
 from tracs_plugins.pipeline.outputs import Predictions, write_run_outputs
 from tracs_plugins.pipeline.postprocess import TraCSPostProcessor
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
@@ -81,6 +83,15 @@ class TraCSCallback(Callback):
         eps: clamp of P(C) before the log in eq. 3.
         backbone_name: label of the backbone in Table 1 (default: the module's class).
         plots: write (and log to the loggers) the per-class change and tail-risk pictures.
+        metric_convention: ``"av2"`` (official AV2 definitions, the default) or ``"paper"`` (the
+            TraCS authors' evaluation script: independent minADE/minFDE minima, brier terms at the
+            ADE-/FDE-best mode); recorded as ``metric_convention`` in ``run_info.json``.
+        agent_selection: which of the backbone's other-agent predictions (``Forecast.other_agents``)
+            the StaR Map sees (``AgentSelection()``: the TraCS authors' filter; a mapping of its
+            fields works too); None keeps every valid one. Without ``other_agents`` the other
+            agents are extrapolated at constant velocity either way.
+        report: at test end also build the paper's report (Figs. 3-5, Table 1, index.html; see
+            docs/report.md) into ``<output_dir>/report`` and log its figures to every logger.
     """
 
     def __init__(
@@ -100,8 +111,18 @@ class TraCSCallback(Callback):
         eps: float = DEFAULT_EPS,
         backbone_name: str | None = None,
         plots: bool = True,
+        metric_convention: str = "av2",
+        agent_selection: AgentSelection | None = None,
+        report: bool = False,
     ) -> None:
         super().__init__()
+        self.metric_convention = check_convention(metric_convention)
+        if isinstance(agent_selection, Mapping):
+            agent_selection = AgentSelection(**agent_selection)
+        if agent_selection is not None and not isinstance(agent_selection, AgentSelection):
+            raise TypeError(f"Expected `agent_selection` to be an AgentSelection, a mapping of its fields or None "
+                            f"but got {type(agent_selection).__name__}")
+        self.agent_selection = agent_selection
         if trust_checkpoint is not None and w is not None:
             raise ValueError("Expected either `trust_checkpoint` or a fixed `w`, not both")
         if trust_checkpoint is not None and not Path(trust_checkpoint).is_file():
@@ -141,6 +162,7 @@ class TraCSCallback(Callback):
         self.eps = float(eps)
         self.backbone_name = backbone_name
         self.plots = plots
+        self.report = report
         self._pool: ScoringPool | None = None
         self._post: TraCSPostProcessor | None = None
         self._pending: deque[tuple[Future[SymbolicBatch], Forecast, GroundTruth | None]] = deque()
@@ -195,8 +217,9 @@ class TraCSCallback(Callback):
         # trust features measured as the head was fitted (`tracs trust fit`: from the last observed position)
         use_origin = True if gate is None else bool(getattr(gate, "use_focal_origin", True))
         self._post = TraCSPostProcessor(gate=gate, w=1.0 if self.w is None else self.w, ks=self.ks,
-                                        use_focal_origin=use_origin)
-        spec = ScoringSpec(self.rules, self._starmap_for(trainer), self.eps, self._history_steps(trainer))
+                                        use_focal_origin=use_origin, convention=self.metric_convention)
+        spec = ScoringSpec(self.rules, self._starmap_for(trainer), self.eps, self._history_steps(trainer),
+                           agent_selection=self.agent_selection)
         self._pool = ScoringPool(spec, self.scoring_workers)
         self._pending.clear()
         self._predictions = []
@@ -260,7 +283,7 @@ class TraCSCallback(Callback):
         if self.metrics:
             log_dict = {f"tracs/{k}": v for k, v in self.metrics.items() if np.isfinite(v)}
             pl_module.log_dict(log_dict, sync_dist=trainer.world_size > 1)
-        predictions = self._gather_predictions(trainer) if self.write_submission else None
+        predictions = self._gather_predictions(trainer) if self.write_submission or self.report else None
         if trainer.is_global_zero:
             out = self._output_dir(trainer)
             self.output_path = out
@@ -273,6 +296,7 @@ class TraCSCallback(Callback):
                 "num_rows_before_dedup": n_rows,
                 "world_size": trainer.world_size,
                 "split": self.split,
+                "metric_convention": self.metric_convention,
             }
             written = write_run_outputs(
                 out,
@@ -281,9 +305,15 @@ class TraCSCallback(Callback):
                 info,
                 backbone=self.backbone_name or type(pl_module).__name__,
                 plots=self.plots,
-                predictions=predictions,
+                predictions=predictions if self.write_submission else None,
             )
             _log_images(trainer.loggers, written.get("plots", []))
+            if self.report and results.metric_names:
+                from tracs_plugins.reports.build import report_from_callback
+
+                report_from_callback(out, self.backbone_name or type(pl_module).__name__, self._root(trainer),
+                                     predictions, trainer.loggers, trainer.global_step,
+                                     num_history_steps=self._history_steps(trainer))
         self._parts = []
         self._predictions = []
 
@@ -324,6 +354,11 @@ class TraCSCallback(Callback):
             "TraCSCallback needs the scenario folders: pass `data_root` or use a datamodule with "
             "`scenario_dir(scenario_id, split)` (AV2DataModule)"
         )
+
+    def _root(self, trainer: pl.Trainer) -> str | None:
+        """The AV2-layout root of the scenes (the report's case studies read them)."""
+        root = self.data_root or getattr(getattr(trainer, "datamodule", None), "root", None)
+        return None if root is None else str(root)
 
     def _history_steps(self, trainer: pl.Trainer) -> int:
         """Observed steps of the scenes: the data module's setting (AV2's without one)."""

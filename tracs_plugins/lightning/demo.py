@@ -9,7 +9,11 @@ to look at the results again) skips it:
 2. ``fit``: train the reference backbone briefly (``BackboneWrapper``, trainable);
 3. ``predict``: the frozen backbone's val and test predictions into the prediction cache;
 4. ``trust``: fit the trust head on val and pick its threshold theta (``tracs trust fit``'s API);
-5. ``test``: ``trainer.test`` on the test split with :class:`TraCSCallback` (trust gate).
+5. ``test``: ``trainer.test`` on the test split with :class:`TraCSCallback` (trust gate);
+6. ``compare``: the cached test predictions re-scored with a second program (default: rule 6,
+   the following distance, guarded by ``is_vehicle``), beside the first: Base, ungated and
+   gated fusion per class for both (no backbone run, no refit; the first program's scores
+   are the trust stage's, reused).
 
 Then it prints Table 1 and where the run's files and pictures are. Everything goes
 into one run folder, ``runs/demo-<timestamp>/`` by default; without ``--run-dir`` the
@@ -39,7 +43,7 @@ __all__ = ["main", "build_parser", "STAGES"]
 
 logger = logging.getLogger(__name__)
 
-STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test")
+STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test", "compare")
 
 
 class DemoError(RuntimeError):
@@ -212,7 +216,8 @@ def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, An
     callback = TraCSCallback(rules=list(settings.rules), starmap=settings.starmap,
                              trust_checkpoint=state.done("trust")["checkpoint"], output_dir=str(out_dir),
                              backbone_name="Reference", scoring_workers=settings.scoring_workers,
-                             write_submission=settings.write_submission)
+                             write_submission=settings.write_submission,
+                             metric_convention=settings.metric_convention)
     model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
     dm = _datamodule(cfg, state, run_dir, cfg.test.batch_size)
     trainer = _trainer(logger=_loggers(cfg, run_dir, "test"), callbacks=[callback],
@@ -220,6 +225,80 @@ def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, An
     trainer.test(model, datamodule=dm, verbose=False)
     _completed(trainer, "test")
     return {"output_dir": str(out_dir), "num_scenarios": int(callback.metrics.get("count/overall", 0))}
+
+
+_COMPARE_GROUPS = ("overall", "balanced", "vehicle", "bus", "cyclist", "motorcyclist", "pedestrian")
+
+
+def compare_metrics(inputs: Any, w_gated: Any, convention: str) -> dict[str, dict[str, float]]:
+    """Base, ungated (w = 1) and gated fusion metrics of one program's ``TrustInputs``."""
+    import torch
+
+    from tracs_plugins.metrics import ForecastMetrics
+    from tracs_plugins.trust.sweep import fused_probabilities
+
+    probs = {
+        "base": inputs.p_backbone,
+        "ungated": fused_probabilities(inputs.p_backbone, inputs.p_tracs, torch.ones_like(w_gated)),
+        "gated": fused_probabilities(inputs.p_backbone, inputs.p_tracs, w_gated),
+    }
+    out = {}
+    for arm, p in probs.items():
+        metric = ForecastMetrics(convention=convention, on_unnormalized="renormalize")
+        metric.update(inputs.trajectories.double(), p.double(), inputs.gt.double(), inputs.agent_class,
+                      gt_valid=inputs.gt_valid)
+        out[arm] = {k: float(v) for k, v in metric.compute().items()}
+    return out
+
+
+def stage_compare(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    """The test split's cached predictions re-scored with ``cfg.compare.rules`` beside the test program."""
+    from tracs_plugins.trust.gate import TrustGate
+    from tracs_plugins.trust.runs import load_split
+    from tracs_plugins.trust.sweep import apply_policy
+
+    if not cfg.compare.enabled:
+        return {"skipped": True}
+    pred, root = state.done("predict"), state.done("data")["root"]
+    gate = TrustGate.from_checkpoint(state.done("trust")["checkpoint"])
+    programs = {"paper": list(cfg.test.callback.rules), cfg.compare.label: list(cfg.compare.rules)}
+    results: dict[str, Any] = {"metric_convention": cfg.compare.metric_convention, "theta": gate.theta,
+                               "labels": list(programs), "programs": programs, "metrics": {}, "gate_rate": {}}
+    for label, rules in programs.items():
+        inputs = load_split(pred["test_cache"], root, "test", rules, cfg.trust)
+        w_hat = gate.predict(inputs.features().float(), inputs.latents)
+        w = apply_policy(w_hat, gate.theta, gate.policy).double()
+        results["metrics"][label] = compare_metrics(inputs, w, cfg.compare.metric_convention)
+        results["gate_rate"][label] = float((w > 0).double().mean())
+    out = run_dir / "compare" / "compare.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, json.dumps(results, indent=2, sort_keys=True) + "\n")
+    atomic_write_text(out.with_suffix(".md"), compare_table(results) + "\n")
+    return {"output": str(out)}
+
+
+def compare_table(results: dict[str, Any], metric: str = "bMinADE1") -> str:
+    """Markdown: ``metric`` per class, Base and each program ungated / gated (relative change in %)."""
+    labels = list(results.get("labels") or results["metrics"])
+    head = "| group | Base | " + " | ".join(f"{lb} ungated | {lb} gated" for lb in labels) + " |"
+    rates = ", ".join(f"{lb} {100 * results.get('gate_rate', {}).get(lb, float('nan')):.0f}%" for lb in labels)
+    lines = [f"{metric}, metric convention `{results['metric_convention']}`; gate (theta = "
+             f"{results['theta']}) fitted on the `{labels[0]}` program's scores and applied to both "
+             f"(fired on: {rates})", "",
+             head, "|" + "---|" * (2 + 2 * len(labels))]
+    first = results["metrics"][labels[0]]["base"]
+    for g in _COMPARE_GROUPS:
+        base = first.get(f"{metric}/{g}")
+        if base is None or base != base:  # absent class: NaN
+            continue
+        cells = [f"{base:.4f}"]
+        for lb in labels:
+            for arm in ("ungated", "gated"):
+                v = results["metrics"][lb][arm][f"{metric}/{g}"]
+                change = 100 * (v - base) / base if base else 0.0
+                cells.append(f"{v:.4f} (±0.0%)" if abs(change) < 0.05 else f"{v:.4f} ({change:+.1f}%)")
+        lines.append(f"| {g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 # -- reporting -----------------------------------------------------------------------------
@@ -253,6 +332,15 @@ def report(run_dir: Path, state: DemoState, started: float) -> str:
             f"gate fired on {100 * (metrics.get('gate_rate/overall') or 0):.0f}% of them\n"]
     text.append(table_md.read_text(encoding="utf-8") if table_md.exists() else summary_table(metrics))
     text.append("\nminADE6/minFDE6/MR6 cannot move: re-weighting changes probabilities, not trajectories.")
+    info_path = out / "run_info.json"
+    if info_path.exists():
+        convention = json.loads(info_path.read_text(encoding="utf-8")).get("metric_convention", "av2")
+        text.append(f"metric convention: {convention}")
+    compare = state.done("compare")
+    if compare and compare.get("output") and Path(compare["output"]).exists():
+        results = json.loads(Path(compare["output"]).read_text(encoding="utf-8"))
+        text.append("\nSecond program on the same cached test predictions (re-scored only):\n")
+        text.append(compare_table(results))
     stage_times = ", ".join(f"{s} {state.done(s).get('seconds', 0):.0f}s" for s in STAGES if state.done(s))
     text.append(f"\nstages: {stage_times}; this invocation {time.time() - started:.0f}s")
     pictures = sorted((out / "plots").glob("*.png")) + sorted((run_dir / "trust").glob("*.png"))
@@ -307,6 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         state = DemoState(run_dir)
         stages: dict[str, Callable[[DemoConfig, Path, DemoState], dict[str, Any]]] = {
             "data": stage_data, "fit": stage_fit, "predict": stage_predict, "trust": stage_trust, "test": stage_test,
+            "compare": stage_compare,
         }
         print(f"tracs demo: run folder {run_dir}")
         for i, stage in enumerate(STAGES, start=1):

@@ -20,8 +20,8 @@ from tracs_plugins.sim.config import SimConfig
 from tracs_plugins.starmap import StarMapConfig
 from tracs_plugins.trust.config import TrustConfig
 
-__all__ = ["FitStage", "CallbackSettings", "TestStage", "TrackingSettings", "DemoConfig",
-           "load_demo_config", "DEFAULT_CONFIG"]
+__all__ = ["FitStage", "CallbackSettings", "TestStage", "CompareStage", "TrackingSettings", "DemoConfig",
+           "load_demo_config", "DEFAULT_CONFIG", "GUARDED_RULES"]
 
 #: The demo's shipped settings.
 DEFAULT_CONFIG = "demo.yaml"
@@ -58,6 +58,44 @@ class CallbackSettings:
     starmap: StarMapConfig | None = None
     scoring_workers: int = 2
     write_submission: bool = True
+    metric_convention: str = "av2"
+
+    def __post_init__(self) -> None:
+        if self.metric_convention not in ("av2", "paper"):
+            raise ValueError(
+                f"Expected `test.callback.metric_convention` to be one of ['av2', 'paper'] but got "
+                f"{self.metric_convention!r}"
+            )
+
+
+#: The paper's seven programs with rule 6 (following distance) guarded by `is_vehicle`, as the authors'
+#: own program (logic_programs/complete2.resin) has it; combined by conjunction like `all`.
+GUARDED_RULES: tuple[str, ...] = (
+    "pedestrians", "cyclists", "motorcyclists", "buses", "lanes", "vehicles_guarded", "safety_distances",
+)
+
+
+@dataclass
+class CompareStage:
+    """Re-scoring of the cached test predictions with a second program (no backbone run, no refit).
+
+    Attributes:
+        enabled: run the stage.
+        rules: the second program (default: the class-guarded following-distance variant).
+        label: its name in the printed table.
+        metric_convention: ``"av2"`` (official) or ``"paper"`` (the authors' evaluation script).
+    """
+
+    enabled: bool = True
+    rules: list[str] = field(default_factory=lambda: list(GUARDED_RULES))
+    label: str = "guarded"
+    metric_convention: str = "av2"
+
+    def __post_init__(self) -> None:
+        if self.metric_convention not in ("av2", "paper"):
+            raise ValueError(
+                f"Expected `compare.metric_convention` to be one of ['av2', 'paper'] but got {self.metric_convention!r}"
+            )
 
 
 @dataclass
@@ -97,6 +135,7 @@ class DemoConfig:
     fit: FitStage = field(default_factory=FitStage)
     trust: TrustConfig = field(default_factory=TrustConfig)
     test: TestStage = field(default_factory=TestStage)
+    compare: CompareStage = field(default_factory=CompareStage)
     tracking: TrackingSettings = field(default_factory=TrackingSettings)
 
     def __post_init__(self) -> None:

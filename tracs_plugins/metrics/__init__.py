@@ -8,8 +8,10 @@ functions (:func:`forecast_metrics`, :func:`class_summary`) and the accumulating
 from tracs_plugins.metrics.checks import OnUnnormalized, check_probabilities
 from tracs_plugins.metrics.forecast import ForecastMetrics
 from tracs_plugins.metrics.functional import (
+    METRIC_CONVENTIONS,
     METRIC_NAMES,
     MISS_THRESHOLD_M,
+    MetricConvention,
     best_mode,
     class_summary,
     forecast_metrics,
@@ -17,9 +19,11 @@ from tracs_plugins.metrics.functional import (
 )
 
 __all__ = [
+    "METRIC_CONVENTIONS",
     "METRIC_NAMES",
     "MISS_THRESHOLD_M",
     "ForecastMetrics",
+    "MetricConvention",
     "OnUnnormalized",
     "best_mode",
     "check_probabilities",

@@ -19,8 +19,10 @@ from tracs_plugins.metrics.checks import OnUnnormalized
 from tracs_plugins.metrics.functional import (
     METRIC_NAMES,
     MISS_THRESHOLD_M,
+    MetricConvention,
     _check_inputs,
     _forecast_update,
+    check_convention,
     metric_key,
 )
 from tracs_plugins.metrics.summary import _group_sums, _summary_compute, check_classes, class_indices
@@ -41,6 +43,9 @@ class ForecastMetrics(Metric):
         classes: classes reported and balanced over (names from ``AGENT_CLASSES``).
         miss_threshold: metres for MR.
         on_unnormalized: probability rows not summing to 1: ``"raise"`` or ``"renormalize"``.
+        convention: ``"av2"`` (official, default) or ``"paper"`` (the TraCS authors' evaluation
+            script: independent minima over the candidates, brier terms at the ADE-/FDE-best
+            mode); kept in :attr:`convention` so every report can say which one it used.
 
     Example:
         >>> import torch
@@ -66,9 +71,11 @@ class ForecastMetrics(Metric):
         classes: Sequence[str] = AGENT_CLASSES,
         miss_threshold: float = MISS_THRESHOLD_M,
         on_unnormalized: OnUnnormalized = "raise",
+        convention: MetricConvention = "av2",
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
+        self.convention = check_convention(convention)
         ks = tuple(ks)
         if (
             not ks
@@ -136,7 +143,7 @@ class ForecastMetrics(Metric):
         traj, prob, gt_t, valid = _check_inputs(
             trajectories, probabilities, gt, max(self.ks), gt_valid, self.on_unnormalized
         )
-        per_k = _forecast_update(traj, prob, gt_t, valid, self.ks, self.miss_threshold)[0]
+        per_k = _forecast_update(traj, prob, gt_t, valid, self.ks, self.miss_threshold, self.convention)[0]
         values = torch.cat(per_k, dim=-1).to(device=self.sums.device, dtype=torch.float64)
         sums, counts, overall_sums, overall_count = _group_sums(values, cls, len(self.classes))
         self.sums += sums

@@ -12,12 +12,18 @@ Conventions (ARCHITECTURE.md section 7, the official AV1/AV2 definition, QCNet):
    and the Brier variants add ``(1 - p_best)^2`` of that same mode.
 
 With ``k = 1`` the best mode is simply the most probable one.
+
+The ``paper`` convention (``convention="paper"``) is what the TraCS authors' evaluation
+script computes (docs/scoring.md): among the same k candidates, ``minADE`` and ``minFDE``
+are *independent* minima over the modes, ``brier_minADE`` adds ``(1 - p)^2`` of the
+ADE-best mode, ``brier_minFDE`` and ``MR`` use the FDE-best mode, ties go to the lower
+mode index (numpy ``argmin``); ``k = 1`` is the most probable mode, as in ``av2``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
@@ -35,6 +41,9 @@ from tracs_plugins.metrics.summary import (  # re-exported: part of the function
 )
 
 __all__ = [
+    "METRIC_CONVENTIONS",
+    "MetricConvention",
+    "check_convention",
     "METRIC_NAMES",
     "MISS_THRESHOLD_M",
     "metric_key",
@@ -50,6 +59,20 @@ METRIC_NAMES: tuple[str, ...] = ("minADE", "minFDE", "MR", "brier_minADE", "brie
 
 #: AV2 miss threshold on the endpoint error, metres.
 MISS_THRESHOLD_M = 2.0
+
+#: How the metrics pick their mode: ``"av2"`` (official, the default) or ``"paper"`` (the TraCS
+#: authors' evaluation script: independent minima, brier terms at the ADE-/FDE-best mode).
+MetricConvention = Literal["av2", "paper"]
+METRIC_CONVENTIONS: tuple[str, ...] = ("av2", "paper")
+
+
+def check_convention(convention: Any) -> MetricConvention:
+    """``convention`` if it is one of :data:`METRIC_CONVENTIONS`, else a ValueError naming them."""
+    if convention not in METRIC_CONVENTIONS:
+        raise ValueError(
+            f"Expected `convention` to be one of {list(METRIC_CONVENTIONS)} but got {convention!r}"
+        )
+    return convention
 
 _SHORT = {
     "minADE": "minADE",
@@ -146,16 +169,37 @@ def _mode_errors(
 
 
 def _select(
-    ade: torch.Tensor, fde: torch.Tensor, prob: torch.Tensor, k: int, miss_threshold: float
+    ade: torch.Tensor,
+    fde: torch.Tensor,
+    prob: torch.Tensor,
+    k: int,
+    miss_threshold: float,
+    convention: MetricConvention = "av2",
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-scenario values ``[B, len(METRIC_NAMES)]`` at ``k`` and best-mode indices ``[B]`` (into K)."""
+    """Per-scenario values ``[B, len(METRIC_NAMES)]`` at ``k`` and best-mode indices ``[B]`` (into K).
+
+    The index is the FDE-best candidate (both conventions); ``paper`` takes ADE values at
+    the ADE-best candidate.
+    """
     order = torch.sort(prob, dim=-1, descending=True, stable=True).indices[:, :k]  # k most probable
-    best = order.gather(-1, fde.gather(-1, order).argmin(dim=-1, keepdim=True))  # first min in that order
-    min_ade = ade.gather(-1, best).squeeze(-1)
+    if convention == "paper":
+        if k >= prob.shape[-1]:
+            ade_c, fde_c = ade, fde
+        else:  # non-candidates can never be the minimum
+            cand = torch.zeros_like(prob, dtype=torch.bool).scatter_(-1, order, True)
+            inf = torch.full((), float("inf"), dtype=ade.dtype, device=ade.device)
+            ade_c, fde_c = torch.where(cand, ade, inf), torch.where(cand, fde, inf)
+        best_ade = ade_c.argmin(dim=-1, keepdim=True)  # first minimum: the lower mode index
+        best = fde_c.argmin(dim=-1, keepdim=True)
+    else:
+        best = order.gather(-1, fde.gather(-1, order).argmin(dim=-1, keepdim=True))  # first min in that order
+        best_ade = best
+    min_ade = ade.gather(-1, best_ade).squeeze(-1)
     min_fde = fde.gather(-1, best).squeeze(-1)
-    brier = (1.0 - prob.gather(-1, best).squeeze(-1)).square()
+    brier_fde = (1.0 - prob.gather(-1, best).squeeze(-1)).square()
+    brier_ade = brier_fde if best_ade is best else (1.0 - prob.gather(-1, best_ade).squeeze(-1)).square()
     missed = (min_fde > miss_threshold).to(min_fde.dtype)
-    values = torch.stack([min_ade, min_fde, missed, min_ade + brier, min_fde + brier], dim=-1)
+    values = torch.stack([min_ade, min_fde, missed, min_ade + brier_ade, min_fde + brier_fde], dim=-1)
     return values, best.squeeze(-1)
 
 
@@ -166,10 +210,11 @@ def _forecast_update(
     valid: torch.Tensor | None,
     ks: Sequence[int],
     miss_threshold: float,
+    convention: MetricConvention = "av2",
 ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Per-scenario values ``[B, len(METRIC_NAMES)]`` and best-mode indices ``[B]`` for each k."""
     ade, fde = _mode_errors(traj, gt, valid)
-    out = [_select(ade, fde, prob, k, miss_threshold) for k in ks]
+    out = [_select(ade, fde, prob, k, miss_threshold, convention) for k in ks]
     return [v for v, _ in out], [i for _, i in out]
 
 
@@ -181,10 +226,16 @@ def best_mode(
     *,
     gt_valid: Any | None = None,
     on_unnormalized: OnUnnormalized = "raise",
+    convention: MetricConvention = "av2",
 ) -> torch.Tensor:
-    """Index into K ``[B]`` of the mode the metrics at ``k`` evaluate (see module docstring)."""
+    """Index into K ``[B]`` of the mode the metrics at ``k`` evaluate (see module docstring).
+
+    Under ``convention="paper"`` this is the FDE-best candidate (minFDE, brier-minFDE, MR);
+    minADE and brier-minADE use the ADE-best one.
+    """
+    convention = check_convention(convention)
     traj, prob, gt_t, valid = _check_inputs(trajectories, probabilities, gt, k, gt_valid, on_unnormalized)
-    return _forecast_update(traj, prob, gt_t, valid, (k,), MISS_THRESHOLD_M)[1][0]
+    return _forecast_update(traj, prob, gt_t, valid, (k,), MISS_THRESHOLD_M, convention)[1][0]
 
 
 def forecast_metrics(
@@ -196,6 +247,7 @@ def forecast_metrics(
     gt_valid: Any | None = None,
     miss_threshold: float = MISS_THRESHOLD_M,
     on_unnormalized: OnUnnormalized = "raise",
+    convention: MetricConvention = "av2",
 ) -> dict[str, torch.Tensor]:
     """Per-scenario AV2 metrics at ``k``: ``{name: Tensor[B]}`` for each of :data:`METRIC_NAMES`.
 
@@ -208,6 +260,8 @@ def forecast_metrics(
             valid one (AV2 focal agents are fully observed: leave it None).
         miss_threshold: MR counts ``FDE > miss_threshold`` metres.
         on_unnormalized: probability rows not summing to 1: ``"raise"`` or ``"renormalize"``.
+        convention: ``"av2"`` (official: every metric at the FDE-best candidate) or ``"paper"``
+            (the TraCS authors' script: independent minima, brier at the ADE-/FDE-best mode).
 
     Example:
         >>> import torch
@@ -216,6 +270,7 @@ def forecast_metrics(
         >>> [round(float(out[n][0]), 4) for n in ("minFDE", "brier_minFDE", "MR")]
         [0.0, 0.5625, 0.0]
     """
+    convention = check_convention(convention)
     traj, prob, gt_t, valid = _check_inputs(trajectories, probabilities, gt, k, gt_valid, on_unnormalized)
-    values = _forecast_update(traj, prob, gt_t, valid, (k,), miss_threshold)[0][0]
+    values = _forecast_update(traj, prob, gt_t, valid, (k,), miss_threshold, convention)[0][0]
     return {name: values[:, i] for i, name in enumerate(METRIC_NAMES)}

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from tracs_plugins.contracts import Forecast, GroundTruth
-from tracs_plugins.metrics.functional import forecast_metrics, metric_key
+from tracs_plugins.metrics.functional import MetricConvention, check_convention, forecast_metrics, metric_key
 from tracs_plugins.pipeline.results import ScenarioResults
 from tracs_plugins.pipeline.scoring_pool import SymbolicBatch
 from tracs_plugins.scoring import fuse
@@ -36,6 +36,8 @@ class TraCSPostProcessor:
         use_focal_origin: trust features measure endpoint displacement from the focal
             agent's last observed position (else from each candidate's first point);
             must match how the trust head was fitted.
+        convention: metric convention, ``"av2"`` (official, default) or ``"paper"`` (the TraCS
+            authors' evaluation script; see docs/scoring.md).
     """
 
     def __init__(
@@ -44,6 +46,7 @@ class TraCSPostProcessor:
         w: float = 1.0,
         ks: Sequence[int] = (1, 6),
         use_focal_origin: bool = True,
+        convention: MetricConvention = "av2",
     ) -> None:
         if gate is None and not (isinstance(w, int | float) and 0.0 <= float(w)):
             raise ValueError(f"Expected `w` to be a number >= 0 but got {w!r}")
@@ -51,6 +54,7 @@ class TraCSPostProcessor:
         self.w = float(w)
         self.ks = tuple(int(k) for k in ks)
         self.use_focal_origin = use_focal_origin
+        self.convention = check_convention(convention)
 
     def weights(self, forecast: Forecast, symbolic: torch.Tensor, origin: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(trust[B], w[B])``: the trust head's score (NaN for a fixed w) and the fusion weight."""
@@ -98,14 +102,16 @@ class TraCSPostProcessor:
     def metrics(
         self, forecast: Forecast, truth: GroundTruth, p_base: torch.Tensor, fused: torch.Tensor
     ) -> dict[str, np.ndarray]:
-        """``base_<metric><k>`` and ``tracs_<metric><k>`` per scenario (AV2 definitions)."""
+        """``base_<metric><k>`` and ``tracs_<metric><k>`` per scenario (under :attr:`convention`)."""
         traj = forecast.trajectories.detach().cpu().double()
         gt = truth.positions.detach().cpu().double()
         valid = truth.valid.detach().cpu().bool()
         out: dict[str, np.ndarray] = {}
         for arm, probs in (("base", p_base), ("tracs", fused)):
             for k in self.ks:
-                values = forecast_metrics(traj, probs, gt, k, gt_valid=valid, on_unnormalized="renormalize")
+                values = forecast_metrics(
+                    traj, probs, gt, k, gt_valid=valid, on_unnormalized="renormalize", convention=self.convention
+                )
                 for name, v in values.items():
                     out[f"{arm}_{metric_key(name, k, 'x').split('/')[0]}"] = v.numpy()
         return out

@@ -29,6 +29,7 @@ import torch
 
 from tracs_plugins.constants import AV2_HISTORY_STEPS
 from tracs_plugins.contracts import Forecast
+from tracs_plugins.other_agents import AgentSelection
 from tracs_plugins.pipeline.forecast_io import forecast_from_arrays, forecast_to_arrays, slice_arrays
 from tracs_plugins.scene import Scene, load_scene
 from tracs_plugins.scorer import TraCSScorer
@@ -50,12 +51,15 @@ class ScoringSpec:
         starmap: StaR Map settings (None: the defaults).
         eps: clamp of P(C) before the log of eq. 3.
         num_history_steps: observed steps of the scenes (the data's setting).
+        agent_selection: which of a forecast's ``other_agents`` the StaR Map sees
+            (``TraCSScorer(agent_selection=...)``; None: every valid one).
     """
 
     rules: tuple[str, ...]
     starmap: StarMapConfig | None = None
     eps: float = DEFAULT_EPS
     num_history_steps: int = AV2_HISTORY_STEPS
+    agent_selection: AgentSelection | None = None
 
 
 @dataclass
@@ -79,7 +83,7 @@ class SymbolicBatch:
 
 
 def _make_scorer(spec: ScoringSpec) -> TraCSScorer:
-    return TraCSScorer(list(spec.rules), starmap=spec.starmap, eps=spec.eps)
+    return TraCSScorer(list(spec.rules), starmap=spec.starmap, eps=spec.eps, agent_selection=spec.agent_selection)
 
 
 class SymbolicStage:

@@ -3,6 +3,9 @@
 ``tracs report table RESULTS... -o DIR`` writes Table 1 as Markdown, CSV and LaTeX.
 RESULTS are metrics files of test runs (``metrics.json``/``metrics.csv``/results
 parquet) or a JSON naming several; ``NAME=PATH`` names the backbone of a file.
+
+``tracs report build RUN_DIR [--compare RUN_DIR ...] -o DIR`` writes the paper's
+Figs. 3-7, Table 1 and one ``index.html`` (docs/report.md).
 """
 
 from __future__ import annotations
@@ -30,6 +33,17 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-balanced", action="store_true", help="omit the class-balanced row")
     table.add_argument("--decimals", type=int, default=4, help="digits of metric values (default 4)")
     table.add_argument("--stem", default="table1", help="file name stem (default table1)")
+    build = sub.add_parser("build", help="Figs. 3-7, Table 1 and index.html of one or more runs")
+    build.add_argument("run", help="a TraCS callback output folder or a `tracs demo` run folder (NAME=PATH names it)")
+    build.add_argument("--compare", nargs="+", default=[], metavar="RUN_DIR", help="more runs (backbones) beside it")
+    build.add_argument("-o", "--out", required=True, type=Path, help="output folder")
+    build.add_argument("--trust", type=Path, default=None, help="trust fit folder of the first run (Figs. 6-7)")
+    build.add_argument("--data-root", type=Path, default=None, help="AV2-layout root of the first run's scenes")
+    build.add_argument("--scenarios", nargs="+", default=None, help="Fig. 4 scenario ids (default: worst Base)")
+    build.add_argument("--cases", type=int, default=2, help="Fig. 4: number of worst Base scenarios (default 2)")
+    build.add_argument("--frac", type=float, default=0.3, help="Fig. 3: LOWESS span (default 0.3)")
+    build.add_argument("--bootstrap", type=int, default=200, help="Fig. 3: bootstrap resamples (default 200)")
+    build.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
     return parser
 
 
@@ -52,6 +66,31 @@ def main(argv: list[str] | None = None) -> int:
         print(paths["markdown"].read_text(encoding="utf-8"))
         for kind, path in paths.items():
             print(f"wrote {kind}: {path}")
+    elif args.command == "build":
+        return _build(args)
+    return 0
+
+
+def _build(args: argparse.Namespace) -> int:
+    from tracs_plugins.reports.build import build_report
+    from tracs_plugins.reports.run_data import ReportError, load_run
+
+    if not 0.0 < args.frac <= 1.0 or args.bootstrap < 0 or args.cases < 0:
+        print("tracs report build: Expected 0 < --frac <= 1, --bootstrap >= 0 and --cases >= 0", file=sys.stderr)
+        return 2
+    try:
+        runs = [load_run(args.run, trust_dir=args.trust, data_root=args.data_root)]
+        runs += [load_run(r) for r in args.compare]
+        report = build_report(runs, args.out, args.scenarios, args.cases, frac=args.frac, n_boot=args.bootstrap,
+                              seed=args.seed)
+    except (ReportError, FileNotFoundError) as exc:
+        print(f"tracs report build: {exc}", file=sys.stderr)
+        return 2
+    for fig in report.figures:
+        print(f"wrote {fig['key']}: {fig['png']} (data {fig['csv']})")
+    for note in report.notes:
+        print(f"note: {note}")
+    print(f"report: {report.index}")
     return 0
 
 

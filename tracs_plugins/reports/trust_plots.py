@@ -26,10 +26,10 @@ def plot_learning_curves(
             ax.plot([p[0] for p in pts], [p[1] for p in pts], style, label=label)
     ax.axvline(best_epoch, color="k", linestyle="--", linewidth=1, label=f"best epoch ({best_epoch})")
     ax.set_xlabel("epoch")
-    ax.set_ylabel("BCE loss")
+    ax.set_ylabel("BCE loss [nats]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, frameon=False)
     return save_png(fig, path)
 
 
@@ -40,6 +40,8 @@ def plot_threshold_sweep(sweep: Any, path: str | Path, title: str = "Gating-thre
     Negative (green region) is an improvement over the backbone; the vertical line
     marks ``theta`` (default: the sweep's selected one).
     """
+    from matplotlib.patches import Patch
+
     fig, ax = new_figure(figsize=(6.4, 3.8))
     colours = {"overall": "tab:blue", "balanced": "tab:orange"}
     styles = {"binary": "-", "continuous": ":"}
@@ -62,8 +64,11 @@ def plot_threshold_sweep(sweep: Any, path: str | Path, title: str = "Gating-thre
     ax.axvline(chosen, color="k", linestyle="--", linewidth=1, label=f"selected theta = {chosen:.2f}")
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel(r"gate threshold $\theta$")
-    ax.set_ylabel(r"$\Delta$ bMinADE$_1$ (lower is better)")
+    ax.set_ylabel(r"$\Delta$ bMinADE$_1$ [m] (lower is better)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    handles, labels = ax.get_legend_handles_labels()
+    handles += [Patch(color="tab:green", alpha=0.2), Patch(color="tab:red", alpha=0.2)]
+    labels += ["improvement over the backbone (< 0)", "regression (> 0)"]
+    ax.legend(handles, labels, fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False)
     return save_png(fig, path)

@@ -4,7 +4,8 @@ They are package data, found with :mod:`importlib.resources`, so a wheel install
 anywhere finds them (nothing here depends on the current directory or a checkout):
 
 - ``rules/*.resin``: the seven appendix listings and ``all.resin``, their conjunction
-  (the program of the paper's experiments);
+  (the program of the paper's experiments), and ``vehicles_guarded.resin``, rule 6 with the
+  ``is_vehicle`` guard of the authors' own program;
 - ``configs/demo.yaml``, ``configs/trust/*.yaml``, ``configs/sim/*.yaml``: the defaults
   of ``tracs demo``, the trust-head fit and the SUMO generator.
 

@@ -247,8 +247,8 @@ class _LaneTable:
         self.right_len = np.fromiter(map(len, rights), dtype=np.intp, count=n)
         ring_len = self.right_len + np.fromiter(map(len, lefts), dtype=np.intp, count=n)
         self.ring_start = np.zeros(n + 1, dtype=np.intp)
-        np.cumsum(ring_len, out=self.ring_start[1:])
-        self._polys = np.full(n, None, dtype=object)
+        np.add.accumulate(ring_len, out=self.ring_start[1:])
+        self._polys = np.empty(n, dtype=object)  # (None) made on first use
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -277,10 +277,19 @@ class _LaneTable:
             )
         return self._polys[lanes]
 
+    @cached_property
+    def bounds(self) -> np.ndarray:
+        """``[L, 4]`` (xmin, ymin, xmax, ymax) of each lane's ring."""
+        out = np.empty((len(self.ids), 4))
+        if len(out):
+            np.minimum.reduceat(self.ring, self.ring_start[:-1], out=out[:, :2])
+            np.maximum.reduceat(self.ring, self.ring_start[:-1], out=out[:, 2:])
+        return out
+
     def members(self, chosen: np.ndarray) -> Members:
-        """The polygons of the lanes where ``chosen [L]`` (bool) holds, as the members of an area type."""
-        ring_len = self.ring_start[1:] - self.ring_start[:-1]
-        return Members.from_rings(self.ring[chosen.repeat(ring_len)], ring_len[chosen])
+        """The polygons of the lanes where ``chosen [L]`` (bool) holds, as the members of an area type
+        (their rings are gathered from the table when a query needs them)."""
+        return Members.from_ring_table(self.ring, self.ring_start, self.bounds, chosen.nonzero()[0])
 
 
 class _MapPart:
@@ -293,11 +302,10 @@ class _MapPart:
 
     def __init__(self, scene: Any, config: StarMapConfig) -> None:
         self._static_map = scene.static_map
-        # only the native centerlines of the JSON are read (kept, not the whole document)
-        segments = scene.map_json.get("lane_segments", {})
-        self._json_centerlines = dict(
-            zip(map(str, segments), map(_CENTERLINE, segments.values()), strict=True)
-        )
+        # only the JSON's lane segments are kept (not the whole document), and only until their
+        # native centerlines are read, when a feature type first needs them
+        self._segments: dict[str, Any] | None = scene.map_json.get("lane_segments", {})
+        self._json_centerlines: dict[str, Any] | None = None
         self._config = config
         self._scenario_id = str(scene.scenario_id)
         self._features: dict[str, MapFeature] = {}
@@ -338,6 +346,11 @@ class _MapPart:
     def centerlines(self, rows: list[_Lane]) -> list[np.ndarray]:
         """The JSON's native centerlines (maps without them, e.g. the av2 dummy map: midpoint lines)."""
         out = []
+        if self._json_centerlines is None:
+            segments, self._segments = self._segments or {}, None
+            self._json_centerlines = dict(
+                zip(map(str, segments), map(_CENTERLINE, segments.values()), strict=True)
+            )
         for r in rows:
             cl = self._centerlines.get(r.lane_id)
             if cl is None:
@@ -416,8 +429,18 @@ class _MapPart:
             ]
             return MapFeature.line(name, lines, std)
         if name == "drivable_area":
-            areas = [_polyline_xy(da) for da in self._static_map.vector_drivable_areas.values()]
-            drivable = _ring_members([xy for xy in areas if len(xy) >= 3])
+            areas = list(self._static_map.vector_drivable_areas.values())
+            pts = list(map(_points_of, areas))
+            if None in pts:  # not av2 objects: each area the slow way
+                drivable = _ring_members([xy for xy in map(_polyline_xy, areas) if len(xy) >= 3])
+            else:  # every boundary read in one pass
+                pts = [p for p in pts if len(p) >= 3]
+                lengths = np.fromiter(map(len, pts), dtype=np.intp, count=len(pts))
+                drivable = (
+                    Members.from_rings(_points_xy(list(chain.from_iterable(pts))), lengths)
+                    if len(pts)
+                    else Members.from_polygons([])
+                )
             return MapFeature.area(name, drivable, self._every_centerline, std)
         if name == "crossing":
             coords, lengths, edges = _crossing_rings(
@@ -431,39 +454,44 @@ class _MapPart:
 def _crossing_rings(crossings: list[Any]) -> tuple[np.ndarray, np.ndarray, Callable[[], list]]:
     """The crossings' polygon rings (edge1 + reversed edge2, edge2 first turned to run like edge1:
     their directions' dot product >= 0) back to back, their lengths, and a callable giving
-    each crossing's ``(edge1, turned edge2)``. Read in one pass over all their av2 ``Point``
-    objects; the rings are gathered by one index array."""
+    each crossing's ``(edge1, turned edge2)``. The av2 ``Point`` objects are put in ring order
+    (a crossing's edges have a few points each) and read in one pass."""
     n = len(crossings)
     try:
         first, second = list(map(_EDGE1_POINTS, crossings)), list(map(_EDGE2_POINTS, crossings))
-        xy = _points_xy(list(chain.from_iterable(first + second)))
+        points: list[Any] = []
+        for e1, e2 in zip(first, second, strict=True):
+            a, b, c, d = e1[0], e1[-1], e2[0], e2[-1]
+            # the dot product of the edges' directions, formed as numpy forms it
+            turn = (b.x - a.x) * (d.x - c.x) + (b.y - a.y) * (d.y - c.y) < 0
+            points += e1
+            points += e2 if turn else e2[::-1]
+        xy = _points_xy(points)
     except AttributeError:  # not av2 Points
-        blocks = [_polyline_xy(pc.edge1) for pc in crossings] + [_polyline_xy(pc.edge2) for pc in crossings]
-        first, second = blocks[:n], blocks[n:]
+        blocks = []
+        first = [_polyline_xy(pc.edge1) for pc in crossings]
+        second = [_polyline_xy(pc.edge2) for pc in crossings]
+        for e1, e2 in zip(first, second, strict=True):
+            d1, d2 = e1[-1] - e1[0], e2[-1] - e2[0]
+            turn = d1[0] * d2[0] + d1[1] * d2[1] < 0
+            blocks += [e1, e2 if turn else e2[::-1]]
         xy = np.concatenate(blocks) if blocks else np.zeros((0, 2))
-    lens = np.fromiter(map(len, first + second), dtype=np.intp, count=2 * n)
-    start = np.zeros(2 * n + 1, dtype=np.intp)
-    np.cumsum(lens, out=start[1:])
-    s1, s2, l1, l2 = start[:n], start[n:-1], lens[:n], lens[n:]
-    d1, d2 = xy[s1 + l1 - 1] - xy[s1], xy[s2 + l2 - 1] - xy[s2]
-    turn = d1[:, 0] * d2[:, 0] + d1[:, 1] * d2[:, 1] < 0
-    ring_len = l1 + l2
-    ring = np.repeat(np.arange(n), ring_len)
-    pos = np.arange(int(ring_len.sum())) - np.repeat(np.cumsum(ring_len) - ring_len, ring_len)
-    back = pos - l1[ring]  # position along the second edge, read backwards unless turned
-    idx = np.where(
-        back < 0, s1[ring] + pos, np.where(turn[ring], s2[ring] + back, s2[ring] + l2[ring] - 1 - back)
-    )
-
-    return xy[idx], ring_len, partial(_crossing_edges, xy, s1, l1, s2, l2, turn)
+    l1 = np.fromiter(map(len, first), dtype=np.intp, count=n)
+    ring_len = l1 + np.fromiter(map(len, second), dtype=np.intp, count=n)
+    return xy, ring_len, partial(_crossing_edges, xy, ring_len, l1)
 
 
-def _crossing_edges(xy, s1, l1, s2, l2, turn) -> list[tuple[np.ndarray, np.ndarray]]:  # noqa: ANN001
-    """Each crossing's ``(edge1, edge2 turned to run like edge1)`` from :func:`_crossing_rings`' arrays."""
-    return [
-        (xy[s1[i] : s1[i] + l1[i]], xy[s2[i] : s2[i] + l2[i]][:: -1 if turn[i] else 1])
-        for i in range(len(s1))
-    ]
+def _crossing_edges(
+    xy: np.ndarray, ring_len: np.ndarray, l1: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each crossing's ``(edge1, edge2 turned to run like edge1)`` from :func:`_crossing_rings`' rings."""
+    out = []
+    start = 0
+    for length, k in zip(ring_len.tolist(), l1.tolist(), strict=True):
+        ring = xy[start : start + length]
+        out.append((ring[:k], ring[k:][::-1]))
+        start += length
+    return out
 
 
 def _crossing_mids(edges: Callable[[], list]) -> list[np.ndarray]:

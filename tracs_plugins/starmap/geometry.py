@@ -23,11 +23,14 @@ from typing import Any
 import numpy as np
 import shapely
 
+from . import kernels
+
 __all__ = [
     "MapFeature",
     "Members",
     "LocalArea",
     "ring_polygons",
+    "check_members",
     "AREA",
     "LINE",
     "segments_of_lines",
@@ -38,6 +41,7 @@ __all__ = [
 AREA = "area"
 LINE = "line"
 _POLYGONAL = (3, 6)  # shapely type ids of Polygon, MultiPolygon
+_VALID = "Valid Geometry"  # shapely.is_valid_reason of a valid geometry
 _LOCAL_CACHE = 32  # local unions kept per feature type (keyed by their member set)
 _FULL_FRACTION = 0.5  # a query needing more than this share of the members uses the full union
 
@@ -85,6 +89,49 @@ def _polygonal(geoms: np.ndarray) -> np.ndarray:
     return (tid == _POLYGONAL[0]) | (tid == _POLYGONAL[1])
 
 
+def _usable(g: np.ndarray) -> np.ndarray:
+    """``[len(g)]`` bool: valid polygons of positive area. (``is_valid_reason``: ``is_valid``
+    without its Python warnings filter, a measurable share of a cold scene's few GEOS calls;
+    GEOS names a valid geometry "Valid Geometry".)"""
+    return (shapely.is_valid_reason(g) == _VALID) & (shapely.area(g) > 0)
+
+
+def check_members(requests: list[tuple[Members, np.ndarray]]) -> None:
+    """Make and check (``Members.usable``) the polygons of several ring member sets in one batch.
+
+    ``requests``: ``(members, idx)`` pairs (``idx`` sorted and unique per pair; a member set may
+    appear once). The same polygons and answers as each set's own check, with one
+    ``from_ragged_array``, ``is_valid_reason`` and ``area`` call for all of them: a cold scene
+    asks a few members of each of several area types.
+    """
+    todo = []
+    for m, idx in requests:
+        if m._rings is not None and len(idx):
+            missing = idx[m._usable[idx] < 0]
+            if len(missing):
+                todo.append((m, missing))
+    if len(todo) < 2:
+        for m, idx in todo:
+            m._check(idx)
+        return
+    rings, offsets, base = [], [np.zeros(1, dtype=np.intp)], 0
+    for m, idx in todo:
+        ring, off = m._ring_coords(idx)
+        rings.append(ring)
+        offsets.append(off[1:] + base)
+        base += len(ring)
+    count = sum(len(idx) for _, idx in todo)
+    g = shapely.from_ragged_array(
+        shapely.GeometryType.POLYGON, np.concatenate(rings), (np.concatenate(offsets), np.arange(count + 1))
+    )
+    ok = _usable(g)
+    at = 0
+    for m, idx in todo:
+        m._geoms[idx] = g[at : at + len(idx)]
+        m._usable[idx] = ok[at : at + len(idx)]
+        at += len(idx)
+
+
 def ring_polygons(coords: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Polygons of rings given back to back (``coords``, ``lengths`` each), in one ``shapely.polygons`` call."""
     ids = np.repeat(np.arange(len(lengths)), lengths)
@@ -93,9 +140,12 @@ def ring_polygons(coords: np.ndarray, lengths: np.ndarray) -> np.ndarray:
 
 def _runs(start: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rows ``start[i]:start[i+1]`` of every ``i`` in ``idx``, back to back, and each run's length."""
-    lens = start[idx + 1] - start[idx]
-    first = np.repeat(start[idx] - np.concatenate([[0], np.cumsum(lens)[:-1]]), lens)
-    return first + np.arange(int(lens.sum())), lens
+    s0 = start[idx]
+    lens = start[idx + 1] - s0
+    ends = lens.cumsum()
+    s0 -= ends
+    s0 += lens  # each run's start minus where it goes
+    return s0.repeat(lens) + np.arange(ends[-1] if len(ends) else 0), lens
 
 
 class Members:
@@ -113,23 +163,44 @@ class Members:
     def __init__(
         self,
         bounds: np.ndarray,
-        vertices: np.ndarray,
-        owner: np.ndarray,
+        vertices: np.ndarray | None,
+        owner: np.ndarray | None,
         geoms: np.ndarray | None = None,
-        rings: tuple[np.ndarray, np.ndarray] | None = None,
+        rings: tuple[np.ndarray, np.ndarray] | Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> None:
         self.bounds = bounds
-        self.vertices = vertices
-        self.owner = owner
-        self.centre = (bounds[:, :2] + bounds[:, 2:]) / 2  # bounding boxes as centres and half sizes
-        self.half = (bounds[:, 2:] - bounds[:, :2]) / 2
         n = self.count = len(bounds)
-        self._rings = rings  # (ring coordinates back to back, [P + 1] ring starts)
-        self._geoms = np.full(n, None, dtype=object) if geoms is None else geoms  # made on first use
-        self._fixed = np.full(n, None, dtype=object)  # make_valid-ed (the originals where valid)
-        self._usable = np.full(n, -1, dtype=np.int8)  # a valid polygon of positive area (-1: not checked)
+        self._vertices = vertices
+        self._owner = owner
+        # the members' rings: (coordinates back to back, [P + 1] ring starts), or a callable
+        # making them on first use; None when the members were given as polygons
+        self._rings = rings
+        self._geoms = np.empty(n, dtype=object) if geoms is None else geoms  # (None) made on first use
+        self._fixed = np.empty(n, dtype=object)  # make_valid-ed (the originals where valid; None: not yet)
+        self._usable = np.empty(n, dtype=np.int8)  # a valid polygon of positive area (-1: not checked)
+        self._usable.fill(-1)
         self._ring_edges: tuple[np.ndarray, np.ndarray] | None = None
-        self._closed: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _ring_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ring coordinates back to back, ``[P + 1]`` ring starts); ring members only."""
+        if callable(self._rings):
+            self._rings = self._rings()
+        return self._rings
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """``[V, 2]`` the members' vertices, member by member."""
+        if self._vertices is None:
+            self._vertices = self._ring_arrays()[0]
+        return self._vertices
+
+    @property
+    def owner(self) -> np.ndarray:
+        """``[V]`` the member of each vertex."""
+        if self._owner is None:
+            start = self._ring_arrays()[1]
+            self._owner = np.arange(self.count).repeat(start[1:] - start[:-1])
+        return self._owner
 
     @classmethod
     def from_polygons(cls, polygons: list[Any]) -> Members:
@@ -154,51 +225,73 @@ class Members:
         if not n:
             return cls(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, dtype=np.intp))
         start = np.zeros(n + 1, dtype=np.intp)
-        np.cumsum(lengths, out=start[1:])
+        np.add.accumulate(lengths, out=start[1:])
         bounds = np.empty((n, 4))
         np.minimum.reduceat(coords, start[:-1], out=bounds[:, :2])
         np.maximum.reduceat(coords, start[:-1], out=bounds[:, 2:])
-        return cls(bounds, coords, np.arange(n).repeat(lengths), rings=(coords, start))
+        return cls(bounds, coords, None, rings=(coords, start))
 
-    def _closed_rings(self) -> tuple[np.ndarray, np.ndarray]:
-        """The rings closed as shapely closes them, back to back, and their ``[P + 1]`` starts (made once)."""
-        if self._closed is None:
-            coords, start = self._rings
-            lengths = start[1:] - start[:-1]
-            open_ = np.logical_or.reduce(
-                coords[start[:-1]] != coords[start[1:] - 1], axis=1
-            )  # gets its first point
-            closed_len = lengths + open_
-            cstart = np.zeros(len(lengths) + 1, dtype=np.intp)
-            np.cumsum(closed_len, out=cstart[1:])
-            ring = np.arange(len(lengths)).repeat(closed_len)
-            pos = np.arange(cstart[-1]) - cstart[ring]
-            self._closed = (coords[start[ring] + np.where(pos < lengths[ring], pos, 0)], cstart)
-        return self._closed
+    @classmethod
+    def from_ring_table(
+        cls, coords: np.ndarray, start: np.ndarray, bounds: np.ndarray, idx: np.ndarray
+    ) -> Members:
+        """Members whose rings are rings ``idx`` of a table (``coords`` back to back from ``start
+        [R + 1]``, ``bounds [R, 4]`` each): as :meth:`from_rings` of those rings, which are
+        gathered only when a query needs more than the bounding boxes."""
+        if not len(idx):
+            return cls(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, dtype=np.intp))
+
+        def gather() -> tuple[np.ndarray, np.ndarray]:
+            rows, lens = _runs(start, idx)
+            own = np.zeros(len(idx) + 1, dtype=np.intp)
+            np.add.accumulate(lens, out=own[1:])
+            return coords[rows], own
+
+        return cls(bounds[idx], None, None, rings=gather)
 
     def __len__(self) -> int:
         return len(self.bounds)
 
     def _build(self, idx: np.ndarray) -> np.ndarray:
-        closed, cstart = self._closed_rings()
-        rows, lens = _runs(cstart, idx)
-        ring_offsets = np.zeros(len(idx) + 1, dtype=np.intp)
-        np.cumsum(lens, out=ring_offsets[1:])
+        """The polygons of members ``idx`` (one ``from_ragged_array`` call) from their rings."""
+        ring, offsets = self._ring_coords(idx)
         return shapely.from_ragged_array(
-            shapely.GeometryType.POLYGON, closed[rows], (ring_offsets, np.arange(len(idx) + 1))
+            shapely.GeometryType.POLYGON, ring, (offsets, np.arange(len(idx) + 1))
         )
+
+    def _ring_coords(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rings of members ``idx`` back to back and their ``[len(idx) + 1]`` offsets, each
+        closed as ``shapely.linearrings`` closes it (its first point appended unless the last
+        one equals it)."""
+        coords, start = self._ring_arrays()
+        s0, s1 = start[idx], start[idx + 1]
+        lens = s1 - s0
+        first, last = coords[s0], coords[s1 - 1]
+        open_ = first[:, 0] != last[:, 0]
+        open_ |= first[:, 1] != last[:, 1]
+        if len(idx) == 1:  # one ring: a slice
+            a, b = int(s0[0]), int(s1[0])
+            ring = np.concatenate([coords[a:b], coords[a : a + 1]]) if open_[0] else coords[a:b]
+            offsets = np.array([0, len(ring)])
+        else:
+            clens = lens + open_
+            offsets = np.zeros(len(idx) + 1, dtype=np.intp)
+            np.add.accumulate(clens, out=offsets[1:])
+            which = np.arange(len(idx)).repeat(clens)
+            pos = np.arange(offsets[-1]) - offsets[which]
+            ring = coords[s0[which] + np.where(pos < lens[which], pos, 0)]
+        return ring, offsets
 
     def _check(self, idx: np.ndarray) -> None:
         """Make and check the polygons of members ``idx`` (sorted, unique) not seen yet, in one batch."""
         missing = idx[self._usable[idx] < 0]
         if len(missing):
             g = self._geoms[missing] if self._rings is None else self._build(missing)
-            ok = shapely.is_valid(g) & (shapely.area(g) > 0)
+            ok = _usable(g)
             if self._rings is None:
                 ok &= _polygonal(g)
             self._geoms[missing] = g
             self._usable[missing] = ok
-            self._fixed[missing[ok]] = g[ok]  # make_valid of a valid polygon is an equal copy
 
     def geoms(self, idx: np.ndarray) -> np.ndarray:
         self._check(idx)
@@ -209,7 +302,11 @@ class Members:
         self._check(idx)
         missing = idx[self._fixed[idx] == None]  # noqa: E711 (element-wise)
         if len(missing):
-            self._fixed[missing] = shapely.make_valid(self._geoms[missing])
+            ok = self._usable[missing] > 0
+            valid, bad = missing[ok], missing[~ok]
+            self._fixed[valid] = self._geoms[valid]  # make_valid of a valid polygon is an equal copy
+            if len(bad):
+                self._fixed[bad] = shapely.make_valid(self._geoms[bad])
         return self._fixed[idx]
 
     def usable(self, idx: np.ndarray) -> np.ndarray:
@@ -217,21 +314,31 @@ class Members:
         self._check(idx)
         return self._usable[idx] > 0
 
+    def ring_edges(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``([S, 4], [S])`` the edges of every member's closed ring (zero-length ones dropped) and
+        the member of each; None when the members were given as polygons (made once)."""
+        if self._rings is None:
+            return None
+        if self._ring_edges is None:
+            # each vertex to the next one of its ring, the last one back to the first: the edges of
+            # the ring closed as shapely closes it (an already closed ring's extra edge has length 0)
+            coords, start = self._ring_arrays()
+            segs = np.empty((len(coords), 4))
+            segs[:, :2] = coords
+            segs[:-1, 2:] = coords[1:]
+            segs[start[1:] - 1, 2:] = coords[start[:-1]]
+            keep = segs[:, 0] != segs[:, 2]  # no zero-length ones
+            keep |= segs[:, 1] != segs[:, 3]
+            self._ring_edges = (segs[keep], self.owner[keep])
+        return self._ring_edges
+
     def edges(self, idx: np.ndarray) -> np.ndarray:
         """``[E, 4]`` boundary edges of the polygonal parts of the (made valid) members ``idx`` (sorted)."""
         out = []
         if self._rings is not None:  # valid rings: their own edges (those of the polygons made from them)
             ok = self.usable(idx)
-            if ok.any():
-                if self._ring_edges is None:
-                    closed, cstart = self._closed_rings()
-                    segs = np.concatenate([closed[:-1], closed[1:]], axis=1)
-                    seg_owner = np.arange(self.count).repeat(cstart[1:] - cstart[:-1])[:-1]
-                    keep = np.ones(len(segs), dtype=bool)
-                    keep[cstart[1:-1] - 1] = False  # no segment from one ring into the next
-                    keep &= np.any(segs[:, :2] != segs[:, 2:], axis=1)  # nor zero-length ones
-                    self._ring_edges = (segs[keep], seg_owner[keep])
-                segs, seg_owner = self._ring_edges
+            if np.logical_or.reduce(ok):
+                segs, seg_owner = self.ring_edges()
                 chosen = np.zeros(self.count, dtype=bool)
                 chosen[idx[ok]] = True
                 out.append(segs[chosen[seg_owner]])
@@ -371,8 +478,55 @@ class MapFeature:
         return self._prepared
 
     # --- the part a query needs ----------------------------------------------------------
-    def local(self, lo: np.ndarray, hi: np.ndarray, distance: bool) -> LocalArea:
-        """What inside tests or distances need for points in the box ``[lo, hi]`` (an area type).
+    def nearest_edges(self, g: np.ndarray, rho: float, window: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The member ring edges that can be nearest to a sample of centres in the ball (g, rho),
+        and their ``[k]`` distances to g: those with ``d(g, e) - rho <= min + rho + window``
+        (``window``: twice the largest sample offset, as :func:`kernels.nearest_distance` prunes).
+        None when the members are not rings, there are none, or one of these edges' members is
+        not a valid polygon of positive area (then :meth:`local` answers).
+
+        For a point outside the type's union the distance to the union is the least distance to
+        a member; a valid member's is the distance to its ring, and an invalid member's
+        ``make_valid``-ed polygonal part is bounded by (part of) its ring's linework, so it is
+        never nearer than its ring. So if every edge that can be nearest to some sample belongs
+        to a valid member, these edges give the distances of the whole union (the edges of
+        :meth:`local`, with no member selection, polygon or validity check of the others).
+        """
+        cand = self.nearest_candidates(g, rho, window)
+        if cand is None or not np.logical_and.reduce(self.members.usable(cand[2])):
+            return None
+        return cand[0], cand[1]
+
+    def nearest_candidates(
+        self, g: np.ndarray, rho: float, window: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`nearest_edges` before the validity check: the edges, their distances to g and
+        the (sorted) members they belong to; None when the members are not rings or there are none."""
+        m = self.members
+        ring = m.ring_edges() if m is not None else None
+        if ring is None or not len(ring[0]):
+            return None
+        segs, owner = ring
+        dg = np.sqrt(kernels.point_segment_d2(g[0], g[1], (segs[:, 0], segs[:, 1], segs[:, 2], segs[:, 3])))
+        keep = (dg - rho <= np.minimum.reduce(dg) + rho + window).nonzero()[0]
+        which = np.zeros(m.count, dtype=bool)
+        which[owner[keep]] = True
+        return segs[keep], dg[keep], which.nonzero()[0]
+
+    def inside_members(self, lo: Any, hi: Any) -> np.ndarray:
+        """The members whose bounding box meets the box ``[lo, hi]`` (``(x, y)`` pairs; members only)."""
+        (lx, ly), (hx, hy) = lo, hi
+        tx, ty = 1e-9 * (1.0 + max(-lx, hx)), 1e-9 * (1.0 + max(-ly, hy))  # (rounding)
+        b = self.members.bounds
+        meets = b[:, 0] <= hx + tx
+        meets &= b[:, 1] <= hy + ty
+        meets &= b[:, 2] >= lx - tx
+        meets &= b[:, 3] >= ly - ty
+        return meets.nonzero()[0]
+
+    def local(self, lo: Any, hi: Any, distance: bool, sel: np.ndarray | None = None) -> LocalArea:
+        """What inside tests or distances need for points in the box ``[lo, hi]`` (an area type;
+        ``lo``, ``hi``: (x, y) pairs).
 
         - ``distance=False``: the union (prepared) and its boundary edges of the members
           whose bounding box meets the box. A point of the box is inside it iff it is
@@ -397,10 +551,11 @@ class MapFeature:
             return LocalArea(self.prepared, self.edges)
         if not m.count:
             return _ABSENT
-        c, h = (lo + hi) / 2, (hi - lo) / 2  # the box as centre and half sizes
-        apart = np.abs(m.centre - c)
-        apart -= m.half + h  # per axis, the gap between a member's bounding box and the box (< 0: overlap)
         if distance:
+            lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+            # per axis, the gap between a member's bounding box and the box (< 0: overlap)
+            apart = np.maximum(m.bounds[:, :2] - hi, lo - m.bounds[:, 2:])
+            c, h = (lo + hi) / 2, (hi - lo) / 2  # the box as centre and half sizes
             v = np.abs(m.vertices - c)
             v += h
             far = np.hypot(v[:, 0], v[:, 1])  # the farthest point of the box from each vertex
@@ -418,8 +573,8 @@ class MapFeature:
                     sel = np.arange(m.count)
                 else:
                     return _ABSENT
-        else:
-            sel = np.logical_and.reduce(apart <= 1e-9 * (1.0 + np.abs(c) + h), axis=1).nonzero()[0]
+        elif sel is None:  # (``sel``: ``inside_members(lo, hi)`` if known)
+            sel = self.inside_members(lo, hi)
         if not len(sel):
             return _NO_AREA
         if not distance and len(sel) > _FULL_FRACTION * m.count:
@@ -430,7 +585,7 @@ class MapFeature:
             if distance:
                 area = LocalArea(None, m.edges(sel))
             elif len(sel) == 1 and m.usable(sel)[0]:  # one valid polygon: its own union
-                poly = m.geoms(sel)[0]
+                poly = m._geoms[sel[0]]
                 shapely.prepare(poly)
                 area = LocalArea(poly, m.edges(sel))
             else:

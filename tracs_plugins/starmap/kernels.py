@@ -75,7 +75,10 @@ def center_edge_distance(centers: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def _radius(offsets: np.ndarray) -> float:
-    return float(np.sqrt(_MAX(_SUM(offsets * offsets, axis=1)))) if len(offsets) else 0.0
+    if not len(offsets):
+        return 0.0
+    x, y = offsets[:, 0], offsets[:, 1]  # (per column: a reduction over a length-2 axis is slow)
+    return float(np.sqrt(_MAX(x * x + y * y)))
 
 
 def _starts(rows: np.ndarray) -> np.ndarray:
@@ -137,9 +140,14 @@ _DIRECT_EDGES = 2  # ... to this many candidate edges
 
 def ball(centers: np.ndarray) -> tuple[np.ndarray, float]:
     """Centroid g and radius rho of a ball holding all ``centers``."""
-    g = _SUM(centers, axis=0) / len(centers)  # centers.mean(axis=0)
-    d = centers - g
-    return g, float(np.sqrt(_MAX(_SUM(d * d, axis=1))))
+    x, y = centers[:, 0], centers[:, 1]  # (per column: a reduction over a length-2 axis is slow)
+    m = len(centers)
+    g = np.array([_SUM(x) / m, _SUM(y) / m])
+    dx, dy = x - g[0], y - g[1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return g, float(np.sqrt(_MAX(dx)))
 
 
 def _ball(
@@ -341,15 +349,17 @@ def nearest_distance(
     rows: np.ndarray | None = None,
     around: tuple[np.ndarray, float] | None = None,
     radius: float | None = None,
+    ball_dg: tuple[np.ndarray, float, np.ndarray] | None = None,
 ) -> np.ndarray:
     """``[M, N]`` distance of ``centers[m] - offsets[n]`` to the nearest edge.
 
     The edges that can be nearest to some sample are those within ``min + rho + 2R`` of the
     centres' ball (centroid g, radius rho; any centre's nearest edge is within ``d(g) + rho``
-    and a sample moves at most R). When they are few, every centre is measured against
+    and a sample moves at most R). When they are very few, every centre is measured against
     each of them by plain broadcasting over ``[M, E', N]`` - the arithmetic of
-    :func:`point_segment_d2`, so the same numbers - else candidate pairs are found per
-    centre (:func:`near_pairs`) and measured pair by pair.
+    :func:`point_segment_d2`, so the same numbers; when there are few centre x edge pairs,
+    :func:`_table_distance` classifies them in one table; else candidate pairs are found per
+    centre (:func:`near_pairs`, in blocks) and measured pair by pair.
 
     Args:
         near: ``near_pairs(centers, edges, 2 R + slack)`` if already computed.
@@ -358,16 +368,22 @@ def nearest_distance(
             asked for (the caller overwrites them).
         around: :func:`ball` of ``centers`` if known.
         radius: the largest ``|offsets[n]|`` if known.
+        ball_dg: :func:`_ball` of ``centers`` and ``edges`` if known (centroid, radius, ``[E]``
+            distances of the centroid to the edges).
     """
     m, n = len(centers), len(offsets)
     radius = _radius(offsets) if radius is None else radius
     window = 2 * radius + 1e-9
     if near is None and m and len(edges):
-        ball_dg = _ball(centers, edges, around)
+        if ball_dg is None:
+            ball_dg = _ball(centers, edges, around)
         _, rho, dg = ball_dg
         keep = dg - rho <= _MIN(dg) + rho + window
-        if np.count_nonzero(keep) <= _DIRECT_EDGES and m * n <= _DIRECT_SAMPLES:
+        k = int(np.count_nonzero(keep))
+        if k <= _DIRECT_EDGES and m * n <= _DIRECT_SAMPLES:
             return _direct_distance(centers, offsets, edges[keep])
+        if m * k <= _DIRECT:
+            return _table_distance(centers, offsets, edges[keep], window, radius, rows)
         near = near_pairs(centers, edges, window, ball_dg, radius=radius)
     near = near_pairs(centers, edges, window) if near is None else near
     out = np.zeros((m, n))
@@ -386,6 +402,157 @@ def nearest_distance(
             np.sqrt(d2, out=out)
         else:
             out[ids] = np.sqrt(d2)
+    return out
+
+
+def _table_distance(
+    centers: np.ndarray,
+    offsets: np.ndarray,
+    cand: np.ndarray,
+    window: float,
+    radius: float,
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`nearest_distance` when every centre can be measured against each of the k candidate
+    edges ``cand`` (a ``[k, M]`` table, M k small; laid out edge-major so that the reductions
+    over the edges run along contiguous rows): the pairs, their classes and the per-sample
+    distances in few array calls.
+
+    The pairs are those within ``dmin + window`` of their centre (as :func:`near_pairs`), each
+    classified as in :func:`_pair_d2_classified`: ``t0``, the centre's projection parameter,
+    more than ``slack = R/|u|`` inside ``[0, 1]`` (every sample's nearest point is in the
+    segment's interior: the distance is ``|n x w|`` with the unit direction n), beyond an end
+    (a point distance) or neither (the clamped formula). A pair at an end v is dropped when
+    another candidate edge of the centre has v as an end and is at no end itself (it is at
+    least as near to every sample, see :func:`near_pairs`). For the interior pairs ``n x w =
+    n x (c - a) - n x d_n``: one ``[k, N]`` table of ``n x d_n`` serves every centre, so a
+    pair costs a gather, a subtraction and an absolute value per sample. Same numbers as the
+    pair-by-pair path up to rounding (~1e-16 relative).
+    """
+    m, n = len(centers), len(offsets)
+    k = len(cand)
+    ax, ay, bx, by = cand[:, 0], cand[:, 1], cand[:, 2], cand[:, 3]
+    ux, uy = bx - ax, by - ay
+    den = ux * ux
+    den += uy * uy
+    pos = den > 0
+    safe = np.where(pos, den, 1.0)
+    # the tables are [k, M] (edge, centre): reductions over the edges run along rows
+    uxk, uyk = ux[:, None], uy[:, None]
+    wx = centers[:, 0] - ax[:, None]  # [k, M]
+    wy = centers[:, 1] - ay[:, None]
+    t0 = wx * uxk
+    t0 += wy * uyk
+    t0 /= safe[:, None]
+    t = np.maximum(t0, 0.0)
+    np.minimum(t, 1.0, out=t)  # np.clip(t0, 0, 1), as point_segment_d2
+    dx = t * uxk
+    np.subtract(wx, dx, out=dx)
+    t *= uyk
+    np.subtract(wy, t, out=t)
+    dx *= dx
+    t *= t
+    dx += t
+    d = dx  # squared distances: keep d <= dmin + window, in squares (the window's 1e-9 covers rounding)
+    thr = np.sqrt(_MIN(d, axis=0))
+    thr += window
+    thr *= thr
+    keep = d <= thr  # every centre keeps >= 1 pair (its nearest edge)
+    if rows is not None and not _ALL(rows):
+        keep &= rows
+    else:
+        rows = None
+    length = np.sqrt(safe)
+    slack = radius / length  # [k]
+    if rows is None and np.count_nonzero(keep) == m:  # one pair per centre: its nearest edge
+        r, c = np.arange(m), np.argmin(d, axis=0)
+    else:
+        r, c = keep.T.nonzero()  # the pairs (centre, edge), sorted by centre
+    tp, sp = t0[c, r], slack[c]
+    lo, hi = tp - sp, tp + sp
+    pc = pos[c]
+    line = (lo >= 0.0) & (hi <= 1.0)  # every sample projects into the segment's interior ...
+    line &= hi > 0.0
+    line &= lo < 1.0
+    line &= pc  # ... and it is at no end (as below)
+    interior = _ALL(line)
+    if not interior:
+        at_a = (hi <= 0.0) | ~pc
+        at_b = (lo >= 1.0) & pc
+        end = at_a | at_b
+        general = ~(line | end)
+    if not interior and _ANY(end):
+        if k > 1:  # drop end pairs that another candidate edge through that end covers
+            e = end.nonzero()[0]
+            ex, ey = cand[:, 0::2], cand[:, 1::2]  # [edge, end]: x and y of its two ends
+            same = ex[:, :, None, None] == ex[None, None]  # [i, s, j, t]: end s of i is end t of j
+            same &= ey[:, :, None, None] == ey[None, None]
+            # [i, s, j]: edge j has end s of edge i as an end (j = i too: harmless, as the centre is at
+            # an end of edge i in every pair asked about, so edge i is not counted below)
+            holds = same[..., 0] | same[..., 1]
+            solid = (t0 + slack[:, None] > 0.0) & (t0 - slack[:, None] < 1.0)  # [k, M]: at no end of the edge
+            solid &= pos[:, None]
+            # [2k, M]: how many candidate edges through end s of edge i the centre is at no end of
+            held = holds.reshape(2 * k, k).astype(np.float64) @ solid.astype(np.float64)
+            ce = c[e]
+            ce += ce
+            ce += at_b[e]
+            drop = held[ce, r[e]] > 0
+            end[e[drop]] = False
+            at_a &= end
+            at_b &= end
+        if not _ANY(end | general):  # only interior pairs are left
+            r, c = r[line], c[line]
+            interior = True
+    nx, ny = ux / length, uy / length
+    if interior:  # the common case: every pair measures to a segment's interior
+        cross = wy[c, r]
+        cross *= nx[c]
+        cross -= wx[c, r] * ny[c]  # n x (c - a)
+        table = offsets[:, 1] * nx[:, None]
+        table -= offsets[:, 0] * ny[:, None]  # [k, N]: n x d_n
+        vals = table[c]
+        np.subtract(cross[:, None], vals, out=vals)
+        np.abs(vals, out=vals)
+        if len(r) == m and rows is None:  # one pair per centre
+            return vals
+        out = np.zeros((m, n))
+        if len(r):
+            ids, best = _row_min(vals, r)
+            out[ids] = best
+        return out
+    out = np.full((m, n), np.inf)
+    dxn, dyn = offsets[None, :, 0], offsets[None, :, 1]
+    for kind, sel in enumerate((line, at_a, at_b, general)):
+        i = sel.nonzero()[0]
+        if not len(i):
+            continue
+        ri, ci = r[i], c[i]
+        qx = wx[ci, ri][:, None] - dxn  # [P, N]: (c - a) - d_n
+        qy = wy[ci, ri][:, None] - dyn
+        if kind == 0:
+            vals = qy * nx[ci, None]
+            vals -= qx * ny[ci, None]
+            np.abs(vals, out=vals)
+        else:
+            if kind == 2:
+                qx -= ux[ci, None]
+                qy -= uy[ci, None]
+            elif kind == 3:
+                uxc, uyc = ux[ci, None], uy[ci, None]
+                tt = qx * uxc
+                tt += qy * uyc
+                tt /= safe[ci, None]
+                np.minimum(np.maximum(tt, 0.0, out=tt), 1.0, out=tt)
+                qx -= tt * uxc
+                qy -= tt * uyc
+            qx *= qx
+            qy *= qy
+            qx += qy
+            vals = np.sqrt(qx, out=qx)
+        ids, best = _row_min(vals, ri)
+        out[ids] = np.minimum(out[ids], best)
+    out[np.isinf(out)] = 0.0  # centres the caller did not ask for (``rows``)
     return out
 
 
@@ -473,9 +640,9 @@ def within(centers: np.ndarray, edges: np.ndarray, radius: float, ball: tuple | 
     if not _ANY(near):
         return out
     cand = near.nonzero()[0]
-    if m * len(cand) <= _DIRECT:  # an [M, k] table
-        seg = tuple(v[None] for v in _split(edges[cand]))
-        return _ANY(np.sqrt(point_segment_d2(centers[:, 0:1], centers[:, 1:2], seg)) <= radius, axis=1)
+    if m * len(cand) <= _DIRECT:  # a [k, M] table (reduced along its rows)
+        seg = tuple(v[:, None] for v in _split(edges[cand]))
+        return _ANY(np.sqrt(point_segment_d2(centers[:, 0], centers[:, 1], seg)) <= radius, axis=0)
     rows, cols, direct = _candidates(centers, edges, near, lambda dg, rho: dg - rho[:, None] <= radius + 1e-9)
     if len(rows):
         d = np.sqrt(
@@ -495,31 +662,35 @@ def inside(
     near: NearPairs | None = None,
     radius: float | None = None,
     around: tuple[np.ndarray, float] | None = None,
+    shared: bool = False,
 ) -> np.ndarray:
     """``[M, N]`` bool: ``centers[m] - offsets[n]`` lies in the (prepared) polygonal geometry.
 
     Only centres closer than the largest offset to the boundary are tested per sample;
     all other samples share their centre's answer. ``near`` (pairs with ``dmin``) is used
     when given; else :func:`within` finds those centres. ``radius`` (the largest offset)
-    and ``around`` (the centres' :func:`ball`) are computed if not given.
+    and ``around`` (the centres' :func:`ball`) are computed if not given. ``shared``: when
+    every sample shares its centre's answer, return it as ``[M, 1]`` (it broadcasts).
     """
     n = len(offsets)
+    cols = 1 if shared else n
     radius = _radius(offsets) if radius is None else radius
     ball = _ball(centers, edges, around) if near is None and len(centers) and len(edges) else None
     if ball is not None and _MIN(ball[2]) - ball[1] > radius + 1e-9:
         # no edge comes within rho + R of the centroid: every sample shares its answer
         g = ball[0]
-        return np.full((len(centers), n), bool(shapely.contains_xy(prepared, g[0], g[1])))
+        return np.full((len(centers), cols), bool(shapely.contains_xy(prepared, g[0], g[1])))
     inc = shapely.contains_xy(prepared, centers[:, 0], centers[:, 1])
-    out = inc[:, None].repeat(n, axis=1)
     if radius > 0:
         close = near.dmin <= radius if near is not None else within(centers, edges, radius, ball)
         if _ANY(close):
+            out = inc[:, None].repeat(n, axis=1)
             pts = centers[close][:, None, :] - offsets[None]
             out[close] = shapely.contains_xy(prepared, pts[..., 0].ravel(), pts[..., 1].ravel()).reshape(
                 -1, n
             )
-    return out
+            return out
+    return inc[:, None] if shared else inc[:, None].repeat(n, axis=1)
 
 
 def _orient_hits(ax, ay, bx, by, cx, cy, dx, dy) -> tuple[np.ndarray, np.ndarray]:

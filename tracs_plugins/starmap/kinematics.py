@@ -40,15 +40,15 @@ class Kinematics:
 
 
 def _prefix(traj: np.ndarray, history: np.ndarray | None) -> np.ndarray:
-    """``[K, 2, 2]`` the two states before ``traj[:, 0]``: last two observed, else extrapolated."""
+    """``[K, 2, 2]`` (or ``[2, 2]``, the same for every mode) the two states before ``traj[:, 0]``:
+    last two observed, else extrapolated."""
+    n = 0 if history is None else len(history)
+    if n >= 2 and np.logical_and.reduce(np.isfinite(history[-2:]), axis=None):
+        return history[-2:]
     k = traj.shape[0]
     first = traj[:, 0]
-    n = 0 if history is None else len(history)
     h1 = history[-1] if n >= 1 else np.full(2, np.nan)
-    h2 = history[-2] if n >= 2 else np.full(2, np.nan)
-    ok1, ok2 = bool(np.isfinite(h1).all()), bool(np.isfinite(h2).all())
-    if ok1 and ok2:
-        return np.broadcast_to(np.stack([h2, h1])[None], (k, 2, 2))
+    ok1 = bool(np.isfinite(h1).all())
     second = traj[:, 1] if traj.shape[1] > 1 else traj[:, 0]
     x1 = (
         np.broadcast_to(h1, (k, 2)) if ok1 else 2 * first - second
@@ -62,7 +62,10 @@ def kinematics(
     trajectories: np.ndarray, history: np.ndarray | None, dt: float, heading_min_speed: float
 ) -> Kinematics:
     """Speed, acceleration and |yaw rate| of ``trajectories [K, T, 2]`` after ``history [H, 2]``."""
-    full = np.concatenate([_prefix(trajectories, history), trajectories], axis=1)  # [K, T+2, 2]
+    k, t = trajectories.shape[:2]
+    full = np.empty((k, t + 2, 2))  # [K, T+2, 2]: the two states before, then the trajectory
+    full[:, :2] = _prefix(trajectories, history)
+    full[:, 2:] = trajectories
     vel = (full[:, 1:] - full[:, :-1]) / dt  # [K, T+1, 2], np.diff's operation
     sq = vel * vel
     speed_ms = np.sqrt(sq[..., 0] + sq[..., 1])  # np.linalg.norm(vel, axis=-1)'s own operations

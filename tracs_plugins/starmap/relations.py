@@ -23,14 +23,15 @@ Definitions (appendix A.1 of the paper, choices it leaves open in ``docs/starmap
 
 from __future__ import annotations
 
-from functools import cached_property
+from typing import Any
 
 import numpy as np
 
 from . import kernels
+from ._lazy import lazy
 from .agents import AgentSet
 from .config import StarMapConfig
-from .geometry import AREA, LocalArea, MapFeature
+from .geometry import _FULL_FRACTION, AREA, LocalArea, MapFeature
 
 __all__ = ["MapProbe", "AgentProbe", "absent_value"]
 
@@ -54,27 +55,38 @@ class _States:
         self, x: np.ndarray, velocity: np.ndarray, moving: np.ndarray, config: StarMapConfig
     ) -> None:
         self.x = x
+        self.velocity = velocity
         self.next = x + config.dt * velocity
-        speed = np.sqrt(
-            np.add.reduce(velocity * velocity, axis=-1, keepdims=True)
-        )  # np.linalg.norm's operations
-        self.heading = np.where(moving[:, None], velocity / np.where(speed > 0, speed, 1.0), 0.0)
         self.moving = moving
-        self.ray_end = x + config.faces_range * self.heading
+        self._faces_range = config.faces_range
 
-    @cached_property
+    @lazy
+    def heading(self) -> np.ndarray:
+        """``[M, 2]`` unit direction of motion (0 when not moving)."""
+        v = self.velocity
+        speed = np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=True))  # np.linalg.norm's operations
+        return np.where(self.moving[:, None], v / np.where(speed > 0, speed, 1.0), 0.0)
+
+    @lazy
+    def ray_end(self) -> np.ndarray:
+        """``[M, 2]`` end of the look-ahead ray of ``faces``."""
+        return self.x + self._faces_range * self.heading
+
+    @lazy
     def ball_x(self) -> tuple[np.ndarray, float]:
         return kernels.ball(self.x)
 
-    @cached_property
+    @lazy
     def ball_next(self) -> tuple[np.ndarray, float]:
         return kernels.ball(self.next)
 
-    @cached_property
-    def box(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding box of the positions and next positions."""
+    @lazy
+    def box(self) -> tuple[list[float], list[float]]:
+        """Bounding box of the positions and next positions: ``[xmin, ymin]``, ``[xmax, ymax]``."""
         both = np.concatenate([self.x, self.next])
-        return np.minimum.reduce(both, axis=0), np.maximum.reduce(both, axis=0)
+        x, y = both[:, 0], both[:, 1]  # (per column: a reduction over a length-2 axis is slow)
+        lo, hi = np.minimum.reduce, np.maximum.reduce
+        return [float(lo(x)), float(lo(y))], [float(hi(x)), float(hi(y))]
 
 
 class MapProbe:
@@ -89,39 +101,116 @@ class MapProbe:
         self.config = config
 
     # --- shared intermediates -------------------------------------------------------------
-    @cached_property
+    @lazy
     def _radius(self) -> float:
         """The largest sample offset ``|d_n|``."""
-        return float(np.sqrt(np.maximum.reduce(np.add.reduce(self.d * self.d, axis=1))))
+        return kernels._radius(self.d)
 
-    @cached_property
-    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+    @lazy
+    def _box(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Bounding box of every sample point ``x - d_n`` and ``x' - d_n`` (rounding is monotone: it holds them all)."""
-        lo, hi = self.s.box
-        lo, hi = lo - np.maximum.reduce(self.d, axis=0), hi - np.minimum.reduce(self.d, axis=0)
-        return lo - 1e-9 * (1.0 + np.abs(lo)), hi + 1e-9 * (1.0 + np.abs(hi))
+        (x0, y0), (x1, y1) = self.s.box  # (Python floats: the same IEEE operations, no array calls)
+        dx, dy = self.d[:, 0], self.d[:, 1]
+        dx0, dy0 = float(np.minimum.reduce(dx)), float(np.minimum.reduce(dy))
+        dx1, dy1 = float(np.maximum.reduce(dx)), float(np.maximum.reduce(dy))
+        lx, ly, hx, hy = x0 - dx1, y0 - dy1, x1 - dx0, y1 - dy0
+        lo = (lx - 1e-9 * (1.0 + abs(lx)), ly - 1e-9 * (1.0 + abs(ly)))
+        hi = (hx + 1e-9 * (1.0 + abs(hx)), hy + 1e-9 * (1.0 + abs(hy)))
+        return lo, hi
 
-    @cached_property
+    @lazy
+    def _reach_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """A box holding every sample point: the states' box grown by the largest offset ``|d_n|``
+        (and rounding; a little larger than :attr:`_box`, with no further array calls)."""
+        (x0, y0), (x1, y1) = self.s.box
+        r = self._radius
+        lx, ly, hx, hy = x0 - r, y0 - r, x1 + r, y1 + r
+        lo = (lx - 1e-9 * (1.0 + abs(lx)), ly - 1e-9 * (1.0 + abs(ly)))
+        hi = (hx + 1e-9 * (1.0 + abs(hx)), hy + 1e-9 * (1.0 + abs(hy)))
+        return lo, hi
+
+    @lazy
     def _inside_area(self) -> LocalArea:
-        """(areas) The union of the members that can contain a sample point."""
-        return self.f.local(*self._box, distance=False)
+        """(areas) The union of the members that can contain a sample point (those meeting a box
+        holding them all: any larger box gives the same inside answers, see :meth:`MapFeature.local`)."""
+        m = self.f.members
+        sel = self._inside_members if m is not None and m.count else None
+        return self.f.local(*self._reach_box, distance=False, sel=sel)
 
-    @cached_property
+    @lazy
+    def _inside_members(self) -> np.ndarray:
+        """(areas with members) :meth:`MapFeature.inside_members` of :attr:`_reach_box`."""
+        return self.f.inside_members(*self._reach_box)
+
+    @lazy
     def _distance_area(self) -> LocalArea:
         """(areas) The boundary edges of every member that can be nearest to a sample point (no union)."""
         return self.f.local(*self._box, distance=True)
 
-    @cached_property
+    @lazy
     def _edges(self) -> np.ndarray:
         """The edges distances are measured to: the local union's (areas) or every segment (lines)."""
         return self._distance_area.edges if self.f.kind == AREA else self.f.edges
 
-    def _edge_dist(self, pts: np.ndarray, over: np.ndarray | None, around: tuple) -> np.ndarray:
+    def _candidates(self, around: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(areas) :meth:`MapFeature.nearest_candidates` for the centres' ball ``around`` (or None)."""
+        return self.f.nearest_candidates(around[0], around[1], 2 * self._radius + 1e-9)
+
+    @lazy
+    def _cand_x(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        return self._candidates(self.s.ball_x)
+
+    @lazy
+    def _cand_next(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        return self._candidates(self.s.ball_next)
+
+    def _near_edges(self, cand: tuple | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """(areas) :meth:`MapFeature.nearest_edges` from its candidates (None: the local part answers)."""
+        if cand is None or not np.logical_and.reduce(self.f.members.usable(cand[2])):
+            return None
+        return cand[0], cand[1]
+
+    @lazy
+    def _near_x(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self._near_edges(self._cand_x)
+
+    @lazy
+    def _near_next(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self._near_edges(self._cand_next)
+
+    def pending(self, relations: set[str]) -> list[tuple[Any, np.ndarray]]:
+        """``(members, idx)``: the member polygons that computing ``relations`` will check
+        (``Members.usable``), for :func:`geometry.check_members` to check with other types' in
+        one batch; nothing is checked here."""
+        m = self.f.members
+        if self.f.kind != AREA or m is None or m._rings is None or not m.count:
+            return []
+        wanted = []
+        if "distance" in relations or (
+            "approaches" in relations and self.config.approach_metric != "vertices"
+        ):
+            for cand in (self._cand_x, self._cand_next) if "approaches" in relations else (self._cand_x,):
+                if cand is not None:
+                    wanted.append(cand[2])
+        if relations - {"follows", "opposes"}:  # the inside tests
+            sel = self._inside_members
+            wanted.append(sel if len(sel) <= _FULL_FRACTION * m.count else np.arange(m.count))
+        if not wanted:
+            return []
+        return [(m, wanted[0] if len(wanted) == 1 else np.unique(np.concatenate(wanted)))]
+
+    def _edge_dist(
+        self, pts: np.ndarray, over: np.ndarray | None, around: tuple, near: tuple | None = None
+    ) -> np.ndarray:
         rows = None
         if over is not None:  # areas: samples inside have distance 0, skip centres inside for all samples
             rows = ~np.logical_and.reduce(over, axis=1)
             if not np.logical_or.reduce(rows):
                 return np.zeros((len(pts), len(self.d)))
+        if near is not None:  # the edges that can be nearest and their distances to the ball's centre
+            return kernels.nearest_distance(
+                pts, self.d, near[0], rows=rows, radius=self._radius, ball_dg=(around[0], around[1], near[1])
+            )
         return kernels.nearest_distance(
             pts, self.d, self._edges, rows=rows, around=around, radius=self._radius
         )
@@ -129,47 +218,50 @@ class MapProbe:
     def _absent(self, name: str) -> bool:
         """(areas) The type turns out to have no area: ``over``/``enters``/``exits`` need not ask
         (their local unions are then empty: 0, the default), distances learn it from their
-        local part, every other relation asks :attr:`MapFeature.present`."""
+        nearest edges or local part, every other relation asks :attr:`MapFeature.present`."""
         if name in ("over", "enters", "exits"):
             return False
         if name == "distance" or (name == "approaches" and self.config.approach_metric != "vertices"):
-            return self._distance_area.absent
+            return self._near_x is None and self._distance_area.absent  # near edges: a valid member
         return not self.f.present
 
     def _inside(self, pts: np.ndarray, around: tuple) -> np.ndarray:
+        """``[M, N]`` bool, or ``[M, 1]`` when every sample shares its state's answer."""
         area = self._inside_area
         if area.empty:
-            return np.zeros((len(pts), len(self.d)), dtype=bool)
-        return kernels.inside(area.prepared, pts, self.d, area.edges, radius=self._radius, around=around)
+            return np.zeros((len(pts), 1), dtype=bool)
+        return kernels.inside(
+            area.prepared, pts, self.d, area.edges, radius=self._radius, around=around, shared=True
+        )
 
-    @cached_property
+    @lazy
     def over_x(self) -> np.ndarray:
         if self.f.kind == AREA:
             return self._inside(self.s.x, self.s.ball_x)
         return self.distance_x <= self.config.line_tolerance
 
-    @cached_property
+    @lazy
     def over_next(self) -> np.ndarray:
         if self.f.kind == AREA:
             return self._inside(self.s.next, self.s.ball_next)
         return self.distance_next <= self.config.line_tolerance
 
-    @cached_property
+    @lazy
     def distance_x(self) -> np.ndarray:
         """Shapely distance at x (0 inside an area)."""
         if self.f.kind == AREA:
             over = self.over_x
-            return _zero_where(over, self._edge_dist(self.s.x, over, self.s.ball_x))
+            return _zero_where(over, self._edge_dist(self.s.x, over, self.s.ball_x, self._near_x))
         return self._edge_dist(self.s.x, None, self.s.ball_x)
 
-    @cached_property
+    @lazy
     def distance_next(self) -> np.ndarray:
         if self.f.kind == AREA:
             over = self.over_next
-            return _zero_where(over, self._edge_dist(self.s.next, over, self.s.ball_next))
+            return _zero_where(over, self._edge_dist(self.s.next, over, self.s.ball_next, self._near_next))
         return self._edge_dist(self.s.next, None, self.s.ball_next)
 
-    @cached_property
+    @lazy
     def step_hits(self) -> tuple[np.ndarray, np.ndarray]:
         return kernels.segment_hits(self.s.x, self.s.next, self.d, self.f.edges)
 
@@ -187,7 +279,7 @@ class MapProbe:
             self.s.x, end, self.d, self.f.edges, self.config.line_tolerance
         )
 
-    @cached_property
+    @lazy
     def cos(self) -> np.ndarray:
         if len(self.f.directions) == 0:
             return np.zeros((len(self.s.x), len(self.d)))
@@ -201,7 +293,7 @@ class MapProbe:
     # --- relations ------------------------------------------------------------------------
     def relation(self, name: str) -> np.ndarray:
         """``[M, N]`` samples of relation ``name``: bool for the 0/1 relations, else float (``[M, 1]``
-        of its default when the type has no area)."""
+        of its default when the type has no area, or when every sample shares its state's answer)."""
         if self.f.kind == AREA and self._absent(name):
             return np.full((len(self.s.x), 1), absent_value(name, self.config))
         if name == "over":
@@ -274,10 +366,11 @@ class AgentProbe:
         self._centres: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     # --- pruning: which agents can matter -------------------------------------------------
-    @cached_property
+    @lazy
     def _spread(self) -> np.ndarray:
         """``[A, 1, T]`` the largest sample displacement of each agent at each step."""
-        spread = np.maximum.reduce(np.sqrt(np.add.reduce(self._z * self._z, axis=-1)), axis=1)
+        zx, zy = self._z[..., 0], self._z[..., 1]
+        spread = np.maximum.reduce(np.sqrt(zx * zx + zy * zy), axis=1)
         return (self._std * spread[:, None])[:, None, :]
 
     def _mean_dist(self, pts: np.ndarray) -> np.ndarray:
@@ -286,15 +379,15 @@ class AgentProbe:
         mu = self._mu
         return np.hypot(p[None, ..., 0] - mu[:, None, :, 0], p[None, ..., 1] - mu[:, None, :, 1])
 
-    @cached_property
+    @lazy
     def _mean_x(self) -> np.ndarray:
         return self._mean_dist(self.s.x)
 
-    @cached_property
+    @lazy
     def _mean_next(self) -> np.ndarray:
         return self._mean_dist(self.s.next)
 
-    @cached_property
+    @lazy
     def _near_step(self) -> np.ndarray:
         """Agents whose disc a sampled position can reach within one step of a state."""
         step = self.s.next - self.s.x
@@ -303,20 +396,68 @@ class AgentProbe:
             self._mean_x - (self.r + self._spread) <= step_len[None], axis=(1, 2)
         ).nonzero()[0]
 
-    @cached_property
+    @lazy
     def _near_ray(self) -> np.ndarray:
         """Agents whose disc a sampled position can reach along a look-ahead ray."""
         reach = self.r + self._spread
         return np.logical_or.reduce(self._mean_x - reach <= self.config.faces_range, axis=(1, 2)).nonzero()[0]
 
-    @cached_property
+    @lazy
     def _nearest(self) -> np.ndarray:
-        """Agents that can be the nearest one of some sample at x or at x' (lower bound <= best upper bound)."""
+        """Agents that can be the nearest one of some sample at x or at x' (lower bound <= best upper bound).
+
+        First for a ball (centroid g, radius rho) holding every state x and x', then (if several
+        agents survive) for one per step t holding its K states x and K states x': an agent
+        whose ``|mu_t - g| - rho - spread`` exceeds some agent's ``|mu_t - g| + rho + spread`` at
+        every step is never the nearest (the agent with the best upper bound of a state passes
+        each test, so the survivors hold it); then, if several survive, per state among the
+        survivors (the same agents as per state among all: the best upper bound of every state
+        is a survivor's).
+        """
+        spread_all = spread = self._spread[:, 0]  # [A, T]
+        # first for one ball holding every state x and x' (those of the map probes)
+        (gx, rx), (gn, rn) = self.s.ball_x, self.s.ball_next
+        g0, g1 = float(gx[0]), float(gx[1])
+        rho0 = max(rx, float(np.hypot(gn[0] - g0, gn[1] - g1)) + rn) + 1e-9
+        mu = self._mu
+        dg = np.hypot(mu[..., 0] - g0, mu[..., 1] - g1)  # [A, T]
+        reach = spread + rho0
+        ub = np.minimum.reduce(dg + reach, axis=0) + 1e-9  # [T] (+ rounding: the bounds stay conservative)
+        dg -= reach
+        first = np.logical_or.reduce(dg <= ub, axis=1).nonzero()[0]
+        if len(first) <= 1:
+            return first
+        spread = spread[first]
+        pts = np.concatenate([self.s.x, self.s.next]).reshape(2, self.k, self.t, 2)
+        g = np.add.reduce(pts, axis=(0, 1)) / (2 * self.k)  # [T, 2]
+        dx, dy = pts[..., 0] - g[:, 0], pts[..., 1] - g[:, 1]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        rho = np.sqrt(np.maximum.reduce(dx, axis=(0, 1)))  # [T]
+        dx, dy = mu[first, :, 0] - g[:, 0], mu[first, :, 1] - g[:, 1]  # [S, T]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        dg = np.sqrt(dx, out=dx)  # [S, T]
+        reach = spread + rho
+        ub = np.minimum.reduce(dg + reach, axis=0) + 1e-9  # [T] (+ rounding: the bounds stay conservative)
+        dg -= reach
+        survivors = first[np.logical_or.reduce(dg <= ub, axis=1)]
+        if len(survivors) <= 1:
+            return survivors
+        sub = spread_all[survivors][:, None, :]  # [S, 1, T]
+        mu = self._mu[survivors]
         best = []
-        for dm in (self._mean_x, self._mean_next):
-            ub = np.minimum.reduce(dm + self._spread, axis=0, keepdims=True)
-            best.append(np.logical_or.reduce((dm - self._spread) <= ub, axis=(1, 2)))
-        return (best[0] | best[1]).nonzero()[0]
+        for p in (self.s.x, self.s.next):
+            q = p.reshape(self.k, self.t, 2)
+            d = np.hypot(
+                q[None, ..., 0] - mu[:, None, :, 0], q[None, ..., 1] - mu[:, None, :, 1]
+            )  # [S, K, T]
+            bound = np.minimum.reduce(d + sub, axis=0)
+            d -= sub
+            best.append(np.logical_or.reduce(d <= bound, axis=(1, 2)))
+        return survivors[best[0] | best[1]]
 
     def _xy(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``[S, T, N]`` sampled centres of agents ``idx`` (made once per subset)."""
@@ -362,11 +503,11 @@ class AgentProbe:
             d = np.where(d > _FAR / 2, absent, d)  # no valid agent at that step: the absent default
         return d
 
-    @cached_property
+    @lazy
     def dist_x(self) -> np.ndarray:
         return self._min_dist(self._nearest, self.s.x)
 
-    @cached_property
+    @lazy
     def dist_next(self) -> np.ndarray:
         return self._min_dist(self._nearest, self.s.next)
 

@@ -29,6 +29,7 @@ from tracs_plugins.vocabulary import (
 from .config import StarMapConfig
 from .errors import StarMapError
 from .features import SceneFeatures
+from .geometry import check_members
 from .kinematics import KMH_PER_MS, Kinematics, kinematics
 from .relations import AgentProbe, MapProbe, _States, absent_value
 
@@ -262,6 +263,14 @@ class StarMap:
         k, t = traj.shape[:2]
         states = _States(traj.reshape(-1, 2), kin.velocity.reshape(-1, 2), kin.moving.reshape(-1), cfg)
         probes: dict[str, Any] = {}
+        asked: dict[str, set[str]] = {}  # feature -> its relations
+        for _, voc in wanted.values():
+            if voc.name not in KINEMATICS and voc.name not in CONTEXT_ATOMS:
+                asked.setdefault(str(voc.argument), set()).add(voc.name)
+        for feature in asked:
+            probes[feature] = self._probe(feats, feature, states, (k, t))
+        # the member polygons every probe will check, in one batch (a few per area type)
+        check_members([r for f, p in probes.items() if isinstance(p, MapProbe) for r in p.pending(asked[f])])
         out: dict[str, Any] = {}
         for key, (kind, voc) in wanted.items():
             if voc.name in KINEMATICS:
@@ -269,14 +278,17 @@ class StarMap:
                 out[key] = Normal(value, np.zeros(value.shape)) if kind == SourceKind.DENSITY else value
                 continue
             if voc.name in CONTEXT_ATOMS:
-                out[key] = (np.ones if feats.focal_class == CONTEXT_ATOMS[voc.name] else np.zeros)((k, t))
+                out[key] = np.zeros((k, t))
+                if feats.focal_class == CONTEXT_ATOMS[voc.name]:
+                    out[key] += 1.0
                 continue
             feature, relation = str(voc.argument), voc.name
             if feature not in probes:
                 probes[feature] = self._probe(feats, feature, states, (k, t))
             probe = probes[feature]
             if probe is None:  # the moments of one constant sample
-                value = np.full((k, t), absent_value(relation, cfg))
+                value = np.empty((k, t))
+                value.fill(absent_value(relation, cfg))
                 out[key] = Normal(value, np.zeros((k, t))) if kind == SourceKind.DENSITY else value
                 continue
             out[key] = self._moments(probe.relation(relation), kind, (k, t))
@@ -284,6 +296,8 @@ class StarMap:
 
     def _probe(self, feats: SceneFeatures, feature: str, states: _States, shape: tuple[int, int]) -> Any:
         if feature in AGENT_FEATURES:
+            if not feats.agents.has(feature):
+                return None
             agents = feats.agents.at_steps(feature, shape[1], self.config)
             if agents.count == 0:
                 return None

@@ -35,5 +35,12 @@ test:
     rules: [all]              # the shipped conjunction of the paper's seven programs
     scoring_workers: 2
     write_submission: true
+    metric_convention: av2    # av2 (official definitions) | paper (the authors' evaluation script)
+
+compare:                      # re-score the cached test predictions with a second program (no refit)
+  enabled: true
+  rules: [pedestrians, cyclists, motorcyclists, buses, lanes, vehicles_guarded, safety_distances]
+  label: guarded              # rule 6 guarded by is_vehicle, as in the authors' own program
+  metric_convention: av2
 
 tracking: {project: tracs-demo, wandb: true, tensorboard: false}

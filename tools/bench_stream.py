@@ -1,0 +1,114 @@
+"""Benchmark: per-frame latency of ComplianceStream against rebuilding a TraCSScorer per frame.
+
+Same run, same frames, both warm: a replay of one scenario (the real AV2 scenario in
+../shared by default), K candidates of T steps per frame from the stand-in backbone
+(``recorded``: the recorded path spread into K modes), a history window of H steps.
+Baseline per frame: what a caller without the stream does, i.e. ``TraCSScorer(rules)``,
+the window's ``Scene`` (av2 objects) and ``score`` (``score_from_scratch``). Both paths run
+one warm-up replay first; then the timed passes interleave the two frame by frame, so
+load drifts on a shared machine hit both alike, and every frame's results are compared.
+Pinned to one core, one torch thread. Wall time (``perf_counter``) and the thread's CPU
+time (``thread_time``: without the waits for a busy core) are both reported. The last line
+is the speed-up (ratio of the median wall per-frame latencies, from scratch / stream).
+
+    .venv/bin/python tools/bench_stream.py [--scenario DIR] [--rules all] [--modes 6] [--steps 60]
+        [--history 50] [--passes 3]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from tracs_plugins.scene import load_scene  # noqa: E402
+from tracs_plugins.stream import (  # noqa: E402
+    ComplianceStream,
+    fan_candidates,
+    frames_from_scene,
+    recorded_candidates,
+    score_from_scratch,
+)
+from tracs_plugins.stream.cli import latency_summary  # noqa: E402
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "av2" / "forecasting_scenarios"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--scenario", type=Path, default=None, help="scenario folder (default: the shared real one)")
+    parser.add_argument("--rules", default="all")
+    parser.add_argument("--modes", type=int, default=6)
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--history", type=int, default=50)
+    parser.add_argument("--passes", type=int, default=3, help="timed replays (after one warm-up)")
+    parser.add_argument("--candidates", choices=("recorded", "fan"), default="recorded")
+    parser.add_argument("--no-pin", action="store_true", help="do not pin the process to one core")
+    args = parser.parse_args()
+    if not args.no_pin and hasattr(os, "sched_setaffinity"):
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})
+    torch.set_num_threads(1)
+    scenario = args.scenario
+    if scenario is None:
+        dirs = sorted(SHARED.iterdir()) if SHARED.is_dir() else []
+        if not dirs:
+            print(f"no scenario given and none found under {SHARED}; pass --scenario DIR", file=sys.stderr)
+            return 2
+        scenario = dirs[0]
+    scene = load_scene(scenario)
+    if args.candidates == "fan":
+        def make(t: int, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return fan_candidates(history, args.modes, args.steps)
+    else:
+        make = recorded_candidates(scene, args.modes, args.steps)
+    frames = list(frames_from_scene(scene, make, args.history))
+    print(f"scenario {scene.scenario_id}: {len(frames)} frames, {len(scene.scenario.tracks)} tracks, "
+          f"K={args.modes}, T={args.steps}, H={args.history}, rules {args.rules}, one core, one torch thread")
+
+    stream = ComplianceStream(args.rules, scene, args.history, w=1.0)
+    focal = stream.focal_track_id
+    for f in frames:  # warm-up: both paths once over every frame
+        stream.update(f)
+    for i in range(len(frames)):
+        score_from_scratch(args.rules, frames[: i + 1], scene, focal, args.history, w=1.0)
+
+    t_stream, t_base, worst = [], [], 0.0
+    c_stream, c_base = [], []
+    for _ in range(args.passes):
+        stream.reset()
+        for i, frame in enumerate(frames):
+            start, cpu = time.perf_counter(), time.thread_time()
+            s = stream.update(frame)
+            t_stream.append(time.perf_counter() - start)
+            c_stream.append(time.thread_time() - cpu)
+            start, cpu = time.perf_counter(), time.thread_time()
+            ref = score_from_scratch(args.rules, frames[: i + 1], scene, focal, args.history, w=1.0)
+            t_base.append(time.perf_counter() - start)
+            c_base.append(time.thread_time() - cpu)
+            worst = max(worst, float((ref.point_probability[0] - s.point_probability).abs().max()),
+                        float((ref.fused[0] - s.fused).abs().max()))
+    a, b = latency_summary(t_stream), latency_summary(t_base)
+    ca, cb = latency_summary(c_stream), latency_summary(c_base)
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} (wall time includes waiting for the core)")
+    for name, m in (("stream wall", a), ("scratch wall", b), ("stream CPU", ca), ("scratch CPU", cb)):
+        print(f"{name:>13}: p50 {m['p50_ms']:.2f} ms, p90 {m['p90_ms']:.2f} ms, p99 {m['p99_ms']:.2f} ms, "
+              f"max {m['max_ms']:.2f} ms, mean {m['mean_ms']:.2f} ms over {m['frames']} frames")
+    print(f"largest difference stream vs from scratch (P(C), fused): {worst:.3g}")
+    print(f"bar: stream p99 < 10 ms: wall {'yes' if a['p99_ms'] < 10 else 'NO'}, "
+          f"CPU {'yes' if ca['p99_ms'] < 10 else 'NO'}; mean-latency ratio {b['mean_ms'] / a['mean_ms']:.1f}x "
+          f"(wall), {cb['mean_ms'] / ca['mean_ms']:.1f}x (CPU); median CPU ratio {cb['p50_ms'] / ca['p50_ms']:.1f}x")
+    print(f"speed-up (median per-frame latency, from scratch / stream): {b['p50_ms'] / a['p50_ms']:.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

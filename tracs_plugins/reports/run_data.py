@@ -1,0 +1,194 @@
+"""What a report reads from a run folder: per-scenario results, its name, trust run, scenes and forecasts.
+
+A *run* is either the TraCS callback's output folder (``results.parquet``,
+``metrics.json``, ``run_info.json``, ``table1.*``, optionally ``submission.parquet``)
+or a ``tracs demo`` run folder (``test/tracs/`` is the callback's folder, ``trust/``
+the trust fit, ``cache/test`` the prediction cache, ``demo_state.json`` the data root).
+``NAME=PATH`` names the backbone; otherwise the name is Table 1's backbone column
+(``table1.csv``), else the folder's name.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
+
+__all__ = ["ReportError", "ReportRun", "load_run", "load_forecasts"]
+
+
+class ReportError(ValueError):
+    """A run folder that does not hold what the report needs; the message names the file and the fix."""
+
+
+@dataclass
+class ReportRun:
+    """One run (one backbone) of a report.
+
+    Attributes:
+        name: the backbone's label.
+        results: the per-scenario rows (``results.parquet``).
+        results_dir: the callback's output folder.
+        metrics: the aggregated metrics (``metrics.json``; recomputed from the rows when absent).
+        info: ``run_info.json`` (rules, theta, w, split, ...).
+        trust_dir: the trust fit's folder (``summary.json``, ``sweep_test.csv``), if known.
+        data_root: AV2-layout root of the scenes, if known.
+        cache_dir: the prediction cache of the tested split, if known.
+    """
+
+    name: str
+    results: ScenarioResults
+    results_dir: Path
+    metrics: dict[str, float] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+    trust_dir: Path | None = None
+    data_root: Path | None = None
+    cache_dir: Path | None = None
+
+    @property
+    def split(self) -> str:
+        return str(self.info.get("split") or "test")
+
+    def scenario_dir(self, scenario_id: str) -> Path | None:
+        """The scenario's folder under the data root (None when the root is unknown or lacks it)."""
+        if self.data_root is None:
+            return None
+        for candidate in (self.data_root / self.split / scenario_id, self.data_root / scenario_id):
+            if candidate.is_dir():
+                return candidate
+        return None
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ReportError(f"{path}: not readable JSON ({exc})") from exc
+    return data if isinstance(data, dict) else {}
+
+
+def _name_from_table(results_dir: Path) -> str | None:
+    table = results_dir / "table1.csv"
+    if not table.is_file():
+        return None
+    import pandas as pd
+
+    try:
+        names = pd.read_csv(table)["backbone"].dropna().astype(str).unique()
+    except (OSError, ValueError, KeyError):
+        return None
+    return str(names[0]) if len(names) == 1 else None
+
+
+def load_run(
+    spec: str | Path,
+    name: str | None = None,
+    trust_dir: str | Path | None = None,
+    data_root: str | Path | None = None,
+) -> ReportRun:
+    """A :class:`ReportRun` from a callback output folder or a ``tracs demo`` run folder (``NAME=PATH`` too)."""
+    text = str(spec)
+    label, sep, rest = text.partition("=")
+    if sep and not Path(text).exists():
+        name, text = name or label, rest
+    path = Path(text)
+    demo_root: Path | None = None
+    if (path / "results.parquet").is_file():
+        results_dir = path
+    elif (path / "test" / "tracs" / "results.parquet").is_file():
+        results_dir, demo_root = path / "test" / "tracs", path
+    else:
+        raise ReportError(
+            f"{path}: no results.parquet here nor in test/tracs/; pass the TraCS callback's output folder "
+            "(`output_dir`, default <log_dir>/tracs) or a `tracs demo` run folder"
+        )
+    results = ScenarioResults.read_parquet(results_dir / "results.parquet")
+    if not len(results):
+        raise ReportError(f"{results_dir / 'results.parquet'}: no scenarios")
+    info = _read_json(results_dir / "run_info.json") if (results_dir / "run_info.json").is_file() else {}
+    metrics_file = results_dir / "metrics.json"
+    metrics = _read_json(metrics_file) if metrics_file.is_file() else aggregate_metrics(results)
+    metrics = {k: (np.nan if v is None else float(v)) for k, v in metrics.items()}
+    run = ReportRun(name or _name_from_table(results_dir) or (demo_root or results_dir).name, results,
+                    results_dir, metrics, info)
+    if demo_root is not None:
+        if (demo_root / "trust" / "summary.json").is_file():
+            run.trust_dir = demo_root / "trust"
+        state_file = demo_root / "demo_state.json"
+        state = _read_json(state_file).get("stages", {}) if state_file.is_file() else {}
+        root = (state.get("data") or {}).get("root")
+        if root:
+            run.data_root = Path(root)
+        cache = demo_root / "cache" / run.split
+        if (cache / "manifest.json").is_file():
+            run.cache_dir = cache
+    if trust_dir is not None:
+        run.trust_dir = Path(trust_dir)
+    if data_root is not None:
+        run.data_root = Path(data_root)
+    elif run.data_root is None and info.get("data_root"):
+        run.data_root = Path(str(info["data_root"]))
+    return run
+
+
+def _from_submission(path: Path, rows: Mapping[str, int], results: ScenarioResults) -> dict[str, np.ndarray]:
+    """Trajectories in the run's mode order from an AV2 submission (which stores modes by probability).
+
+    Each stored mode is matched to the unused mode of the results row with the nearest fused
+    probability; the submission keeps that probability in float32.
+    """
+    from av2.datasets.motion_forecasting.eval.submission import ChallengeSubmission
+
+    submission = ChallengeSubmission.from_parquet(path)
+    out: dict[str, np.ndarray] = {}
+    for sid, i in rows.items():
+        if sid not in submission.predictions:
+            continue
+        probs, tracks = submission.predictions[sid]
+        traj = np.asarray(tracks.get(str(results["track_id"][i]), next(iter(tracks.values()))), dtype=np.float64)
+        fused = np.asarray(results["p_fused"][i], dtype=np.float64)
+        fused = fused / fused.sum()
+        ordered = np.empty_like(traj)
+        free = list(range(len(fused)))
+        for j, p in enumerate(np.asarray(probs, dtype=np.float64)):
+            k = min(free, key=lambda m: abs(fused[m] - p))
+            free.remove(k)
+            ordered[k] = traj[j]
+        out[sid] = ordered
+    return out
+
+
+def load_forecasts(
+    run: ReportRun, scenario_ids: Sequence[str], predictions: Any = None
+) -> dict[str, np.ndarray]:
+    """``{scenario_id: [K, T, 2]}`` candidate trajectories (global frame, the results' mode order).
+
+    Sources, first that has the scenario wins: ``predictions`` (the callback's gathered
+    ``(scenario ids, track ids, trajectories, probabilities)``), the run's prediction
+    cache, its ``submission.parquet``. Scenarios none of them holds are left out.
+    """
+    index = {str(s): i for i, s in enumerate(run.results["scenario_id"])}
+    wanted = {s: index[s] for s in scenario_ids if s in index}
+    out: dict[str, np.ndarray] = {}
+    if predictions is not None:
+        sids, _, traj, _ = predictions
+        pos = {str(s): i for i, s in enumerate(sids)}
+        out.update({s: np.asarray(traj[pos[s]], dtype=np.float64) for s in wanted if s in pos})
+    missing = {s: i for s, i in wanted.items() if s not in out}
+    if missing and run.cache_dir is not None:
+        from tracs_plugins.cache import load_cache
+
+        forecast = load_cache(run.cache_dir).forecast
+        pos = {str(s): i for i, s in enumerate(forecast.scenario_id)}
+        traj = forecast.trajectories
+        out.update({s: traj[pos[s]].double().numpy() for s in missing if s in pos})
+        missing = {s: i for s, i in missing.items() if s not in out}
+    if missing and (run.results_dir / "submission.parquet").is_file():
+        out.update(_from_submission(run.results_dir / "submission.parquet", missing, run.results))
+    return out
