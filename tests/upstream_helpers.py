@@ -23,3 +23,24 @@ def first_batch(root: Path, n: int, split: str = "test") -> dict[str, Any]:
     dm = AV2DataModule(root, batch_size=n, **{f"{split}_subset": n})
     dm.setup("test" if split == "test" else "validate")
     return next(iter(dm.test_dataloader() if split == "test" else dm.val_dataloader()))
+
+
+def run_python(*parts: str, extra_path: Path | None = None) -> str:
+    """Run the (each dedented) code ``parts`` in a fresh interpreter with the repository importable.
+
+    A clean ``sys.modules``: the CPU kernel stand-ins register themselves under upstream names.
+    """
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    repo = Path(__file__).resolve().parents[1]
+    env = dict(os.environ)
+    paths = [str(repo)] + ([str(extra_path)] if extra_path else [])
+    env["PYTHONPATH"] = os.pathsep.join(paths + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    code = "\n".join(textwrap.dedent(part) for part in parts)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=repo,
+                          timeout=300)
+    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return proc.stdout

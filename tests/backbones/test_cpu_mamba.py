@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -19,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from upstream_helpers import run_python
 
 from backbones.cpu_ops.conv import causal_conv1d_fn, causal_conv1d_update
 from backbones.cpu_ops.inner import mamba_inner_fn
@@ -461,17 +459,6 @@ def test_mamba_inner_fn_matches_the_unidirectional_module_and_rejects_decoding()
 
 
 # ---------------------------------------------------------------- install (subprocesses: clean sys.modules)
-def run_python(*parts: str, extra_path: Path | None = None) -> str:
-    """Run the (each dedented) code ``parts`` in a fresh interpreter with the repository importable."""
-    env = dict(os.environ)
-    paths = [str(REPO_ROOT)] + ([str(extra_path)] if extra_path else [])
-    env["PYTHONPATH"] = os.pathsep.join(paths + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    code = "\n".join(textwrap.dedent(part) for part in parts)
-    proc = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=REPO_ROOT, timeout=300
-    )
-    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return proc.stdout
 
 
 UPSTREAM_MAMBA_NAMES = """

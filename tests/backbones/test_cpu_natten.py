@@ -8,15 +8,13 @@ the vectorised index table of the implementation is checked against a separate d
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pytest
 import torch
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from upstream_helpers import run_python
 
 from backbones.cpu_ops.natten import NeighborhoodAttention1D, na1d_av, na1d_qk, neighborhood_indices
 
@@ -207,17 +205,6 @@ def test_attributes_follow_natten_017():
 
 
 # ---------------------------------------------------------------- install (subprocesses: clean sys.modules)
-def run_python(*parts: str, extra_path: Path | None = None) -> str:
-    """Run the (each dedented) code ``parts`` in a fresh interpreter with the repository importable."""
-    env = dict(os.environ)
-    paths = [str(REPO_ROOT)] + ([str(extra_path)] if extra_path else [])
-    env["PYTHONPATH"] = os.pathsep.join(paths + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    code = "\n".join(textwrap.dedent(part) for part in parts)
-    proc = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=REPO_ROOT, timeout=300
-    )
-    assert proc.returncode == 0, f"subprocess failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return proc.stdout
 
 
 def test_install_cpu_natten_registers_a_marked_idempotent_natten():
