@@ -260,3 +260,21 @@ def test_a_failing_run_does_not_stop_the_batch(fake_key: str, tmp_path: Path, ca
     broken = load_trace(tmp_path / "out" / "broken" / "ped.seed1.trace.json")
     assert broken["status"] == "error" and "HTTP 500" in broken["error"]
     assert load_trace(tmp_path / "out" / "good" / "ped.seed1.trace.json")["accepted"]
+
+
+def test_a_program_lost_between_trace_and_resin_is_restored_on_resume(fake_key: str, tmp_path: Path) -> None:
+    """A kill after the finished trace but before the ``.resin`` loses nothing: the re-run writes it."""
+    regs = tmp_path / "regs"
+    regs.mkdir()
+    (regs / "a_ped.txt").write_text(REGULATION)
+    out = tmp_path / "bench"
+    with ChatServer(default=_pass_all()) as server:
+        argv = ["agent", "benchmark", "--regulations", str(regs), "--models", "m1", "--seeds", "1",
+                "--out", str(out), "--base-url", server.url, *FAST]
+        assert tracs(argv) == 0
+        program = out / "m1" / "a_ped.seed1.resin"
+        text = program.read_text()
+        program.unlink()  # as if killed right after the trace was written
+        before = server.count()
+        assert tracs(argv) == 0 and server.count() == before  # nothing asked again
+        assert program.read_text() == text

@@ -2,7 +2,8 @@
 
 Each run writes ``OUT/<model>/<regulation>.seed<k>.trace.json`` (atomically, after every
 iteration) and, when accepted, ``<regulation>.seed<k>.resin`` beside it. A re-run skips
-every run whose trace says ``status: finished``; killed or broken-off runs start afresh.
+every run whose trace says ``status: finished`` (writing its ``.resin`` from the trace if a
+kill came between the two); killed or broken-off runs start afresh.
 No failure of one run stops the batch.
 """
 
@@ -59,6 +60,16 @@ def _finished(path: Path) -> bool:
         return False
 
 
+def _restore_program(trace_path: Path, program_path: Path) -> None:
+    """A run killed between its finished trace and its ``.resin``: the trace holds the program."""
+    if program_path.exists():
+        return
+    trace = load_trace(trace_path)
+    if trace.get("accepted") and trace.get("final_program"):
+        atomic_write_text(program_path, trace["final_program"])
+        log.info("%s: restored from its finished trace", program_path)
+
+
 def run_benchmark(
     regulations: str | Path,
     models: Sequence[str],
@@ -83,8 +94,10 @@ def run_benchmark(
             text = reg.read_text(encoding="utf-8")
             for seed in seeds:
                 trace_path = Path(out) / slug(model) / f"{reg.stem}.seed{seed}.trace.json"
+                program_path = trace_path.with_name(trace_path.name.removesuffix(".trace.json") + ".resin")
                 if _finished(trace_path):
                     summary.skipped += 1
+                    _restore_program(trace_path, program_path)
                     continue
                 c = ChatClient(replace(coder, model=model, seed=seed))
                 j = ChatClient(replace(judge, model=judge_model or model, seed=seed))
@@ -112,10 +125,7 @@ def run_benchmark(
                     log.warning("%s: %s", trace_path, run.error)
                 if run.accepted and run.program is not None:
                     summary.accepted += 1
-                    atomic_write_text(
-                        trace_path.with_name(trace_path.name.removesuffix(".trace.json") + ".resin"),
-                        run.program,
-                    )
+                    atomic_write_text(program_path, run.program)
                 if on_run is not None:
                     on_run(trace_path, "accepted" if run.accepted else run.trace["status"])
     return summary
