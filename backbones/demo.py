@@ -62,7 +62,7 @@ import yaml
 from torch import nn
 
 from backbones.preprocess_cache import PreprocessCache
-from backbones.upstream import UpstreamError, UpstreamRepo, import_upstream, resolve_root
+from backbones.upstream import UpstreamError, UpstreamRepo, import_upstream, require_timm, resolve_root
 from tracs_plugins.adapters import BackboneAdapter
 from tracs_plugins.av2io import find_scenario_files
 from tracs_plugins.contracts import OtherAgentsForecast
@@ -95,20 +95,6 @@ def local_to_global(points: torch.Tensor, origin: torch.Tensor, theta: torch.Ten
     flat = points.double().reshape(b, -1, 2)
     return (flat @ rotation_t + origin.double().reshape(b, 1, 2)).reshape(points.shape)
 
-
-def _require_timm() -> None:
-    try:
-        importlib.import_module("timm")
-    except ModuleNotFoundError as exc:
-        what = "is missing" if exc.name == "timm" else f"is installed but needs {exc.name!r}, which is missing"
-        raise UpstreamError(f"DeMo's layers import timm, which {what} ({exc}): `pip install timm` with a "
-                            "torchvision built for this torch (docs/backbones.md, 'DeMo')") from exc
-    except Exception as exc:  # timm imports torchvision, whose build must match torch's
-        raise UpstreamError(
-            f"DeMo's layers import timm, which is installed but cannot be imported ({type(exc).__name__}: {exc}). "
-            "timm imports torchvision: install the torchvision build made for this torch (a CUDA torchvision "
-            "wheel with a CPU torch fails with 'operator torchvision::nms does not exist')"
-        ) from exc
 
 
 def _mamba_kernels(cpu_kernels: bool) -> str:
@@ -196,7 +182,7 @@ class DeMoForecaster(nn.Module):
             )
         self.num_history_steps, self.num_future_steps, self.dt = DEMO_HISTORY_STEPS, DEMO_FUTURE_STEPS, DEMO_DT
         self.root = resolve_root(DEMO_REPO, upstream_root)
-        _require_timm()
+        require_timm(DEMO_REPO)
         self.mamba_kernels = _mamba_kernels(cpu_kernels)
         modules = import_upstream(DEMO_REPO, self.root, _MODULES)
         model_cls = modules["src.model.model_forecast"].ModelForecast

@@ -71,7 +71,7 @@ import yaml
 from torch import nn
 
 from backbones.preprocess_cache import PreprocessCache
-from backbones.upstream import UpstreamError, UpstreamRepo, import_upstream, resolve_root
+from backbones.upstream import UpstreamError, UpstreamRepo, import_upstream, require_timm, resolve_root
 from tracs_plugins.adapters import BackboneAdapter
 from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import OtherAgentsForecast
@@ -175,20 +175,6 @@ def _check_kernels(branch: str, cpu_kernels: bool) -> str:
     return kind
 
 
-def _check_timm() -> None:
-    try:
-        importlib.import_module("timm.models.layers")
-    except ModuleNotFoundError as exc:
-        if exc.name and exc.name.split(".")[0] == "timm":
-            raise UpstreamError(f"Polaris' layers import timm, which is missing ({exc}): `pip install timm`") from exc
-        raise UpstreamError(f"Polaris' layers import timm, which cannot be imported: it needs {exc.name!r}; timm "
-                            "imports torchvision: install the torchvision build made for this torch") from exc
-    except Exception as exc:  # a torchvision built for another torch fails with a RuntimeError
-        raise UpstreamError(
-            f"Polaris' layers import timm, which is installed but cannot be imported ({type(exc).__name__}: "
-            f"{exc}). timm imports torchvision: install the torchvision build made for this torch (a CUDA "
-            "torchvision wheel with a CPU torch fails with 'operator torchvision::nms does not exist')") from exc
-
 
 def _reads_only_data(function: Any) -> bool:
     """Whether ``function(self, data)`` leaves ``self`` unused (so it can run unbound)."""
@@ -261,7 +247,7 @@ class PolarisForecaster(nn.Module):
         self.root = resolve_root(POLARIS_REPO, upstream_root)
         self.branch = detect_branch(self.root)
         self.kernels = _check_kernels(self.branch, cpu_kernels)
-        _check_timm()
+        require_timm(POLARIS_REPO)
         mods = import_upstream(POLARIS_REPO, self.root, _MODULES)
         trainer_cls = mods["src.model.trainer_forecast"].Trainer
         for name in ("get_model", "relative_embedding"):

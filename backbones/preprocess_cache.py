@@ -14,6 +14,7 @@ import hashlib
 import io
 import json
 import logging
+import os
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -30,7 +31,9 @@ logger = logging.getLogger(__name__)
 
 def folder_fingerprint(folder: Path) -> str:
     """Names, sizes and mtimes of the folder's files (cheap: no file is read)."""
-    entries = sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in folder.iterdir() if p.is_file())
+    with os.scandir(folder) as it:  # one stat per file (this runs for every scenario of every batch)
+        stats = [(e.name, e.stat()) for e in it if e.is_file()]
+    entries = sorted((name, st.st_size, st.st_mtime_ns) for name, st in stats)
     return hashlib.sha1(json.dumps(entries).encode()).hexdigest()[:16]
 
 

@@ -27,14 +27,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["UpstreamError", "UpstreamRepo", "import_upstream", "resolve_root", "upstream_context"]
+from tracs_plugins.adapters import BackboneSetupError
+
+__all__ = ["UpstreamError", "UpstreamRepo", "import_upstream", "require_timm", "resolve_root", "upstream_context"]
 
 _LOCK = threading.RLock()
 #: checkout root -> its modules by name (out of sys.modules except inside upstream_context)
 _OWNED: dict[str, dict[str, ModuleType]] = {}
 
 
-class UpstreamError(RuntimeError):
+class UpstreamError(BackboneSetupError):
     """An upstream checkout or one of its requirements is missing; says how to get it."""
 
 
@@ -143,4 +145,24 @@ def _import_one(repo: UpstreamRepo, root: Path, name: str) -> None:
         raise UpstreamError(
             f"{repo.name} ({root}): importing {name} needs the package {missing!r}, which is not "
             f"importable here; see docs/backbones.md, '{repo.name}', for what to install"
+        ) from exc
+
+
+def require_timm(repo: UpstreamRepo) -> None:
+    """DeMo's and Polaris' layers import timm, and timm imports torchvision at import time.
+
+    Say which of the two is missing or unusable: a CUDA torchvision wheel beside a CPU torch
+    fails with ``operator torchvision::nms does not exist``.
+    """
+    try:
+        importlib.import_module("timm.models.layers")
+    except ModuleNotFoundError as exc:
+        what = "is missing" if (exc.name or "").split(".")[0] == "timm" else f"is installed but needs {exc.name!r}"
+        raise UpstreamError(f"{repo.name}'s layers import timm, which {what} ({exc}): `pip install timm` with a "
+                            f"torchvision built for this torch (docs/backbones.md, '{repo.name}')") from exc
+    except Exception as exc:  # a torchvision built for another torch fails with a RuntimeError
+        raise UpstreamError(
+            f"{repo.name}'s layers import timm, which is installed but cannot be imported "
+            f"({type(exc).__name__}: {exc}). timm imports torchvision: install the torchvision build made for this "
+            "torch (a CUDA torchvision wheel with a CPU torch fails with 'operator torchvision::nms does not exist')"
         ) from exc

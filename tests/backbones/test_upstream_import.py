@@ -85,3 +85,13 @@ def test_preprocess_cache_builds_once_and_notices_edits(tmp_path) -> None:
         path.write_bytes(b"broken")
     fresh = PreprocessCache({"upstream": "test"}, cache_dir=tmp_path / "cache")
     assert fresh.get(folder, build)["x"].item() == 4
+
+
+def test_tracs_test_without_a_checkout_is_one_line_saying_what_to_set(monkeypatch, capsys) -> None:
+    from tracs_plugins.lightning.cli import main
+
+    config = Path(__file__).resolve().parents[2] / "configs" / "backbone" / "qcnet.yaml"
+    monkeypatch.delenv("TRACS_QCNET_ROOT", raising=False)
+    assert main(["test", "--config", str(config)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("tracs test: error: QCNet: no checkout given") and "TRACS_QCNET_ROOT" in err

@@ -12,7 +12,7 @@
 
 from __future__ import annotations
 
-from tracs_plugins.adapters.adapter import AdapterOutput, BackboneAdapter, Frame
+from tracs_plugins.adapters.adapter import AdapterOutput, BackboneAdapter, BackboneSetupError, Frame
 from tracs_plugins.adapters.checkpoint import (
     RANDOM_WEIGHTS,
     BackboneCheckpointError,
@@ -26,6 +26,7 @@ __all__ = [
     "AdapterOutput",
     "BackboneAdapter",
     "BackboneCheckpointError",
+    "BackboneSetupError",
     "Frame",
     "HookPathError",
     "LatentHooks",

@@ -23,9 +23,17 @@ from torch import nn
 from tracs_plugins.contracts import OtherAgentsForecast
 from tracs_plugins.frames import to_global
 
-__all__ = ["AdapterOutput", "BackboneAdapter", "Frame"]
+__all__ = ["AdapterOutput", "BackboneAdapter", "BackboneSetupError", "Frame"]
 
 Frame = Literal["agent", "global"]
+
+
+class BackboneSetupError(RuntimeError):
+    """A backbone cannot be built here: a checkout, package or build it needs is missing.
+
+    The message says what to install or set; the CLI prints it as one line (exit 2).
+    Upstream loaders (``backbones.upstream.UpstreamError``) raise subclasses of it.
+    """
 
 
 @dataclass

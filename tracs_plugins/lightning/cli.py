@@ -245,13 +245,13 @@ def _config_error(message: str, args: list[str], cli: TracsCLI) -> ConfigError:
 
 
 def _known_errors() -> tuple[type[BaseException], ...]:
-    from tracs_plugins.adapters import BackboneCheckpointError, HookPathError
+    from tracs_plugins.adapters import BackboneCheckpointError, BackboneSetupError, HookPathError
     from tracs_plugins.cache import CacheError
     from tracs_plugins.lightning.datamodule import DataRootError
     from tracs_plugins.scene import SceneError
 
-    return (ConfigError, CacheError, BackboneCheckpointError, DataRootError, HookPathError, SceneError,
-            FileNotFoundError)
+    return (ConfigError, CacheError, BackboneCheckpointError, BackboneSetupError, DataRootError, HookPathError,
+            SceneError, FileNotFoundError)
 
 
 def main(argv: list[str]) -> int:
