@@ -5,11 +5,15 @@ Same run, same frames, both warm: a replay of one scenario (the real AV2 scenari
 (``recorded``: the recorded path spread into K modes), a history window of H steps.
 Baseline per frame: what a caller without the stream does, i.e. ``TraCSScorer(rules)``,
 the window's ``Scene`` (av2 objects) and ``score`` (``score_from_scratch``). Both paths run
-one warm-up replay first; then the timed passes interleave the two frame by frame, so
-load drifts on a shared machine hit both alike, and every frame's results are compared.
-Pinned to one core, one torch thread. Wall time (``perf_counter``) and the thread's CPU
-time (``thread_time``: without the waits for a busy core) are both reported. The last line
-is the speed-up (ratio of the median wall per-frame latencies, from scratch / stream).
+one warm-up replay first. Two timing protocols, both in this run, every frame's results
+compared: ``loop`` (each path replays the scenario in a loop of its own, as it runs in
+use; the replays alternate A B A B so load drifts hit both alike) and ``interleaved``
+(frame by frame, stream then from scratch: each stream frame then starts on caches the
+from-scratch path just filled). Pinned to one core, one torch thread. Wall time
+(``perf_counter``) and the thread's CPU time (``thread_time``: without the waits for a busy
+core) are both reported. The last line is the speed-up of the ``loop`` protocol (ratio of
+the median wall per-frame latencies, from scratch / stream); the line before it, the
+``interleaved`` one.
 
     .venv/bin/python tools/bench_stream.py [--scenario DIR] [--rules all] [--modes 6] [--steps 60]
         [--history 50] [--passes 3]
@@ -81,32 +85,62 @@ def main() -> int:
     for i in range(len(frames)):
         score_from_scratch(args.rules, frames[: i + 1], scene, focal, args.history, w=1.0)
 
-    t_stream, t_base, worst = [], [], 0.0
-    c_stream, c_base = [], []
+    # protocol 1 ("loop", the key figure): each path replays the whole scenario in a loop of its
+    # own, as it runs in use; replays alternate A B A B so load drifts hit both alike
+    loop_s: dict[str, list[float]] = {"stream": [], "scratch": [], "stream_cpu": [], "scratch_cpu": []}
+    got_stream, got_ref = [], []
+    for _ in range(args.passes):
+        stream.reset()
+        out = []
+        for frame in frames:
+            start, cpu = time.perf_counter(), time.thread_time()
+            out.append(stream.update(frame))
+            loop_s["stream"].append(time.perf_counter() - start)
+            loop_s["stream_cpu"].append(time.thread_time() - cpu)
+        got_stream = out
+        out = []
+        for i in range(len(frames)):
+            start, cpu = time.perf_counter(), time.thread_time()
+            out.append(score_from_scratch(args.rules, frames[: i + 1], scene, focal, args.history, w=1.0))
+            loop_s["scratch"].append(time.perf_counter() - start)
+            loop_s["scratch_cpu"].append(time.thread_time() - cpu)
+        got_ref = out
+    worst = max(max(float((r.point_probability[0] - s.point_probability).abs().max()),
+                    float((r.fused[0] - s.fused).abs().max())) for s, r in zip(got_stream, got_ref, strict=True))
+    # protocol 2 ("interleaved"): frame by frame, stream then from scratch: each stream frame
+    # starts on the caches the from-scratch path just filled with its own data
+    inter: dict[str, list[float]] = {"stream": [], "scratch": [], "stream_cpu": [], "scratch_cpu": []}
     for _ in range(args.passes):
         stream.reset()
         for i, frame in enumerate(frames):
             start, cpu = time.perf_counter(), time.thread_time()
             s = stream.update(frame)
-            t_stream.append(time.perf_counter() - start)
-            c_stream.append(time.thread_time() - cpu)
+            inter["stream"].append(time.perf_counter() - start)
+            inter["stream_cpu"].append(time.thread_time() - cpu)
             start, cpu = time.perf_counter(), time.thread_time()
             ref = score_from_scratch(args.rules, frames[: i + 1], scene, focal, args.history, w=1.0)
-            t_base.append(time.perf_counter() - start)
-            c_base.append(time.thread_time() - cpu)
+            inter["scratch"].append(time.perf_counter() - start)
+            inter["scratch_cpu"].append(time.thread_time() - cpu)
             worst = max(worst, float((ref.point_probability[0] - s.point_probability).abs().max()),
                         float((ref.fused[0] - s.fused).abs().max()))
-    a, b = latency_summary(t_stream), latency_summary(t_base)
-    ca, cb = latency_summary(c_stream), latency_summary(c_base)
     print(f"load average at the end: {os.getloadavg()[0]:.1f} (wall time includes waiting for the core)")
-    for name, m in (("stream wall", a), ("scratch wall", b), ("stream CPU", ca), ("scratch CPU", cb)):
-        print(f"{name:>13}: p50 {m['p50_ms']:.2f} ms, p90 {m['p90_ms']:.2f} ms, p99 {m['p99_ms']:.2f} ms, "
-              f"max {m['max_ms']:.2f} ms, mean {m['mean_ms']:.2f} ms over {m['frames']} frames")
-    print(f"largest difference stream vs from scratch (P(C), fused): {worst:.3g}")
-    print(f"bar: stream p99 < 10 ms: wall {'yes' if a['p99_ms'] < 10 else 'NO'}, "
-          f"CPU {'yes' if ca['p99_ms'] < 10 else 'NO'}; mean-latency ratio {b['mean_ms'] / a['mean_ms']:.1f}x "
-          f"(wall), {cb['mean_ms'] / ca['mean_ms']:.1f}x (CPU); median CPU ratio {cb['p50_ms'] / ca['p50_ms']:.1f}x")
-    print(f"speed-up (median per-frame latency, from scratch / stream): {b['p50_ms'] / a['p50_ms']:.1f}x")
+    ratios = {}
+    for label, times in (("loop", loop_s), ("interleaved", inter)):
+        m = {k: latency_summary(v) for k, v in times.items()}
+        print(f"protocol {label}:")
+        for key, name in (("stream", "stream wall"), ("scratch", "scratch wall"), ("stream_cpu", "stream CPU"),
+                          ("scratch_cpu", "scratch CPU")):
+            x = m[key]
+            print(f"  {name:>13}: p50 {x['p50_ms']:.2f} ms, p90 {x['p90_ms']:.2f} ms, p99 {x['p99_ms']:.2f} ms, "
+                  f"max {x['max_ms']:.2f} ms, mean {x['mean_ms']:.2f} ms over {x['frames']} frames")
+        ratios[label] = m["scratch"]["p50_ms"] / m["stream"]["p50_ms"]
+        print(f"  bar: stream p99 < 10 ms: wall {'yes' if m['stream']['p99_ms'] < 10 else 'NO'}, "
+              f"CPU {'yes' if m['stream_cpu']['p99_ms'] < 10 else 'NO'}; median ratio {ratios[label]:.2f}x (wall), "
+              f"{m['scratch_cpu']['p50_ms'] / m['stream_cpu']['p50_ms']:.2f}x (CPU); mean ratio "
+              f"{m['scratch']['mean_ms'] / m['stream']['mean_ms']:.2f}x (wall)")
+    print(f"largest difference stream vs from scratch (P(C), fused), every frame of both protocols: {worst:.3g}")
+    print(f"speed-up interleaved (median per-frame latency, from scratch / stream): {ratios['interleaved']:.2f}x")
+    print(f"speed-up (median per-frame latency, from scratch / stream, each in its own loop): {ratios['loop']:.2f}x")
     return 0
 
 

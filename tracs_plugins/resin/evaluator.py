@@ -48,6 +48,7 @@ class Evaluator:
         self.exprs = Expressions()
         self.arith = DiagramArithmetic(diagram, self.exprs)
         self._plans: dict[tuple[str, tuple[int, ...]], Tape] = {}
+        self._ctx_keys: dict[str, list[str]] = {}  # target -> its context atoms (evaluate_flat)
         self._roots: dict[tuple[str, int], int] = {}
         self._lock = threading.Lock()
         self.required: dict[str, dict[str, SourceKind]] = {}
@@ -227,6 +228,22 @@ class Evaluator:
             for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
                 future.result()
         return out.reshape(shape)
+
+    def evaluate_flat(self, target: str, env: Mapping[str, Any], n: int) -> Any:
+        """P(target) for ``n`` points given flat float64 arrays (or scalars, or ``Normal`` of
+        them) that their producer already checked (e.g. the StaR Map's own outputs).
+
+        For per-frame callers with a few hundred points, where the checks, copies and the
+        thread pool of :meth:`evaluate` cost more than the circuit: one chunk, no checks, the
+        same tape and operations (so the same numbers). Context atoms given as 0/1 scalars
+        select the specialised circuit without a per-point pass.
+        """
+        ctx_keys = self._ctx_keys.get(target)
+        if ctx_keys is None:
+            ctx_keys = self._ctx_keys[target] = [self.diagram.variables[v].key for v in self.context[target]]
+        out = np.empty(n, dtype=np.float64)
+        self.run_chunk(target, env, ctx_keys, [], max(n, 1), out, np.float64)
+        return out
 
     def run_chunk(self, target: str, chunk: dict[str, Any], ctx_keys: list[str], registers: list[np.ndarray],
                   size: int, out: np.ndarray, dtype: Any) -> None:

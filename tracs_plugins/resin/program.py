@@ -99,6 +99,15 @@ class CompiledProgram:
         """
         return self._evaluator.evaluate(self._target(target), sources, validate, chunk_size, threads)
 
+    def evaluate_flat(self, sources: Mapping[str, Any], n: int, target: str | None = None) -> Any:
+        """``[n]`` P(target) from flat, already checked float64 arrays of ``n`` points.
+
+        The unchecked fast path for small per-frame batches (see
+        :class:`~tracs_plugins.stream.ComplianceStream`): no range, shape or form checks, one
+        thread, same numbers as :meth:`evaluate`. Give every required atom (scalars broadcast).
+        """
+        return self._evaluator.evaluate_flat(self._target(target), sources, n)
+
     def probability(self, values: Mapping[str, Any], target: str | None = None) -> float:
         """P(target) for one point given scalars (and ``Normal(mean, std)`` for Density atoms)."""
         import numpy as np

@@ -134,10 +134,6 @@ class NearPairs:
 _DIRECT = 8192  # centre x edge pairs measured directly, without blocks
 
 
-_DIRECT_SAMPLES = 1 << 16  # centre x sample distances computed by plain broadcasting ...
-_DIRECT_EDGES = 2  # ... to this many candidate edges
-
-
 def ball(centers: np.ndarray) -> tuple[np.ndarray, float]:
     """Centroid g and radius rho of a ball holding all ``centers``."""
     x, y = centers[:, 0], centers[:, 1]  # (per column: a reduction over a length-2 axis is slow)
@@ -355,11 +351,11 @@ def nearest_distance(
 
     The edges that can be nearest to some sample are those within ``min + rho + 2R`` of the
     centres' ball (centroid g, radius rho; any centre's nearest edge is within ``d(g) + rho``
-    and a sample moves at most R). When they are very few, every centre is measured against
-    each of them by plain broadcasting over ``[M, E', N]`` - the arithmetic of
-    :func:`point_segment_d2`, so the same numbers; when there are few centre x edge pairs,
-    :func:`_table_distance` classifies them in one table; else candidate pairs are found per
-    centre (:func:`near_pairs`, in blocks) and measured pair by pair.
+    and a sample moves at most R). When there are few centre x edge pairs,
+    :func:`_table_distance` classifies them in one table (also for one or two edges: measured on
+    real scenes its interior-pair shortcut is 1.5-3x faster than broadcasting the clamped
+    formula over ``[M, E, N]``, which this function did before); else candidate pairs are found
+    per centre (:func:`near_pairs`, in blocks) and measured pair by pair.
 
     Args:
         near: ``near_pairs(centers, edges, 2 R + slack)`` if already computed.
@@ -380,8 +376,6 @@ def nearest_distance(
         _, rho, dg = ball_dg
         keep = dg - rho <= _MIN(dg) + rho + window
         k = int(np.count_nonzero(keep))
-        if k <= _DIRECT_EDGES and m * n <= _DIRECT_SAMPLES:
-            return _direct_distance(centers, offsets, edges[keep])
         if m * k <= _DIRECT:
             return _table_distance(centers, offsets, edges[keep], window, radius, rows)
         near = near_pairs(centers, edges, window, ball_dg, radius=radius)
@@ -554,30 +548,6 @@ def _table_distance(
         out[ids] = np.minimum(out[ids], best)
     out[np.isinf(out)] = 0.0  # centres the caller did not ask for (``rows``)
     return out
-
-
-def _direct_distance(centers: np.ndarray, offsets: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """``[M, N]`` distance of every sample to the nearest of (few) ``edges``, by broadcasting ``[M, E, N]``.
-
-    The operations of :func:`point_segment_d2` (``w = (c - d_n) - a``, clamped projection),
-    so the numbers are the same as the pair-by-pair path's general formula.
-    """
-    ax, ay, bx, by = (v[:, None] for v in _split(edges))  # [E, 1]
-    ux, uy = bx - ax, by - ay
-    den = ux * ux + uy * uy
-    den = np.where(den > 0, den, 1.0)
-    wx = (centers[:, 0:1] - offsets[None, :, 0])[:, None, :] - ax  # [M, E, N]
-    wy = (centers[:, 1:2] - offsets[None, :, 1])[:, None, :] - ay
-    t = wx * ux
-    t += wy * uy
-    t /= den
-    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)  # np.clip(t, 0, 1)
-    wx -= t * ux
-    wy -= t * uy
-    wx *= wx
-    wy *= wy
-    wx += wy
-    return np.sqrt(_MIN(wx, axis=1))
 
 
 def nearest_tangent(

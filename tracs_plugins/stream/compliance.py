@@ -23,8 +23,8 @@ The compiled program then runs on the atoms, eq. 3 and eq. 4 follow. The result 
 from __future__ import annotations
 
 import itertools
+import math
 import time
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +37,7 @@ import torch
 from tracs_plugins.constants import AV2_HISTORY_STEPS
 from tracs_plugins.scene import Scene, load_scene
 from tracs_plugins.scorer import Rules, StarMapSettings, TraCSScorer
-from tracs_plugins.scoring import DEFAULT_EPS, fuse, trajectory_scores
+from tracs_plugins.scoring import _FUSE_FLOOR, DEFAULT_EPS, fuse, trajectory_scores
 from tracs_plugins.sources import Normal
 from tracs_plugins.starmap import SceneFeatures, StarMapConfig
 from tracs_plugins.starmap.agents import AgentStates
@@ -52,6 +52,8 @@ from tracs_plugins.vocabulary import (
 from .frames import Frame, StreamError, focal_class_of
 
 __all__ = ["ComplianceStream", "StreamScores", "map_scene"]
+
+_MIN, _MAX, _SUM = np.minimum.reduce, np.maximum.reduce, np.add.reduce
 
 _TOKENS = itertools.count()
 
@@ -182,6 +184,7 @@ class ComplianceStream:
         for atom, kind in atoms.items():
             self._groups.setdefault(_group_of(atom), {})[atom] = kind
         self._needs_focal_lane = "map:focal_lane" in self._groups
+        self._context_atoms = frozenset(self._groups.get("context", {}))
         # prepared once per map and config (the focal lane, which needs a history, is redone per frame)
         self._map_features = self._map_for(np.full((history_steps, 2), np.nan))
         self.reset()
@@ -189,7 +192,10 @@ class ComplianceStream:
     # -- state ---------------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the frames seen (the map preparation and the compiled program are kept)."""
-        self._tracks: dict[str, deque[tuple[int, np.ndarray, np.ndarray, str]]] = {}
+        self._table = _AgentTable()
+        h = self.history_steps
+        self._focal_ring = np.full((h, 2), np.nan)  # focal position of timestep s at row s % H
+        self._focal_ring_step = np.full(h, np.iinfo(np.int64).min, dtype=np.int64)
         self._last_timestep: int | None = None
         self._cache: dict[str, tuple[Any, dict[str, Any]]] = {}
         self._focal_class: str | None = None
@@ -217,15 +223,12 @@ class ComplianceStream:
                 "call reset() to start over"
             )
         focal_class = focal_class_of(frame, self.focal_track_id)
-        self._add(frame)
-        start = frame.timestep - self.history_steps + 1
-        history = np.full((self.history_steps, 2), np.nan)
-        for step, pos, _, _ in self._tracks[self.focal_track_id]:
-            history[step - start] = pos
+        history = self._add(frame)
         feats = SceneFeatures(
             scenario_id=self.scenario_id,
             map_features=self._map_for(history) if self._needs_focal_lane else self._map_features,
-            agents=self._agents(frame.timestep),
+            agents=self._table.agents(frame.timestep, frame.timestep - self.history_steps + 1,
+                                      self.config.agent_max_staleness_steps, self.focal_track_id),
             focal_class=focal_class,
             history=history,
         )
@@ -254,25 +257,11 @@ class ComplianceStream:
         if missing:
             raise StreamError(f"the StaR Map returned no values for atoms {missing}; the program needs them")
         k, t = traj.shape[:2]
-        batched = {a: Normal(v.mean[None], v.std[None]) if isinstance(v, Normal) else v[None]
-                   for a, v in sources.items()}
-        # the StaR Map's own outputs: the range checks of `evaluate` are skipped (a NaN would still
-        # fail in eq. 3's finiteness check); the values are the same either way
-        point = torch.as_tensor(
-            np.asarray(self.scorer.program.evaluate(batched, self.scorer.target, validate=False)),
-            dtype=torch.float64,
-        )
-        if point.ndim == 0:  # a program whose target depends on no atom
-            point = point.expand(1, k, t)
-        symbolic = trajectory_scores(point, eps=self.scorer.eps)
+        point = self._point_probability(sources, k, t)
         weight = self.w if w is None else float(w)
-        fused = None
-        if weight is not None:
-            p_neural = torch.from_numpy(np.array(frame.probabilities))[None]
-            wt = torch.as_tensor(weight, dtype=torch.float64).expand(1)
-            fused = fuse(p_neural, symbolic, wt, on_unnormalized="renormalize")[0]
+        symbolic, fused = _eq3_eq4(point, frame.probabilities, weight, self.scorer.eps)
         self._last_timestep = frame.timestep
-        return StreamScores(frame.timestep, point[0], symbolic[0], fused, weight, recomputed,
+        return StreamScores(frame.timestep, torch.from_numpy(point), symbolic, fused, weight, recomputed,
                             time.perf_counter() - t0)
 
     # -- internals -----------------------------------------------------------------------------
@@ -291,40 +280,37 @@ class ComplianceStream:
         )
         return SceneFeatures.from_scene(proxy, self.config).map_features
 
-    def _add(self, frame: Frame) -> None:
-        start = frame.timestep - self.history_steps + 1
-        tracks = self._tracks
-        for i, tid in enumerate(frame.track_ids):
-            rows = tracks.get(tid)
-            if rows is None:
-                rows = tracks[tid] = deque()
-            rows.append((frame.timestep, frame.positions[i], frame.velocities[i], frame.object_types[i]))
-        for tid in list(tracks):
-            rows = tracks[tid]
-            while rows and rows[0][0] < start:  # older than the window
-                rows.popleft()
-            if not rows:
-                del tracks[tid]
+    def _add(self, frame: Frame) -> np.ndarray:
+        """Record the frame's states; the focal history window ``[H, 2]`` (NaN where unobserved)."""
+        self._table.add(frame)
+        h, now = self.history_steps, frame.timestep
+        i = frame.track_ids.index(self.focal_track_id)
+        self._focal_ring[now % h] = frame.positions[i]
+        self._focal_ring_step[now % h] = now
+        steps = np.arange(now - h + 1, now + 1)
+        rows = steps % h
+        seen = self._focal_ring_step[rows] == steps
+        history = np.full((h, 2), np.nan)
+        history[seen] = self._focal_ring[rows[seen]]
+        return history
 
-    def _agents(self, now: int) -> AgentStates:
-        """Last observed state per non-focal agent of a known class in the window (track-id order)."""
-        max_age = self.config.agent_max_staleness_steps
-        rows: dict[str, list[tuple[np.ndarray, np.ndarray, float]]] = {c: [] for c in AGENT_CLASSES}
-        for tid in sorted(self._tracks):
-            if tid == self.focal_track_id:
-                continue
-            step, pos, vel, otype = self._tracks[tid][-1]
-            cls = AV2_OBJECT_TYPE_TO_CLASS.get(otype)
-            age = now - step
-            if cls is None or age > max_age or not (np.isfinite(pos).all() and np.isfinite(vel).all()):
-                continue
-            rows[cls].append((pos, vel, float(age)))
-        pos_of, vel_of, lag_of = {}, {}, {}
-        for cls, items in rows.items():
-            pos_of[cls] = np.array([r[0] for r in items]).reshape(-1, 2)
-            vel_of[cls] = np.array([r[1] for r in items]).reshape(-1, 2)
-            lag_of[cls] = np.array([r[2] for r in items], dtype=np.float64)
-        return AgentStates(pos_of, vel_of, lag_of)
+    def _point_probability(self, sources: Mapping[str, Any], k: int, t: int) -> np.ndarray:
+        """``[K, T]`` P(C | x_t): the compiled program on the flat StaR Map outputs.
+
+        The values are the StaR Map's own (checked there), so the program's input checks are
+        skipped (:meth:`CompiledProgram.evaluate_flat`); a NaN would still fail eq. 3's check.
+        Context atoms (constant over a frame) go in as scalars.
+        """
+        n = k * t
+        env: dict[str, Any] = {}
+        for atom, v in sources.items():
+            if isinstance(v, Normal):
+                env[atom] = Normal(v.mean.reshape(-1), v.std.reshape(-1))
+            elif atom in self._context_atoms:
+                env[atom] = np.float64(v.flat[0]) if v.size else np.float64(0.0)
+            else:
+                env[atom] = v.reshape(-1)
+        return np.asarray(self.scorer.program.evaluate_flat(env, n, self.scorer.target)).reshape(k, t)
 
     def _input_key(self, group: str, motion: tuple, history: np.ndarray, feats: SceneFeatures) -> Any:
         if group == "context":
@@ -337,3 +323,115 @@ class ComplianceStream:
             return (motion, a.last_position[cls].tobytes(), a.last_velocity[cls].tobytes(),
                     a.lag_steps[cls].tobytes())
         return motion
+
+
+def _eq3_eq4(point: np.ndarray, p_neural: np.ndarray, weight: float | None, eps: float
+             ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Eq. 3 (and eq. 4 with a weight) for one frame's ``[K, T]`` P(C), in NumPy.
+
+    The formulas of :func:`~tracs_plugins.scoring.trajectory_scores` and
+    :func:`~tracs_plugins.scoring.fuse` on one row, without their per-call tensor checks
+    (a few hundred microseconds on ``[1, 6]``, more than the arithmetic). Inputs those
+    checks would reject or renormalise (P(C) outside [0, 1] or not finite; mode
+    probabilities not summing to 1) go through the checked functions, for their errors
+    and warnings. Same numbers up to rounding (~1e-16).
+    """
+    k, t = point.shape
+    if not (k and t and _MIN(point, axis=None) >= -1e-6 and _MAX(point, axis=None) <= 1 + 1e-6):  # NaN fails too
+        symbolic = trajectory_scores(torch.from_numpy(point)[None], eps=eps)[0]
+        ps = symbolic.numpy()
+    else:
+        log_p = np.maximum(point, eps)
+        np.minimum(log_p, 1.0, out=log_p)
+        np.log(log_p, out=log_p)
+        mean_log = _SUM(log_p, axis=1)
+        mean_log /= t
+        top = _MAX(mean_log)
+        shifted = mean_log - top
+        ps = np.exp(shifted - np.log(_SUM(np.exp(shifted))))
+        symbolic = torch.from_numpy(ps)
+    if weight is None:
+        return symbolic, None
+    pn = p_neural
+    if not (len(pn) == k and abs(_SUM(pn) - 1.0) <= 1e-4 and _MIN(pn) >= 0 and _MAX(pn) <= 1 + 1e-4):
+        wt = torch.as_tensor(weight, dtype=torch.float64).expand(1)
+        return symbolic, fuse(torch.from_numpy(np.array(pn))[None], symbolic[None], wt,
+                              on_unnormalized="renormalize")[0]
+    if not math.isfinite(weight):
+        raise ValueError(f"Expected `w` to be finite but got {weight}")
+    if _MIN(pn) > 0:
+        log_pn = np.log(pn)
+    else:  # the pool never revives a mode the backbone ruled out: log 0 = -inf
+        with np.errstate(divide="ignore"):
+            log_pn = np.log(pn)
+    logits = np.maximum(ps, _FUSE_FLOOR)
+    np.log(logits, out=logits)
+    logits -= math.log(1.0 / k)
+    logits *= weight
+    logits += log_pn
+    logits -= _MAX(logits)
+    np.exp(logits, out=logits)
+    logits /= _SUM(logits)
+    return symbolic, torch.from_numpy(logits)
+
+
+class _AgentTable:
+    """The latest state of every track seen, as arrays with one row per track.
+
+    Why: a frame updates its tracks' rows with a few array assignments, and the per-class
+    agent arrays of the window are masks and gathers, instead of a Python pass over every
+    track's states per frame. Rows are read in track-id order (the order ``TraCSScorer``'s
+    window scene has, which the StaR Map's seeded per-agent samples follow).
+    """
+
+    _CLASS_CODE = {c: i for i, c in enumerate(AGENT_CLASSES)}
+
+    def __init__(self) -> None:
+        self.slot: dict[str, int] = {}
+        self.ids: list[str] = []
+        self.position = np.zeros((0, 2))
+        self.velocity = np.zeros((0, 2))
+        self.step = np.zeros(0, dtype=np.int64)
+        self.code = np.zeros(0, dtype=np.int64)  # AGENT_CLASSES index, -1 for other AV2 types
+        self.order = np.zeros(0, dtype=np.intp)  # rows in track-id order
+
+    def _grow(self, new: list[str]) -> None:
+        n0 = len(self.ids)
+        for i, tid in enumerate(new):
+            self.slot[tid] = n0 + i
+        self.ids.extend(new)
+        m = len(new)
+        self.position = np.concatenate([self.position, np.full((m, 2), np.nan)])
+        self.velocity = np.concatenate([self.velocity, np.full((m, 2), np.nan)])
+        self.step = np.concatenate([self.step, np.full(m, np.iinfo(np.int64).min, dtype=np.int64)])
+        self.code = np.concatenate([self.code, np.full(m, -1, dtype=np.int64)])
+        self.order = np.array(sorted(range(len(self.ids)), key=self.ids.__getitem__), dtype=np.intp)
+
+    def add(self, frame: Frame) -> None:
+        new = [tid for tid in frame.track_ids if tid not in self.slot]
+        if new:
+            self._grow(new)
+        rows = np.fromiter((self.slot[tid] for tid in frame.track_ids), dtype=np.intp, count=len(frame.track_ids))
+        self.position[rows] = frame.positions
+        self.velocity[rows] = frame.velocities
+        self.step[rows] = frame.timestep
+        codes = self._CLASS_CODE
+        self.code[rows] = [codes.get(AV2_OBJECT_TYPE_TO_CLASS.get(o), -1) for o in frame.object_types]
+
+    def agents(self, now: int, start: int, max_age: int, focal: str) -> AgentStates:
+        """Per class, the last state of each track seen in the window ``start .. now`` whose class
+        is known, no older than ``max_age`` steps and finite, except the focal track."""
+        order = self.order
+        step, code = self.step[order], self.code[order]
+        pos, vel = self.position[order], self.velocity[order]
+        keep = (code >= 0) & (step >= start) & (now - step <= max_age)
+        keep &= np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+        if focal in self.slot:
+            keep &= order != self.slot[focal]
+        pos_of, vel_of, lag_of = {}, {}, {}
+        for i, cls in enumerate(AGENT_CLASSES):
+            sel = keep & (code == i)
+            pos_of[cls] = pos[sel]
+            vel_of[cls] = vel[sel]
+            lag_of[cls] = (now - step[sel]).astype(np.float64)
+        return AgentStates(pos_of, vel_of, lag_of)
