@@ -32,7 +32,7 @@ def test_every_figure_is_written_with_its_data(report_runs) -> None:
     report = report_runs.report
     keys = [f["key"] for f in report.figures]
     assert keys[0] == "fig3_tail_risk" and "fig5_class_kde" in keys
-    assert sum(k.startswith("fig4_case_") for k in keys) == 2
+    assert sum(k.startswith("fig4_case_") for k in keys) == 4  # the same 2 scenarios for each of the 2 runs
     assert {"fig6_ToyA", "fig7_ToyA"} <= set(keys)
     assert report.notes == ["Figs. 6-7 (ToyB): no trust fit folder known; pass --trust DIR"]
     for fig in report.figures:
@@ -99,29 +99,36 @@ def test_fig4_case_studies_recompute_the_runs_scores(report_runs) -> None:
     out = report_runs.report.out
     a = _frame(report_runs.out_a)
     worst = a.sort_values(["base", "scenario_id"], ascending=[False, True])["scenario_id"].head(2).tolist()
-    assert sorted(f["key"] for f in report_runs.report.figures if f["key"].startswith("fig4")) == sorted(
-        f"fig4_case_{s}" for s in worst)
-    r = ScenarioResults.read_parquet(report_runs.out_a / "results.parquet")
-    for sid in worst:
-        i = int(np.flatnonzero(r["scenario_id"].astype(str) == sid)[0])
-        modes = pd.read_csv(out / f"fig4_case_{sid}.csv")
-        np.testing.assert_allclose(modes["p_base"], r["p_base"][i], rtol=1e-12)
-        np.testing.assert_allclose(modes["p_fused"], r["p_fused"][i], rtol=1e-12)
-        # per-state compliance recomputed from the scene + stored candidates reproduces the run's eq. 3 scores
-        np.testing.assert_allclose(modes["p_symbolic_recomputed"], r["p_symbolic"][i], atol=1e-9)
-        np.testing.assert_allclose(modes["min_compliance"], r["min_point_probability"][i], atol=1e-9)
-        components = [c for c in modes.columns if c.startswith("min_compliance[")]
-        assert len(components) == 7  # the seven programs all.resin is made of
-        for _, row in modes.iterrows():
-            failed = {c[len("min_compliance["):-1] for c in components if row[c] < 0.5}
-            listed = set(str(row["failed_components"]).split(";")) - {"", "nan"}
-            assert failed == listed
-        # candidates read back from submission.parquet (offline build) equal the callback's in-memory ones
-        offline = pd.read_csv(out / f"fig4_case_{sid}_states.csv")
-        inline = pd.read_csv(report_runs.out_a / "report" / f"fig4_case_{sid}_states.csv")
-        np.testing.assert_allclose(offline[["x", "y"]], inline[["x", "y"]], atol=1e-4)
-        states = offline[offline["mode"] == 1]
-        assert states["compliance"].min() == pytest.approx(modes["min_compliance"][0], abs=1e-9)
+    keys = [f["key"] for f in report_runs.report.figures if f["key"].startswith("fig4")]
+    # the first run's worst scenarios, drawn for every run, ordered by scenario then run (side by side)
+    assert keys == [f"fig4_case_{s}_{name}" for s in worst for name in ("ToyA", "ToyB")]
+    for name, folder in (("ToyA", report_runs.out_a), ("ToyB", report_runs.out_b)):
+        r = ScenarioResults.read_parquet(folder / "results.parquet")
+        for sid in worst:
+            i = int(np.flatnonzero(r["scenario_id"].astype(str) == sid)[0])
+            modes = pd.read_csv(out / f"fig4_case_{sid}_{name}.csv")
+            np.testing.assert_allclose(modes["p_base"], r["p_base"][i], rtol=1e-12)
+            np.testing.assert_allclose(modes["p_fused"], r["p_fused"][i], rtol=1e-12)
+            # per-state compliance recomputed from the scene + stored candidates reproduces the run's eq. 3 scores
+            np.testing.assert_allclose(modes["p_symbolic_recomputed"], r["p_symbolic"][i], atol=1e-9)
+            np.testing.assert_allclose(modes["min_compliance"], r["min_point_probability"][i], atol=1e-9)
+            components = [c for c in modes.columns if c.startswith("min_compliance[")]
+            assert len(components) == 7  # the seven programs all.resin is made of
+            for _, row in modes.iterrows():
+                failed = {c[len("min_compliance["):-1] for c in components if row[c] < 0.5}
+                listed = set(str(row["failed_components"]).split(";")) - {"", "nan"}
+                assert failed == listed
+            offline = pd.read_csv(out / f"fig4_case_{sid}_{name}_states.csv")
+            states = offline[offline["mode"] == 1]
+            assert states["compliance"].min() == pytest.approx(modes["min_compliance"][0], abs=1e-9)
+            if name == "ToyA":  # candidates read back from submission.parquet equal the callback's in-memory ones
+                inline = pd.read_csv(report_runs.out_a / "report" / f"fig4_case_{sid}_states.csv")
+                np.testing.assert_allclose(offline[["x", "y"]], inline[["x", "y"]], atol=1e-4)
+    # the two backbones' candidates are the same toy paths, their probabilities differ
+    sid = worst[0]
+    pa = pd.read_csv(out / f"fig4_case_{sid}_ToyA.csv")["p_base"].to_numpy()
+    pb = pd.read_csv(out / f"fig4_case_{sid}_ToyB.csv")["p_base"].to_numpy()
+    assert np.abs(pa - pb).max() > 1e-3
 
 
 def test_table1_has_every_run_and_their_means(report_runs) -> None:
@@ -168,18 +175,27 @@ def test_cli_build_and_its_errors(report_runs, tmp_path: Path, capsys) -> None:
 
     sid = _frame(report_runs.out_a)["scenario_id"].iloc[0]
     out = tmp_path / "rep"
+    trust = str(report_runs.trust_dir)
     rc = main(["build", f"A={report_runs.out_a}", "--compare", f"B={report_runs.out_b}", "-o", str(out),
-               "--trust", str(report_runs.trust_dir), "--data-root", str(report_runs.data_root),
+               "--trust", trust, f"B={trust}", "--data-root", str(report_runs.data_root),
                "--scenarios", sid, "--bootstrap", "5"])
     assert rc == 0
-    assert f"report: {out / 'index.html'}" in capsys.readouterr().out
-    assert (out / f"fig4_case_{sid}.png").is_file() and (out / "fig7_threshold_sweep_A.png").is_file()
+    printed = capsys.readouterr().out
+    assert f"report: {out / 'index.html'}" in printed and "note:" not in printed
+    for name in ("A", "B"):  # one plain --data-root serves both runs; --trust per run
+        assert (out / f"fig4_case_{sid}_{name}.png").is_file() and (out / f"fig7_threshold_sweep_{name}.png").is_file()
     assert list(dict.fromkeys(pd.read_csv(out / "table1.csv")["backbone"])) == ["A", "B"]
     assert main(["build", str(tmp_path / "nothing"), "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no results.parquet" in err
     assert main(["build", str(report_runs.out_a), "--compare", str(report_runs.out_a), "-o", str(out)]) == 2
     assert "distinct backbone names" in capsys.readouterr().err
+    assert main(["build", f"A={report_runs.out_a}", "-o", str(out), "--trust", f"Z={trust}"]) == 2
+    assert "no run is named 'Z'" in capsys.readouterr().err
+    assert main(["build", f"A={report_runs.out_a}", "-o", str(out), "--trust", trust, trust]) == 2
+    assert "2 plain folders for 1 runs" in capsys.readouterr().err
+    assert main(["build", f"A={report_runs.out_a}", "-o", str(out), "--data-root", str(tmp_path / "none")]) == 2
+    assert "is not a folder" in capsys.readouterr().err
 
 
 def test_a_run_whose_gate_never_fires(report_runs, tmp_path: Path) -> None:

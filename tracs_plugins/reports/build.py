@@ -86,33 +86,48 @@ def _fig5(runs: Sequence[ReportRun], out: Path, metric: str) -> dict[str, Any]:
                        "fig5_class_kde_summary.csv."}
 
 
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in str(text))
+
+
+def fig4_stem(scenario_id: str, run_name: str, several: bool) -> str:
+    """File stem of one case study: ``fig4_case_<id>``, with ``_<run>`` appended when the report has several runs."""
+    stem = f"fig4_case_{_slug(scenario_id)}"
+    return f"{stem}_{_slug(run_name)}" if several else stem
+
+
 def _fig4(run: ReportRun, out: Path, scenarios: Sequence[str], metric: str, predictions: Any,
-          notes: list[str]) -> list[dict[str, Any]]:
+          notes: list[str], several: bool = False) -> list[dict[str, Any]]:
     from tracs_plugins.reports.case_study import compute_case, plot_case
 
     made = []
     forecasts = load_forecasts(run, scenarios, predictions)
+    present = set(run.results["scenario_id"].astype(str))
     for sid in scenarios:
+        if sid not in present:
+            notes.append(f"Fig. 4 {sid} ({run.name}): the run has no result for this scenario")
+            continue
         if sid not in forecasts:
-            notes.append(f"Fig. 4 {sid}: the run keeps no candidates for it (no submission.parquet, prediction "
-                         "cache or in-memory predictions); run the callback with write_submission=True")
+            notes.append(f"Fig. 4 {sid} ({run.name}): the run keeps no candidates for it (no submission.parquet, "
+                         "prediction cache or in-memory predictions); run the callback with write_submission=True")
             continue
         if run.scenario_dir(sid) is None:
-            notes.append(f"Fig. 4 {sid}: scenario folder not found (data root {run.data_root}); pass --data-root")
+            notes.append(f"Fig. 4 {sid} ({run.name}): scenario folder not found (data root {run.data_root}); "
+                         f"pass --data-root {run.name}=DIR")
             continue
         case = compute_case(run, sid, forecasts[sid], metric)
-        slug = "".join(c if c.isalnum() or c in "-_" else "_" for c in sid)
-        png = plot_case(case, out / f"fig4_case_{slug}.png", run.name, metric)
-        data = out / f"fig4_case_{slug}.csv"
+        stem = fig4_stem(sid, run.name, several)
+        png = plot_case(case, out / f"{stem}.png", run.name, metric)
+        data = out / f"{stem}.csv"
         save_csv(case.modes, data)
-        save_csv(case.states, out / f"fig4_case_{slug}_states.csv")
-        made.append({"key": f"fig4_case_{slug}", "title": f"Fig. 4 - case study {sid} ({run.name})", "png": png,
+        save_csv(case.states, out / f"{stem}_states.csv")
+        made.append({"key": stem, "scenario_id": sid, "title": f"Fig. 4 - case study {sid} ({run.name})", "png": png,
                      "csv": data,
                      "caption": f"Map (lanes by type, crossings, drivable area), the candidates coloured by their "
                                 "TraCS score, the ground truth, mode probabilities before and after fusion, P(C) "
                                 "per predicted state and the rule components' least compliant state (recomputed "
                                 f"with TraCSScorer; largest difference to the stored TraCS score "
-                                f"{case.max_score_difference:.1e}). Per-state data: fig4_case_{slug}_states.csv."})
+                                f"{case.max_score_difference:.1e}). Per-state data: {stem}_states.csv."})
     return made
 
 
@@ -128,12 +143,13 @@ def build_report(
     predictions: Any = None,
     title: str = "TraCS report",
 ) -> Report:
-    """Write the report of ``runs`` (the first one's scenarios are the Fig. 4 case studies) into ``out``.
+    """Write the report of ``runs`` into ``out``; Fig. 4 shows the same scenarios for every run.
 
     Args:
         runs: one :class:`ReportRun` per backbone (see :func:`~tracs_plugins.reports.run_data.load_run`).
         out: output folder (created).
-        scenarios: Fig. 4 scenario ids (default: the ``n_cases`` worst Base scenarios of the first run).
+        scenarios: Fig. 4 scenario ids (default: the ``n_cases`` worst Base scenarios of the first
+            run), drawn for every run that has them (side by side in ``index.html``).
         metric: the metric of Figs. 3-5.
         frac, n_boot, seed: LOWESS span and bootstrap of Fig. 3.
         predictions: the first run's in-memory ``(scenario ids, track ids, trajectories, probabilities)``.
@@ -160,7 +176,12 @@ def build_report(
     report.tables["gate_rates"] = out / "gate_rates.csv"
     report.figures.append(_fig3(with_metric, out, metric, frac, n_boot, seed))
     chosen = list(scenarios) if scenarios else worst_scenarios(with_metric[0], n_cases, metric)
-    report.figures += _fig4(runs[0], out, chosen, metric, predictions, report.notes)
+    several = len(runs) > 1
+    cases: list[tuple[int, int, dict[str, Any]]] = []
+    for i, run in enumerate(runs):  # the same scenarios per run: one backbone's candidates beside another's
+        for fig in _fig4(run, out, chosen, metric, predictions if i == 0 else None, report.notes, several):
+            cases.append((chosen.index(fig.pop("scenario_id")), i, fig))
+    report.figures += [fig for _, _, fig in sorted(cases, key=lambda c: c[:2])]  # by scenario, then run
     report.figures.append(_fig5(with_metric, out, metric))
     for run in runs:
         if run.trust_dir is None:

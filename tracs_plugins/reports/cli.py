@@ -14,6 +14,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main", "build_parser"]
 
@@ -37,8 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("run", help="a TraCS callback output folder or a `tracs demo` run folder (NAME=PATH names it)")
     build.add_argument("--compare", nargs="+", default=[], metavar="RUN_DIR", help="more runs (backbones) beside it")
     build.add_argument("-o", "--out", required=True, type=Path, help="output folder")
-    build.add_argument("--trust", type=Path, default=None, help="trust fit folder of the first run (Figs. 6-7)")
-    build.add_argument("--data-root", type=Path, default=None, help="AV2-layout root of the first run's scenes")
+    build.add_argument("--trust", nargs="+", default=[], metavar="[NAME=]DIR",
+                       help="trust fit folder(s) (Figs. 6-7): NAME=DIR for the run named NAME, plain DIRs go to "
+                            "the runs in order (RUN_DIR first, then --compare)")
+    build.add_argument("--data-root", nargs="+", default=[], metavar="[NAME=]DIR",
+                       help="AV2-layout root(s) of the runs' scenes (Fig. 4): NAME=DIR for one run, plain DIRs "
+                            "to the runs in order; one plain DIR serves every run that knows no root of its own")
     build.add_argument("--scenarios", nargs="+", default=None, help="Fig. 4 scenario ids (default: worst Base)")
     build.add_argument("--cases", type=int, default=2, help="Fig. 4: number of worst Base scenarios (default 2)")
     build.add_argument("--frac", type=float, default=0.3, help="Fig. 3: LOWESS span (default 0.3)")
@@ -79,8 +84,9 @@ def _build(args: argparse.Namespace) -> int:
         print("tracs report build: Expected 0 < --frac <= 1, --bootstrap >= 0 and --cases >= 0", file=sys.stderr)
         return 2
     try:
-        runs = [load_run(args.run, trust_dir=args.trust, data_root=args.data_root)]
-        runs += [load_run(r) for r in args.compare]
+        runs = [load_run(args.run)] + [load_run(r) for r in args.compare]
+        assign_folders(runs, args.trust, "trust_dir", "--trust")
+        assign_folders(runs, args.data_root, "data_root", "--data-root", share_single=True)
         report = build_report(runs, args.out, args.scenarios, args.cases, frac=args.frac, n_boot=args.bootstrap,
                               seed=args.seed)
     except (ReportError, FileNotFoundError) as exc:
@@ -92,6 +98,44 @@ def _build(args: argparse.Namespace) -> int:
         print(f"note: {note}")
     print(f"report: {report.index}")
     return 0
+
+
+def assign_folders(runs: list, values: list[str], attr: str, flag: str, share_single: bool = False) -> None:
+    """Set ``attr`` of the runs from ``[NAME=]DIR`` values (see the flags' help).
+
+    Raises:
+        ReportError: a NAME no run has, more plain values than runs, or a folder that does not exist.
+    """
+    from tracs_plugins.reports.run_data import ReportError
+
+    by_name = {r.name: r for r in runs}
+    plain: list[Path] = []
+    named: list[tuple[Any, Path]] = []
+    for value in values:
+        name, sep, rest = str(value).partition("=")
+        if sep and not Path(value).exists():
+            if name not in by_name:
+                raise ReportError(f"{flag} {value}: no run is named {name!r}; the runs are {list(by_name)}")
+            target, folder = by_name[name], Path(rest)
+        else:
+            target, folder = None, Path(value)
+        if not folder.is_dir():
+            raise ReportError(f"{flag} {value}: {folder} is not a folder")
+        if target is None:
+            plain.append(folder)
+        else:
+            named.append((target, folder))
+    if share_single and len(plain) == 1 and len(runs) > 1:
+        for run in runs:
+            if run is runs[0] or getattr(run, attr) is None:
+                setattr(run, attr, plain[0])
+    elif len(plain) > len(runs):
+        raise ReportError(f"{flag}: {len(plain)} plain folders for {len(runs)} runs; name them NAME=DIR")
+    else:
+        for run, folder in zip(runs, plain, strict=False):
+            setattr(run, attr, folder)
+    for run, folder in named:  # NAME=DIR wins over a plain value
+        setattr(run, attr, folder)
 
 
 if __name__ == "__main__":  # pragma: no cover
