@@ -138,6 +138,10 @@ def test_table1_has_every_run_and_their_means(report_runs) -> None:
         row = table[(table["backbone"] == name) & (table["mode"] == "Overall")].iloc[0]
         assert row["bMinADE1_base"] == pytest.approx(df["base"].mean(), rel=1e-9)
         assert row["bMinADE1_tracs"] == pytest.approx(df["tracs"].mean(), rel=1e-9)
+    # every table says its metric convention (both runs: the callback's default, AV2's)
+    assert set(table["metric_convention"]) == {"av2"}
+    assert "Metric convention: av2, AV2" in (report_runs.report.out / "index.html").read_text()
+    assert "Metric convention: `av2`" in (report_runs.out_a / "table1.md").read_text()
     gates = pd.read_csv(report_runs.report.out / "gate_rates.csv")
     b = gates[(gates["backbone"] == "ToyB") & (gates["group"] == "overall")].iloc[0]
     assert b["gate_share"] == pytest.approx(float((_runs(report_runs)["ToyB"]["gate"] > 0).mean()))

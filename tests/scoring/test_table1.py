@@ -212,3 +212,23 @@ def test_forecast_metrics_compute_results_by_arm(tmp_path: Path) -> None:
     assert row["minFDE6_status"] == "negligible"  # re-weighting cannot move minFDE6
     single = table1_frame(arms, metrics=("bMinADE1",))
     assert single["backbone"].iloc[0] == "model" and len(write_table1({"Ref": arms}, tmp_path)) == 3
+
+
+def test_every_table_says_its_metric_convention(tmp_path: Path) -> None:
+    flat, _ = paper_rows()
+    plain = write_table1({"DeMo": flat["DeMo"]}, tmp_path / "none")
+    assert "convention" not in plain["markdown"].read_text() and "metric_convention" not in pd.read_csv(plain["csv"])
+    one = write_table1({"DeMo": flat["DeMo"]}, tmp_path / "paper", convention="paper")
+    assert "Metric convention: `paper`, the TraCS authors' evaluation script" in one["markdown"].read_text()
+    assert one["latex"].read_text().startswith("% Metric convention: `paper`")
+    assert set(pd.read_csv(one["csv"])["metric_convention"]) == {"paper"}
+    # the table's numbers are the same: the convention is a label of the inputs, not a transformation
+    pd.testing.assert_frame_equal(pd.read_csv(one["csv"]).drop(columns="metric_convention"),
+                                  pd.read_csv(plain["csv"]))
+    mixed = write_table1({"DeMo": flat["DeMo"], "QCNet": flat["QCNet"]}, tmp_path / "mixed",
+                         convention={"DeMo": "av2", "QCNet": "paper"})
+    assert "differ between backbones (DeMo: `av2`, QCNet: `paper`)" in mixed["markdown"].read_text()
+    csv = pd.read_csv(mixed["csv"])
+    assert set(csv.loc[csv["backbone"] == "QCNet", "metric_convention"]) == {"paper"}
+    assert report_main(["table", str(one["csv"].parent / "nope.json"), "-o", str(tmp_path), "--convention",
+                        "paper"]) == 2

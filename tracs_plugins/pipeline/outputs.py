@@ -42,7 +42,8 @@ def write_run_outputs(
     atomic_write_text(out_dir / "run_info.json", json.dumps(dict(info), indent=2, sort_keys=True, default=str) + "\n")
     written["info"] = [out_dir / "run_info.json"]
     if results.metric_names:
-        written["table1"] = list(write_table1({backbone: dict(metrics)}, out_dir).values())
+        written["table1"] = list(write_table1({backbone: dict(metrics)}, out_dir,
+                                              convention=info.get("metric_convention")).values())
     if plots:
         written["plots"] = write_plots(results, out_dir / "plots")
     if predictions is not None:

@@ -21,7 +21,7 @@ import pandas as pd
 
 from tracs_plugins.reports.figures import save_csv
 from tracs_plugins.reports.run_data import ReportError, ReportRun, load_forecasts
-from tracs_plugins.reports.table1 import DEFAULT_METRICS, table1_frame, write_table1
+from tracs_plugins.reports.table1 import DEFAULT_METRICS, convention_line, table1_frame, write_table1
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["Report", "build_report", "log_report", "report_from_callback"]
@@ -169,7 +169,11 @@ def build_report(
     with_metric = [r for r in runs if f"base_{metric}" in r.results.columns]
     if not with_metric:
         raise ReportError(f"no run has per-scenario {metric} (a split without ground truth?)")
-    report.tables.update(write_table1({r.name: r.metrics for r in with_metric}, out))
+    conventions = {r.name: str(r.info.get("metric_convention") or "av2") for r in with_metric}
+    if len(set(conventions.values())) > 1:
+        report.notes.append("Table 1 mixes metric conventions (" + ", ".join(f"{n}: {c}" for n, c in
+                            conventions.items()) + "); re-run the callbacks with one metric_convention")
+    report.tables.update(write_table1({r.name: r.metrics for r in with_metric}, out, convention=conventions))
     frame = table1_frame({r.name: r.metrics for r in with_metric}, DEFAULT_METRICS)
     gates = _gate_rates(runs)
     save_csv(gates, out / "gate_rates.csv")
@@ -194,7 +198,8 @@ def build_report(
         report.figures += made
     sources = [f"{r.name}: {r.results_dir}" for r in runs]
     write_index(out, title, frame, DEFAULT_METRICS, report.figures,
-                [("Gate firing rate (share of scenarios with w > 0)", gates)], report.notes + sources)
+                [("Gate firing rate (share of scenarios with w > 0)", gates)], report.notes + sources,
+                convention_line(conventions))
     log.info("report: %d figures, index %s", len(report.figures), report.index)
     return report
 

@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-balanced", action="store_true", help="omit the class-balanced row")
     table.add_argument("--decimals", type=int, default=4, help="digits of metric values (default 4)")
     table.add_argument("--stem", default="table1", help="file name stem (default table1)")
+    table.add_argument("--convention", choices=("av2", "paper"), default=None,
+                       help="the metric convention the results were computed with (said in the tables)")
     build = sub.add_parser("build", help="Figs. 3-7, Table 1 and index.html of one or more runs")
     build.add_argument("run", help="a TraCS callback output folder or a `tracs demo` run folder (NAME=PATH names it)")
     build.add_argument("--compare", nargs="+", default=[], metavar="RUN_DIR", help="more runs (backbones) beside it")
@@ -63,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
             metrics += tuple(m for m in POINT_METRICS if m not in metrics)
         try:
             paths = write_table1(
-                args.results, args.out, metrics, not args.no_balanced, args.decimals, args.stem
+                args.results, args.out, metrics, not args.no_balanced, args.decimals, args.stem, args.convention
             )
         except Table1Error as exc:
             print(f"tracs report table: {exc}", file=sys.stderr)

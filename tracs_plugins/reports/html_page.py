@@ -59,7 +59,7 @@ def _frame_html(frame: pd.DataFrame) -> str:
 
 def write_index(out: Path, title: str, table1: pd.DataFrame, metrics: Sequence[str],
                 figures: Sequence[dict[str, Any]], tables: Sequence[tuple[str, pd.DataFrame]],
-                notes: Sequence[str] = ()) -> Path:
+                notes: Sequence[str] = (), convention: str = "") -> Path:
     """Write ``out/index.html`` linking every figure (relative path) and its CSV, and every table inline."""
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
              f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
@@ -69,6 +69,8 @@ def write_index(out: Path, title: str, table1: pd.DataFrame, metrics: Sequence[s
                  f"improvement</span>, <span class='degraded'>red = degradation</span>, <span class='negligible'>"
                  f"grey = negligible (|change| &lt; {NEGLIGIBLE_PCT}%)</span>. Files: table1.md, table1.csv, "
                  "table1.tex.</p>")
+    if convention:
+        parts.append(f"<p class='note'>{html.escape(convention.replace('`', ''))}</p>")
     for name, frame in tables:
         parts.append(f"<h2>{html.escape(name)}</h2>{_frame_html(frame)}")
     for fig in figures:

@@ -344,6 +344,27 @@ def _latex(df: pd.DataFrame, metrics: Sequence[str], decimals: int) -> str:
     return "\n".join(lines)
 
 
+#: What each metric convention means, for the tables' legends.
+CONVENTION_TEXT = {
+    "av2": "AV2's official definitions (av2.datasets.motion_forecasting.eval.metrics)",
+    "paper": "the TraCS authors' evaluation script (independent minima over the modes; brier at the ADE-/FDE-best "
+             "mode; k = 1 at the most probable mode)",
+}
+
+
+def convention_line(convention: str | Mapping[str, str] | None) -> str:
+    """One sentence naming the metric convention(s) of a table (empty when unknown)."""
+    if convention is None:
+        return ""
+    if isinstance(convention, str):
+        return f"Metric convention: `{convention}`, {CONVENTION_TEXT.get(convention, convention)}."
+    kinds = set(convention.values())
+    if len(kinds) == 1:
+        return convention_line(next(iter(kinds)))
+    per = ", ".join(f"{name}: `{c}`" for name, c in convention.items())
+    return f"Metric conventions differ between backbones ({per}); their numbers are not comparable."
+
+
 def write_table1(
     results: Any,
     out_dir: str | Path,
@@ -351,6 +372,7 @@ def write_table1(
     balanced: bool = True,
     decimals: int = 4,
     stem: str = "table1",
+    convention: str | Mapping[str, str] | None = None,
 ) -> dict[str, Path]:
     """Write ``<stem>.md``, ``<stem>.csv`` and ``<stem>.tex`` atomically; returns their paths.
 
@@ -360,15 +382,25 @@ def write_table1(
         metrics: metric columns (default: the paper's; add :data:`POINT_METRICS` for k = 1).
         balanced: add the class-balanced row (mean over the classes present).
         decimals: digits of the metric values (the paper: 4).
+        convention: the metric convention (``"av2"``/``"paper"``), or one per backbone: said in
+            the Markdown legend, a LaTeX comment and a ``metric_convention`` CSV column.
     """
     df = table1_frame(results, metrics, balanced)
+    line = convention_line(convention)
     out_dir = Path(out_dir)
     paths = {
         "markdown": out_dir / f"{stem}.md",
         "csv": out_dir / f"{stem}.csv",
         "latex": out_dir / f"{stem}.tex",
     }
-    atomic_write_text(paths["markdown"], _markdown(df, metrics, decimals))
-    atomic_write_text(paths["csv"], df.to_csv(index=False, float_format="%.10g"))
-    atomic_write_text(paths["latex"], _latex(df, metrics, decimals))
+    markdown, latex, csv = _markdown(df, metrics, decimals), _latex(df, metrics, decimals), df
+    if line:
+        markdown += line + "\n"
+        latex = f"% {line}\n" + latex
+        per = convention if isinstance(convention, Mapping) else {}
+        csv = df.assign(metric_convention=[per.get(b, convention if isinstance(convention, str) else "")
+                                           for b in df["backbone"]])
+    atomic_write_text(paths["markdown"], markdown)
+    atomic_write_text(paths["csv"], csv.to_csv(index=False, float_format="%.10g"))
+    atomic_write_text(paths["latex"], latex)
     return paths
