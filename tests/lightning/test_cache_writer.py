@@ -16,6 +16,7 @@ import yaml
 
 from backbones.constant_velocity import ConstantVelocityForecaster
 from tracs_plugins.cache import CacheError, iter_chunks, load_cache, read_manifest
+from tracs_plugins.contracts import OtherAgentsForecast
 from tracs_plugins.lightning import AV2DataModule, BackboneWrapper, PredictionCacheWriter
 
 REPO = Path(__file__).resolve().parents[2]
@@ -43,6 +44,36 @@ def test_cache_holds_every_scenario(synthetic_root: Path, tmp_path: Path) -> Non
     assert manifest["backbone"] == "backbones.constant_velocity.ConstantVelocityForecaster"
     assert manifest["latent_dim"] == 6 and manifest["split"] == "val" and manifest["num_scenarios"] == 8
     assert manifest["complete"] is True and len(manifest["chunks"]) == 3  # ceil(8 / 3)
+
+
+class _OthersForecaster(ConstantVelocityForecaster):
+    """The constant-velocity backbone plus made-up other-agent predictions: batch of B -> B + 1 agents."""
+
+    def forward(self, batch):  # noqa: ANN001, ANN201
+        out = super().forward(batch)
+        b = out["trajectories"].shape[0]
+        a = b + 1
+        steps = torch.arange(1, self.num_future_steps + 1, dtype=torch.float32)
+        positions = torch.stack([steps, -steps], -1).expand(b, a, -1, -1) + torch.arange(a, dtype=torch.float32)[
+            None, :, None, None]
+        out["other_agents"] = OtherAgentsForecast(positions.clone(), torch.ones(b, a, dtype=torch.bool),
+                                                  torch.zeros(b, a, dtype=torch.long))
+        return out
+
+
+def test_cache_keeps_the_backbones_other_agents(synthetic_root: Path, tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    _predict(synthetic_root, cache, batch_size=3, backbone=_OthersForecaster())
+    cached = load_cache(cache)
+    oa = cached.forecast.other_agents
+    assert oa is not None and tuple(oa.positions.shape) == (8, 4, 60, 2)  # batches of 3, 3, 2: A = 4, 4, 3
+    assert oa.valid[:6].all() and oa.valid[6:, :3].all() and not oa.valid[6:, 3].any()
+    assert (oa.agent_class[6:, 3] == -1).all() and (oa.positions[6:, 3] == 0).all()
+    assert torch.equal(oa.positions[0, 2, :2], torch.tensor([[3.0, 1.0], [4.0, 0.0]]))
+    # another backbone (without other agents) resuming into this folder is refused before it mixes chunks
+    (cache / "chunk_00001.pt").unlink()
+    with pytest.raises(CacheError, match="other settings"):
+        _predict(synthetic_root, cache, batch_size=3)
 
 
 def test_resume_skips_finished_chunks(synthetic_root: Path, tmp_path: Path) -> None:

@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--symbolic-val", type=Path, help="precomputed TraCS scores of the val cache (.pt)")
     fit.add_argument("--symbolic-test", type=Path, help="precomputed TraCS scores of the test cache (.pt)")
     fit.add_argument("--config", type=Path, help="YAML of trust settings (default: the paper's, as in the shipped "
-                     "configs/trust/default.yaml)")
+                     "configs/trust/default.yaml); its agent_selection must match the TraCSCallback's")
     fit.add_argument("--seed", type=int, default=None, help="overrides the config's seed")
     fit.add_argument("--max-epochs", type=int, default=None, help="overrides the config's max_epochs")
     fit.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (offline by default)")

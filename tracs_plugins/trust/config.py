@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from tracs_plugins.config_io import load_config, load_config_file
+from tracs_plugins.config_io import closest_names, load_config, load_config_file
+from tracs_plugins.other_agents import AgentSelection
 
-__all__ = ["TrustConfig", "DEFAULT_THRESHOLDS", "POLICIES", "SELECT_BY"]
+__all__ = ["TrustConfig", "DEFAULT_THRESHOLDS", "POLICIES", "SELECT_BY", "agent_selection_from"]
 
 #: theta in {0.00, 0.05, ..., 0.95} (appendix B.6).
 DEFAULT_THRESHOLDS: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(20))
@@ -40,6 +42,15 @@ class TrustConfig:
         num_workers: DataLoader workers (features are in memory; 0 is fastest).
         scoring_batch_size: scenes per TraCS scorer call when computing symbolic scores.
         scoring_workers: processes computing TraCS scores in parallel (0: in-process).
+        agent_selection: which of the backbone's other-agent predictions (``Forecast.other_agents``,
+            kept in the prediction cache) the StaR Map sees when the TraCS scores the head is
+            trained on are computed: None keeps every valid one, a mapping of
+            :class:`~tracs_plugins.other_agents.AgentSelection`'s fields (``{}``: the TraCS
+            authors' filter) selects as it does. **Set it the same as the ``agent_selection``
+            of the** ``TraCSCallback`` **that will apply the gate**, or the head is trained on
+            other scores than the ones it gates at test time. Caches without other agents
+            (constant-velocity extrapolation) score the same either way. Stored as the full
+            mapping of the selection's fields (or None); :attr:`selection` gives the object.
         torch_threads: intra-op threads during the fit. The head has ~27k parameters and
             batches of 256 rows: one thread is the fastest on any CPU (more threads only add
             synchronisation, and on a shared machine OpenMP spin-waits cost up to ~30x).
@@ -72,8 +83,11 @@ class TrustConfig:
     scoring_batch_size: int = 32
     scoring_workers: int = 0
     torch_threads: int | None = 1
+    agent_selection: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
+        selection = agent_selection_from(self.agent_selection)
+        self.agent_selection = None if selection is None else asdict(selection)
         self.hidden = tuple(int(h) for h in self.hidden)
         self.trunk_dropout = tuple(float(p) for p in self.trunk_dropout)
         self.thresholds = tuple(float(t) for t in self.thresholds)
@@ -88,6 +102,11 @@ class TrustConfig:
         for name in ("batch_size", "max_epochs", "grid_size", "scoring_batch_size"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"Expected `{name}` >= 1 but got {getattr(self, name)}")
+
+    @property
+    def selection(self) -> AgentSelection | None:
+        """:attr:`agent_selection` as the :class:`AgentSelection` the scoring uses (None: every valid agent)."""
+        return agent_selection_from(self.agent_selection)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -104,3 +123,43 @@ class TrustConfig:
     def from_yaml(cls, path: str | Path, **overrides: Any) -> TrustConfig:
         """Settings from a YAML mapping (the shipped ``configs/trust/*.yaml``), then ``overrides``."""
         return load_config_file(cls, path, "trust config", **overrides)
+
+
+_SELECTION_FIELDS: dict[str, str] = {
+    "min_speed": "a number", "max_distance": "a number", "dt": "a number", "max_agents": "an int or null",
+    "focal_mode": "a string",
+}
+
+
+def agent_selection_from(value: Any) -> AgentSelection | None:
+    """An :class:`AgentSelection` from None, an AgentSelection or a mapping of its fields.
+
+    Raises:
+        ValueError: naming the offending ``agent_selection`` field.
+    """
+    if value is None or isinstance(value, AgentSelection):
+        return value
+    if not isinstance(value, Mapping):
+        raise ValueError(f"Expected `agent_selection` to be null or a mapping of {sorted(_SELECTION_FIELDS)} "
+                         f"but got {type(value).__name__} {value!r}")
+    known = {f.name for f in fields(AgentSelection)}
+    kwargs: dict[str, Any] = {}
+    for key, item in value.items():
+        if key not in known:
+            close = closest_names(str(key), known)
+            hint = f"; did you mean {' or '.join(repr('agent_selection.' + c) for c in close)}?" if close else ""
+            raise ValueError(f"unknown key 'agent_selection.{key}'{hint} (valid keys of agent_selection: "
+                             f"{', '.join(sorted(known))})")
+        kind = _SELECTION_FIELDS[key]
+        ok = {
+            "a number": isinstance(item, (int, float)) and not isinstance(item, bool),
+            "an int or null": item is None or (isinstance(item, int) and not isinstance(item, bool)),
+            "a string": isinstance(item, str),
+        }[kind]
+        if not ok:
+            raise ValueError(f"Expected `agent_selection.{key}` to be {kind} but got {item!r}")
+        kwargs[key] = float(item) if kind == "a number" else item
+    try:
+        return AgentSelection(**kwargs)
+    except ValueError as exc:
+        raise ValueError(f"`agent_selection`: {exc}") from None

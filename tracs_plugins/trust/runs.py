@@ -44,7 +44,9 @@ def load_split(
     ``symbolic_file`` (precomputed scores) wins; otherwise the scores are computed from
     the scenes under ``data_root`` with ``rules`` and cached beside the prediction cache.
     The split name and the scenes' history length default to the cache manifest's
-    ``split`` and ``num_history_steps`` (what the data module that filled it used).
+    ``split`` and ``num_history_steps`` (what the data module that filled it used). A cache
+    with other agents' predictions is scored with them, filtered by ``config.agent_selection``
+    (which must match the ``TraCSCallback``'s).
     """
     cached = load_cache(cache_dir)
     if symbolic_file is not None:
@@ -58,8 +60,12 @@ def load_split(
         if manifest.get("weights") == RANDOM_WEIGHTS:
             log.warning("%s was filled by a backbone on random weights (--model.allow_random_weights)", cache_dir)
         split = split or manifest.get("split") or default_split
-        spec = ScoringSpec(resolve_rules(rules), num_history_steps=int(manifest.get("num_history_steps")
-                                                                         or AV2_HISTORY_STEPS))
+        spec = ScoringSpec(resolve_rules(rules),
+                           num_history_steps=int(manifest.get("num_history_steps") or AV2_HISTORY_STEPS),
+                           agent_selection=config.selection)
+        if cached.forecast.other_agents is not None:
+            log.info("%s holds the backbone's other-agent predictions: scoring with them (agent_selection=%s; "
+                     "set it as the callback's)", cache_dir, config.agent_selection)
         scores, path = cached_symbolic(cache_dir, data_root, split, spec, config.scoring_batch_size, cached,
                                        config.scoring_workers)
         log.info("TraCS scores of %s: %s", cache_dir, path)
@@ -81,7 +87,8 @@ def write_sweep_plots(evaluation: TrustEvaluation, out: Path, gate: TrustGate) -
 def write_table1_files(evaluation: TrustEvaluation, out: Path, backbone: str) -> list[Path]:
     """The project's Table 1 files (Base vs gated fusion with the saved policy)."""
     arms = {"base": evaluation.metrics["base"], "tracs": evaluation.metrics["gated_" + evaluation.policy]}
-    written = write_table1({backbone: arms}, out / "table1", metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS))
+    written = write_table1({backbone: arms}, out / "table1", metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS),
+                           convention="av2")  # evaluate_gate's ForecastMetrics()
     return [Path(p) for p in written.values()]
 
 

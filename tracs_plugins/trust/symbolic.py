@@ -5,8 +5,14 @@ It runs on the project's one scoring pool (:mod:`tracs_plugins.pipeline.scoring_
 inline or in worker processes), with the scenes loaded as the prediction cache's data
 module loaded them (its ``num_history_steps``, recorded in the cache manifest). The
 result is written atomically to ``<cache_dir>/symbolic_<key>.pt`` where ``key`` hashes
-the rule files' text, the StaR Map settings, the history length and the cache's
-scenario ids: a re-run with the same inputs loads it, a change to any of them recomputes.
+the rule files' text, the StaR Map settings, the history length, the agent selection,
+whether the cache holds other agents' predictions and the cache's scenario ids: a re-run
+with the same inputs loads it, a change to any of them recomputes.
+
+When the backbone predicted the other agents (``Forecast.other_agents``, kept in the
+prediction cache), the StaR Map sees them, filtered by ``spec.agent_selection``, exactly
+as ``TraCSCallback`` does at test time; otherwise the other agents are extrapolated at
+constant velocity, as there.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import json
 import logging
 import shutil
 from collections.abc import Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -59,12 +65,15 @@ def _rules_text(rules: Sequence[str]) -> str:
     return "\n\x00\n".join(parts)
 
 
-def symbolic_cache_key(spec: ScoringSpec, scenario_ids: Sequence[str]) -> str:
-    """16 hex digits identifying (rules text, StaR Map settings, eps, history length, scenario ids)."""
+def symbolic_cache_key(spec: ScoringSpec, scenario_ids: Sequence[str], other_agents: bool = False) -> str:
+    """16 hex digits identifying (rules text, StaR Map settings, eps, history length, agent
+    selection, whether the cache has other agents' predictions (``other_agents``), scenario ids)."""
     settings = {
         "starmap": asdict(spec.starmap or StarMapConfig()),
         "eps": spec.eps,
         "num_history_steps": spec.num_history_steps,
+        "agent_selection": None if spec.agent_selection is None else asdict(spec.agent_selection),
+        "other_agents": bool(other_agents),
     }
     h = hashlib.sha256()
     h.update(_rules_text(spec.rules).encode("utf-8"))
@@ -91,12 +100,13 @@ def compute_symbolic(
     """Score every cached scenario with TraCS, ``batch_size`` scenes per pool job.
 
     Args:
-        spec: rules, StaR Map settings, eps and the scenes' history length.
+        spec: rules, StaR Map settings, eps, the scenes' history length and the agent
+            selection applied to the cache's other-agent predictions (if it has them).
         workers: scoring processes (0: in this process).
         partial_dir: if given, each finished chunk is written there atomically and
             skipped on a re-run, so an interrupted scoring resumes where it stopped.
     """
-    fc = replace(cached.forecast, other_agents=None)
+    fc = cached.forecast  # other_agents included: rows() slices them with the rest
     starts = list(range(0, fc.batch_size, batch_size))
     partial = None if partial_dir is None else Path(partial_dir)
     results: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
@@ -145,7 +155,7 @@ def cached_symbolic(
     """
     cache_dir = Path(cache_dir)
     cached = cached if cached is not None else load_cache(cache_dir)
-    key = symbolic_cache_key(spec, cached.forecast.scenario_id)
+    key = symbolic_cache_key(spec, cached.forecast.scenario_id, cached.forecast.other_agents is not None)
     path = cache_dir / f"symbolic_{key}.pt"
     if path.is_file():
         log.info("%s: reusing TraCS scores", path)

@@ -26,3 +26,5 @@ num_workers: 0
 scoring_batch_size: 32     # scenes per TraCS scorer call
 scoring_workers: 0         # processes computing TraCS scores in parallel (0: in-process)
 torch_threads: 1           # intra-op threads during the fit: 1 is fastest for this tiny head (null: automatic)
+agent_selection: null      # other agents' predictions the TraCS scores see (null: every valid one; {}: the
+                           # authors' filter, or a mapping of AgentSelection's fields): set it as the callback's
