@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from tracs_plugins.pipeline.results import ScenarioResults
 
@@ -222,3 +223,50 @@ def test_a_run_whose_gate_never_fires(report_runs, tmp_path: Path) -> None:
     assert pd.read_csv(report.out / "fig5_class_kde_inputs.csv").empty
     assert any("no trust fit" in n for n in report.notes)
     assert (report.out / "index.html").is_file() and (report.out / "fig5_class_kde.png").stat().st_size > 0
+
+
+def test_fig4_recomputes_with_the_runs_settings_and_other_agents(report_runs) -> None:
+    """Fig. 4 recomputes with what the run recorded (StaR Map settings, eps, agent selection) and,
+    where the backbone predicted them, its other agents: the same as scoring that forecast directly."""
+    from dataclasses import asdict
+
+    from tracs_plugins.contracts import Forecast, OtherAgentsForecast
+    from tracs_plugins.other_agents import AgentSelection
+    from tracs_plugins.reports.case_study import compute_case
+    from tracs_plugins.reports.run_data import load_forecasts
+    from tracs_plugins.scene import load_scene
+    from tracs_plugins.scorer import TraCSScorer
+    from tracs_plugins.starmap import StarMapConfig
+
+    run = report_runs.runs[0]
+    info = run.info
+    assert info["starmap"] == asdict(StarMapConfig(dt=info["starmap"]["dt"])) and info["other_agents"] is False
+    assert info["agent_selection"] is None and info["eps"] == pytest.approx(1e-6)
+    sid = str(run.results["scenario_id"][0])
+    traj = load_forecasts(run, [sid])[sid]
+    # one predicted vehicle driving 1.5 m beside candidate 4 (the toy's speed factor 1: it moves), one far away
+    beside = torch.from_numpy(traj[3] + np.array([0.0, 1.5]))
+    positions = torch.stack([beside, beside + 500.0])[None].double()
+    others = OtherAgentsForecast(positions, torch.ones(1, 2, dtype=torch.bool), torch.zeros(1, 2, dtype=torch.long))
+    case = compute_case(run, sid, traj, other_agents=others)
+    p = np.asarray(run.results["p_base"][0], dtype=np.float64)
+    forecast = Forecast([sid], ["x"], torch.tensor([-1]), torch.from_numpy(traj)[None], torch.from_numpy(p / p.sum())[None],
+                        torch.zeros(1, 1), torch.zeros(1, 1), other_agents=others)
+    scene = load_scene(run.scenario_dir(sid), int(info.get("num_history_steps") or 50))
+    direct = TraCSScorer(info["rules"], starmap=info["starmap"]).score([scene], forecast)
+    np.testing.assert_allclose(case.states["compliance"], direct.point_probability[0].reshape(-1), atol=1e-12)
+    without = compute_case(run, sid, traj)
+    assert np.abs(without.states["compliance"].to_numpy() - case.states["compliance"].to_numpy()).max() > 1e-3
+    assert without.max_score_difference < 1e-9  # the run itself had no other agents: its own scores come back
+    # a recorded agent selection is applied (the authors' filter drops the far agent; the StaR Map's
+    # per-agent draws follow the agents kept, so the numbers are those of the filtered forecast)
+    run.info = {**info, "agent_selection": asdict(AgentSelection())}
+    try:
+        filtered = compute_case(run, sid, traj, other_agents=others)
+    finally:
+        run.info = info
+    selected = TraCSScorer(info["rules"], starmap=info["starmap"], agent_selection=AgentSelection()).score(
+        [scene], forecast)
+    np.testing.assert_allclose(filtered.states["compliance"], selected.point_probability[0].reshape(-1), atol=1e-12)
+    assert filtered.states["compliance"].max() > 0 and filtered.states["compliance"].to_numpy()[
+        (filtered.states["mode"] == 4).to_numpy()].min() < 1e-3  # the kept agent still violates the distance

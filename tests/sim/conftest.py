@@ -46,7 +46,7 @@ def episode(tmp_path_factory: pytest.TempPathFactory) -> EpisodeData:
         "demand": {"agents_per_minute": 200, "duration_s": 100, "warmup_s": 20},
         "network": {"bus_lane_fraction": 0.7, "bike_lane_fraction": 0.7},
         "violations": {"speeding": 0.2, "bus_lane": 0.2, "red_light": 0.1, "cyclist_off_bike_lane": 0.3,
-                       "jaywalking": 0.4, "jaywalking_midblock": 0.25},
+                       "jaywalking": 0.4, "jaywalking_midblock": 0.25, "pedestrian_speeding": 0.15},
     })
     net = read_network(build_network(cfg.network, "grid", 3, work, midblock=True))
     agents = plan_demand(net, cfg.demand, cfg.violations, np.random.default_rng(3))

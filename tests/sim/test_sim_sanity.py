@@ -100,7 +100,7 @@ def test_injected_violations_show_up_in_the_states(episode) -> None:
     measured = observed_violations(episode.traj, episode.table, everyone, episode.agent_class, slice(None))
     # not every violator meets the occasion (a red light on its way, a bus lane on its route)
     floor = {"speeding": 0.5, "bus_lane": 0.3, "cyclist_off_bike_lane": 0.5, "red_light": 0.15, "jaywalking": 0.1,
-             "jaywalking_midblock": 0.4}
+             "jaywalking_midblock": 0.4, "pedestrian_speeding": 0.9}
     for name in MEASURED:
         hit = np.array([name in measured.get(a, ()) for a in everyone])
         applicable = np.isin(episode.agent_class, VIOLATIONS[name])

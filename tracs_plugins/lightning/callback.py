@@ -27,7 +27,7 @@ import logging
 from collections import deque
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +123,7 @@ class TraCSCallback(Callback):
             raise TypeError(f"Expected `agent_selection` to be an AgentSelection, a mapping of its fields or None "
                             f"but got {type(agent_selection).__name__}")
         self.agent_selection = agent_selection
+        self._saw_other_agents = False  # some test batch carried the backbone's other-agent predictions
         if trust_checkpoint is not None and w is not None:
             raise ValueError("Expected either `trust_checkpoint` or a fixed `w`, not both")
         if trust_checkpoint is not None and not Path(trust_checkpoint).is_file():
@@ -204,6 +205,7 @@ class TraCSCallback(Callback):
     def setup(self, trainer: pl.Trainer, pl_module: pl.LightningModule, stage: str) -> None:
         if stage != "test":
             return
+        self._saw_other_agents = False
         gate = None
         if self.trust_checkpoint is not None:
             gate = TrustGate.from_checkpoint(self.trust_checkpoint)
@@ -257,6 +259,7 @@ class TraCSCallback(Callback):
         assert self._pool is not None
         split = self._batch_split(batch_info if batch_info is not None else batch)
         forecast = forecast.to("cpu")
+        self._saw_other_agents = self._saw_other_agents or forecast.other_agents is not None
         truth = None if truth is None else GroundTruth(truth.positions.detach().cpu(), truth.valid.detach().cpu())
         dirs = self._scenario_dirs(trainer, forecast.scenario_id, split)
         if dirs is None:  # a datamodule that only hands out scenes (inline scoring only)
@@ -297,6 +300,11 @@ class TraCSCallback(Callback):
                 "world_size": trainer.world_size,
                 "split": self.split,
                 "metric_convention": self.metric_convention,
+                # what the scores were made with, so a report can recompute them exactly (Fig. 4)
+                "starmap": asdict(self._starmap_for(trainer)),
+                "eps": self.eps,
+                "agent_selection": None if self.agent_selection is None else asdict(self.agent_selection),
+                "other_agents": self._saw_other_agents,
             }
             written = write_run_outputs(
                 out,

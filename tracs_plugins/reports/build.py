@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from tracs_plugins.reports.figures import save_csv
-from tracs_plugins.reports.run_data import ReportError, ReportRun, load_forecasts
+from tracs_plugins.reports.run_data import ReportError, ReportRun, load_forecasts, load_other_agents
 from tracs_plugins.reports.table1 import DEFAULT_METRICS, convention_line, table1_frame, write_table1
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
@@ -102,6 +102,7 @@ def _fig4(run: ReportRun, out: Path, scenarios: Sequence[str], metric: str, pred
 
     made = []
     forecasts = load_forecasts(run, scenarios, predictions)
+    others = load_other_agents(run, scenarios)
     present = set(run.results["scenario_id"].astype(str))
     for sid in scenarios:
         if sid not in present:
@@ -115,7 +116,11 @@ def _fig4(run: ReportRun, out: Path, scenarios: Sequence[str], metric: str, pred
             notes.append(f"Fig. 4 {sid} ({run.name}): scenario folder not found (data root {run.data_root}); "
                          f"pass --data-root {run.name}=DIR")
             continue
-        case = compute_case(run, sid, forecasts[sid], metric)
+        if run.info.get("other_agents") and sid not in others:
+            notes.append(f"Fig. 4 {sid} ({run.name}): the run scored with the backbone's other-agent predictions, "
+                         "which only a prediction cache keeps; recomputed with constant-velocity other agents "
+                         "(the caption gives the difference to the stored scores)")
+        case = compute_case(run, sid, forecasts[sid], metric, other_agents=others.get(sid))
         stem = fig4_stem(sid, run.name, several)
         png = plot_case(case, out / f"{stem}.png", run.name, metric)
         data = out / f"{stem}.csv"

@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -76,15 +77,32 @@ def worst_scenarios(run: ReportRun, n: int, metric: str = "bMinADE1") -> list[st
     return [str(run.results["scenario_id"][i]) for i in order[:n]]
 
 
+def _scorer_settings(run: ReportRun) -> dict[str, Any]:
+    """The StaR Map settings, eps and agent selection the run's scores were made with (``run_info.json``;
+    the defaults for runs that did not record them)."""
+    from tracs_plugins.other_agents import AgentSelection
+    from tracs_plugins.scoring import DEFAULT_EPS
+
+    info = run.info
+    selection = info.get("agent_selection")
+    return {"starmap": info.get("starmap") or None, "eps": float(info.get("eps") or DEFAULT_EPS),
+            "agent_selection": None if selection is None else AgentSelection(**selection)}
+
+
 def compute_case(run: ReportRun, scenario_id: str, trajectories: np.ndarray, metric: str = "bMinADE1",
-                 num_history_steps: int | None = None) -> CaseStudy:
-    """Recompute per-state compliance (whole program and per component) for one scenario's candidates."""
+                 num_history_steps: int | None = None, other_agents: Any = None) -> CaseStudy:
+    """Recompute per-state compliance (whole program and per component) for one scenario's candidates.
+
+    With the run's StaR Map settings, eps and agent selection (``run_info.json``) and, where the
+    backbone predicted them, ``other_agents`` (one row of its ``OtherAgentsForecast``), so the
+    recomputed scores are the run's own.
+    """
     import torch
 
     from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
+    from tracs_plugins.contracts import Forecast
     from tracs_plugins.scene import load_scene
     from tracs_plugins.scorer import TraCSScorer
-    from tracs_plugins.scoring import trajectory_scores
 
     folder = run.scenario_dir(scenario_id)
     if folder is None:
@@ -93,10 +111,20 @@ def compute_case(run: ReportRun, scenario_id: str, trajectories: np.ndarray, met
     scene = load_scene(folder, int(num_history_steps or run.info.get("num_history_steps") or AV2_HISTORY_STEPS))
     rules = [str(r) for r in run.info.get("rules") or ["all"]]
     traj = np.asarray(trajectories, dtype=np.float64)
-    point = TraCSScorer(rules).point_probability(scene, traj).numpy()  # [K, T]
-    symbolic = trajectory_scores(torch.from_numpy(point)[None]).numpy()[0]
+    p_base = np.asarray(run.results["p_base"][i], dtype=np.float64)
+    forecast = Forecast([scenario_id], [str(run.results["track_id"][i])], torch.tensor([-1]),
+                        torch.from_numpy(traj)[None], torch.from_numpy(p_base / p_base.sum())[None],
+                        torch.zeros(1, 1), torch.zeros(1, 1), other_agents=other_agents)
+    settings = _scorer_settings(run)
+
+    def score(files: list[str]) -> Any:
+        return TraCSScorer(files, **settings).score([scene], forecast)
+
+    whole = score(rules)
+    point = torch.as_tensor(whole.point_probability)[0].double().numpy()  # [K, T]
+    symbolic = torch.as_tensor(whole.symbolic)[0].double().numpy()
     components = rule_components(rules)
-    comp_min = {name: TraCSScorer(files).point_probability(scene, traj).numpy().min(axis=1)
+    comp_min = {name: torch.as_tensor(score(files).point_probability)[0].double().numpy().min(axis=1)
                 for name, files in components.items()}
     r = run.results
     k, t = point.shape

@@ -20,7 +20,7 @@ import numpy as np
 
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
 
-__all__ = ["ReportError", "ReportRun", "load_run", "load_forecasts"]
+__all__ = ["ReportError", "ReportRun", "load_run", "load_forecasts", "load_other_agents"]
 
 
 class ReportError(ValueError):
@@ -192,3 +192,20 @@ def load_forecasts(
     if missing and (run.results_dir / "submission.parquet").is_file():
         out.update(_from_submission(run.results_dir / "submission.parquet", missing, run.results))
     return out
+
+
+def load_other_agents(run: ReportRun, scenario_ids: Sequence[str]) -> dict[str, Any]:
+    """``{scenario_id: OtherAgentsForecast}`` (one row each) of the backbone's other-agent predictions.
+
+    Only a prediction cache keeps them (``submission.parquet`` and the callback's gathered
+    predictions hold the focal agent only); scenarios without them are left out.
+    """
+    if run.cache_dir is None:
+        return {}
+    from tracs_plugins.cache import load_cache
+
+    forecast = load_cache(run.cache_dir).forecast
+    if forecast.other_agents is None:
+        return {}
+    pos = {str(s): i for i, s in enumerate(forecast.scenario_id)}
+    return {s: forecast.rows(pos[s], pos[s] + 1).other_agents for s in scenario_ids if s in pos}

@@ -38,6 +38,7 @@ VIOLATIONS: dict[str, tuple[str, ...]] = {
     "cyclist_off_bike_lane": ("cyclist",),  # vClass moped: rides general lanes, never the bike lane
     "jaywalking": ("pedestrian",),  # crosses at red: jmDriveAfterRedTime on persons, no gap acceptance
     "jaywalking_midblock": ("pedestrian",),  # crosses away from marked crossings (unmarked mid-block ones)
+    "pedestrian_speeding": ("pedestrian",),  # joggers: walk faster than the 5 km/h compliant pedestrians keep to
 }
 
 
@@ -186,6 +187,8 @@ class ViolationConfig:
         cyclist_off_bike_lane: cyclists riding in general lanes where a bike lane exists.
         jaywalking: pedestrians crossing against the signal without checking for gaps.
         jaywalking_midblock: pedestrians crossing the street away from any marked crossing.
+        pedestrian_speeding: pedestrians jogging (~2.5 m/s) above the 5 km/h that compliant
+            pedestrians never exceed (the shipped pedestrian rule's ``speed <= 5``).
     """
 
     speeding: float = 0.1
@@ -195,6 +198,7 @@ class ViolationConfig:
     cyclist_off_bike_lane: float = 0.15
     jaywalking: float = 0.15
     jaywalking_midblock: float = 0.1
+    pedestrian_speeding: float = 0.05
 
     def __post_init__(self) -> None:
         _coerce(self)

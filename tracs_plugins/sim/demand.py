@@ -15,6 +15,13 @@ Non-compliance uses SUMO's own mechanisms (see docs/sim.md):
   mid-block crossing, near it, walk over it (an explicit ``<walk>`` to the opposite half-edge) and
   then continue on a person trip; every other pedestrian is routed by ``duarouter`` on the
   network without mid-block crossings (``midblock.py``), so only jaywalkers use them.
+* ``pedestrian_speeding``: joggers, desired walking speed around ``JOGGER_SPEED_MS``
+  (2.5 m/s); every other pedestrian walks at most ``PEDESTRIAN_MAX_SPEED_MS`` (4.9 km/h,
+  below the shipped pedestrian rule's 5 km/h).
+
+Pedestrian speeds: SUMO (1.28) walks a person at ``min(maxSpeed, desiredMaxSpeed * speedFactor)``
+once ``desiredMaxSpeed`` is set (with only ``maxSpeed`` set, ``maxSpeed`` acts as the desired
+speed and ``speedFactor`` may exceed it), and the striping model only ever walks slower.
 
 Each agent breaks at most one rule; the rates of one class must sum to at most 1.
 """
@@ -33,7 +40,8 @@ from tracs_plugins.sim.errors import DemandError
 from tracs_plugins.sim.midblock import route_persons
 from tracs_plugins.sim.netmodel import RoadNetwork
 
-__all__ = ["Agent", "plan_demand", "write_routes", "SUMO_CLASS", "ID_PREFIX", "check_rates"]
+__all__ = ["Agent", "plan_demand", "write_routes", "SUMO_CLASS", "ID_PREFIX", "check_rates",
+           "PEDESTRIAN_MAX_SPEED_MS", "JOGGER_SPEED_MS"]
 
 #: Focal class -> SUMO vClass of compliant agents.
 SUMO_CLASS = {"vehicle": "passenger", "bus": "bus", "cyclist": "bicycle", "motorcyclist": "motorcycle",
@@ -46,9 +54,17 @@ _BASE = {
     "bus": 'length="12" width="2.5" accel="1.2" decel="4.0" maxSpeed="20" sigma="0.3" minGap="2.5" lcKeepRight="20"',
     "cyclist": 'length="1.7" width="0.65" accel="1.2" decel="3.0" maxSpeed="6.5" sigma="0.4" minGap="0.5"',
     "motorcyclist": 'length="2.2" width="0.9" accel="3.5" decel="6.0" maxSpeed="40" sigma="0.5" minGap="1.5"',
-    "pedestrian": 'length="0.3" width="0.6" maxSpeed="1.6" speedFactor="normc(1.0,0.15,0.6,1.3)"',
+    "pedestrian": 'length="0.3" width="0.6"',
 }
 _COMPLIANT_SPEED = 'speedFactor="normc(0.92,0.05,0.75,1.0)"'
+#: Hard cap of compliant pedestrians' walking speed (m/s): 4.9 km/h, under the rule's 5 km/h
+#: (1.389 m/s) with room for the lateral (stripe-change) jitter of positions at 10 Hz.
+PEDESTRIAN_MAX_SPEED_MS = 1.36
+#: Compliant walking speeds: desired 1.25 m/s (4.5 km/h, typical adult) x normc(1, 0.08), capped.
+_COMPLIANT_WALK = f'desiredMaxSpeed="1.25" speedFactor="normc(1.0,0.08,0.7,1.2)" maxSpeed="{PEDESTRIAN_MAX_SPEED_MS}"'
+#: ``pedestrian_speeding`` (joggers): desired 2.5 m/s x normc(1, 0.12, 0.75, 1.3): 1.9-3.25 m/s (6.8-11.7 km/h).
+JOGGER_SPEED_MS = 2.5
+_JOGGER_WALK = f'desiredMaxSpeed="{JOGGER_SPEED_MS}" speedFactor="normc(1.0,0.12,0.75,1.3)" maxSpeed="4.0"'
 
 
 @dataclass(frozen=True)
@@ -102,6 +118,8 @@ def _vtype_xml(cls: str, violation: str, violations: ViolationConfig) -> str:
             attrs.append(f'speedFactor="normc({f:.3f},0.08,{max(1.08, f - 0.2):.3f},{f + 0.4:.3f})"')
         else:
             attrs.append(_COMPLIANT_SPEED)
+    else:
+        attrs.append(_JOGGER_WALK if violation == "pedestrian_speeding" else _COMPLIANT_WALK)
     if violation == "bus_lane":
         attrs.append('lcKeepRight="100" lcStrategic="0.5"')
     if violation == "red_light":

@@ -14,6 +14,13 @@ Measured from the lane/edge each agent occupies (SUMO FCD) and its speed:
   ``MIDBLOCK_CLEARANCE_M`` from every junction (a mid-block split node is none) and from every
   pedestrian crossing the AV2 map has, for at least 0.5 s. Geometric, from the states alone:
   it does not look at which SUMO lane the pedestrian reports.
+* ``pedestrian_speeding``: a pedestrian faster than ``PEDESTRIAN_LIMIT_KMH`` (5 km/h, the shipped
+  pedestrian rule's ``speed <= 5``) for at least ``MIN_PEDESTRIAN_SPEEDING_S`` (0.5 s) in a row, the
+  speed taken as the scorer does (``tracs_plugins.starmap.kinematics``): backward differences of
+  the positions, not SUMO's reported speed. "In a row" because SUMO's striping model shifts a
+  pedestrian's position by ~0.1-1 m in single steps where it enters, leaves or turns on a walking
+  area (its path there is a polyline; the lateral offset jumps at the corners): such one-step
+  spikes are position artefacts, not walking faster.
 """
 
 from __future__ import annotations
@@ -27,15 +34,18 @@ from tracs_plugins.sim.midblock import is_midblock_node
 from tracs_plugins.sim.netmodel import RoadNetwork
 from tracs_plugins.sim.simulate import Trajectories
 
-__all__ = ["LocationTable", "observed_violations", "midblock_states", "MEASURED", "KIND_CODES",
-           "MIDBLOCK_CLEARANCE_M"]
+__all__ = ["LocationTable", "observed_violations", "midblock_states", "position_speed", "MEASURED", "KIND_CODES",
+           "MIDBLOCK_CLEARANCE_M", "PEDESTRIAN_LIMIT_KMH"]
 
 KIND_CODES = {"VEHICLE": 0, "BUS": 1, "BIKE": 2, "sidewalk": 3, "crossing": 4, "walkingarea": 5}
 MEASURED: tuple[str, ...] = ("speeding", "bus_lane", "red_light", "cyclist_off_bike_lane", "jaywalking",
-                             "jaywalking_midblock")
+                             "jaywalking_midblock", "pedestrian_speeding")
 SPEED_TOLERANCE = 1.1
 MIN_SPEEDING_S = 1.0
 MIN_LANE_S = 0.5
+#: The shipped pedestrian rule's limit (``slow_pedestrian if speed <= 5.``, km/h).
+PEDESTRIAN_LIMIT_KMH = 5.0
+MIN_PEDESTRIAN_SPEEDING_S = 0.5
 #: A pedestrian over the road this far from every exported crossing and junction is crossing mid-block.
 MIDBLOCK_CLEARANCE_M = 5.0
 #: Road polygons are shrunk by this much, so a pedestrian at the curb edge of a sidewalk is not "on the road".
@@ -130,6 +140,23 @@ def midblock_states(table: LocationTable, x: np.ndarray, y: np.ndarray) -> np.nd
     return out
 
 
+def position_speed(x: np.ndarray, y: np.ndarray, dt: float) -> np.ndarray:
+    """``[..., S]`` speed (m/s) of step s from positions s-1 and s, the scorer's backward difference (NaN at s=0/absent)."""
+    out = np.full(x.shape, np.nan)
+    out[..., 1:] = np.hypot(np.diff(x, axis=-1), np.diff(y, axis=-1)) / dt
+    return out
+
+
+def _longest_run(flags: np.ndarray) -> np.ndarray:
+    """``[A]`` the longest run of consecutive True per row of ``flags [A, S]``."""
+    best = np.zeros(len(flags), dtype=np.int64)
+    run = np.zeros(len(flags), dtype=np.int64)
+    for col in flags.T:  # S steps, vectorised over agents
+        run = np.where(col, run + 1, 0)
+        np.maximum(best, run, out=best)
+    return best
+
+
 def observed_violations(
     traj: Trajectories, table: LocationTable, agents: np.ndarray, agent_class: np.ndarray, steps: slice
 ) -> dict[int, list[str]]:
@@ -171,6 +198,13 @@ def observed_violations(
         over = midblock_states(table, traj.x[rows, steps], traj.y[rows, steps])
         midblock[ped] = over.sum(axis=1) * dt >= MIN_LANE_S
     flags["jaywalking_midblock"] = midblock
+    fast = np.zeros(len(agents), dtype=bool)
+    if ped.any():
+        rows = agents[ped]
+        v = position_speed(traj.x[rows, steps], traj.y[rows, steps], dt)
+        over = np.nan_to_num(v, nan=0.0) * 3.6 > PEDESTRIAN_LIMIT_KMH
+        fast[ped] = _longest_run(over) * dt >= MIN_PEDESTRIAN_SPEEDING_S - 1e-9
+    flags["pedestrian_speeding"] = fast
     out: dict[int, list[str]] = {}
     for name in MEASURED:
         for a in agents[flags[name]].tolist():

@@ -32,6 +32,7 @@ violations:                    # share of the applicable agents; each agent brea
   cyclist_off_bike_lane: 0.15  # cyclists
   jaywalking: 0.15             # pedestrians: cross at red at signalled crossings
   jaywalking_midblock: 0.1     # pedestrians: cross away from marked crossings
+  pedestrian_speeding: 0.05    # pedestrians: jog (~2.5 m/s) above 5 km/h (compliant ones stay below)
 window:
   history_steps: 50
   future_steps: 60
