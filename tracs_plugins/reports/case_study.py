@@ -3,8 +3,10 @@
 The run's results keep per mode only the TraCS score and the least compliant state's
 P(C); the per-state compliance and the rule components are recomputed here for the chosen
 scenarios with :class:`~tracs_plugins.scorer.TraCSScorer` from the scenario folder and the
-stored candidates (the run's rules, default StaR Map settings). The recomputed TraCS scores
-are compared with the stored ones and the largest difference is written to the data file.
+stored candidates (the run's rules, StaR Map settings, eps and agent selection from its
+``run_info.json``, and the backbone's other agents where the prediction cache keeps them).
+The recomputed TraCS scores are compared with the stored ones and the largest difference is
+written to the data file.
 
 Components: for the shipped conjunction ``all.resin`` the seven programs it is made of
 (its ``from configs/rules/<name>.resin`` lines), otherwise each rule file of the run. A
