@@ -147,6 +147,29 @@ def test_only_changed_atom_groups_are_recomputed(synthetic_scene, all_program) -
     _assert_equal_to_scratch(stream, all_program, [frames[0], same, steady, nxt], scene)
 
 
+def test_a_long_stream_keeps_only_the_windows_tracks(synthetic_scene, all_program) -> None:
+    """Hundreds of transient neighbours pass by: the agent table stays about the window's size,
+    and the scores still equal a from-scratch scorer (on the last frames, where old tracks were dropped)."""
+    scene = synthetic_scene
+    base = next(iter(frames_from_scene(scene, steps=[0])))
+    focal = str(scene.scenario.focal_track_id)
+    i = base.track_ids.index(focal)
+    stream = ComplianceStream(all_program, scene, history_steps=5)
+    frames = []
+    for t in range(400):  # the focal agent, and one new vehicle per frame that is seen 3 frames long
+        ids = [focal] + [f"pass{j}" for j in range(max(0, t - 2), t + 1)]
+        pos = np.array([base.positions[i]] + [base.positions[i] + [4.0 + (t - j), 3.0] for j in range(max(0, t - 2), t + 1)])
+        frame = Frame(t, tuple(ids), ("vehicle",) * len(ids), pos, np.zeros_like(pos), base.trajectories,
+                      base.probabilities)
+        frames.append(frame)
+        got = stream.update(frame, w=1.0)
+        assert len(stream._table.ids) <= 64 + 5, t
+        if t >= 390:  # long after the first prunes: still the from-scratch scores
+            ref = score_from_scratch(all_program, frames, scene, focal, 5, w=1.0)
+            torch.testing.assert_close(got.point_probability, ref.point_probability[0], atol=TOL, rtol=0)
+            torch.testing.assert_close(got.fused, ref.fused[0], atol=TOL, rtol=0)
+
+
 def test_focal_lane_program_follows_the_window(synthetic_scene, tmp_path: Path) -> None:
     """A program reading the focal lane (which depends on the focal history) still equals from scratch."""
     rules = tmp_path / "lane.resin"

@@ -282,8 +282,9 @@ class ComplianceStream:
 
     def _add(self, frame: Frame) -> np.ndarray:
         """Record the frame's states; the focal history window ``[H, 2]`` (NaN where unobserved)."""
-        self._table.add(frame)
         h, now = self.history_steps, frame.timestep
+        self._table.prune(now - h + 1)
+        self._table.add(frame)
         i = frame.track_ids.index(self.focal_track_id)
         self._focal_ring[now % h] = frame.positions[i]
         self._focal_ring_step[now % h] = now
@@ -405,6 +406,20 @@ class _AgentTable:
         self.velocity = np.concatenate([self.velocity, np.full((m, 2), np.nan)])
         self.step = np.concatenate([self.step, np.full(m, np.iinfo(np.int64).min, dtype=np.int64)])
         self.code = np.concatenate([self.code, np.full(m, -1, dtype=np.int64)])
+        self.order = np.array(sorted(range(len(self.ids)), key=self.ids.__getitem__), dtype=np.intp)
+
+    def prune(self, start: int) -> None:
+        """Drop the tracks last seen before timestep ``start`` once they are most of the table,
+        so a long-running stream keeps only about the window's tracks (amortised: rare rebuilds)."""
+        old = self.step < start
+        stale = int(np.count_nonzero(old))
+        if stale <= max(32, len(self.ids) // 2):
+            return
+        keep = (~old).nonzero()[0]
+        self.ids = [self.ids[i] for i in keep]
+        self.slot = {tid: i for i, tid in enumerate(self.ids)}
+        self.position, self.velocity = self.position[keep], self.velocity[keep]
+        self.step, self.code = self.step[keep], self.code[keep]
         self.order = np.array(sorted(range(len(self.ids)), key=self.ids.__getitem__), dtype=np.intp)
 
     def add(self, frame: Frame) -> None:
