@@ -277,6 +277,46 @@ def _row_min(values: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return rows[starts], out
 
 
+def _drop_redundant_ends(
+    centers: np.ndarray, edges: np.ndarray, rows: np.ndarray, cols: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (centre, edge) pairs, sorted by centre, without those that cannot change a sample's minimum.
+
+    A pair whose every sample's nearest point is the same end vertex v of the edge (see
+    :func:`_end_classes`) measures ``|p - v|``: the same as another such pair of the centre at
+    v (polygon vertices are shared by two edges, so far from a polygon most pairs come twice),
+    and never less than a pair of the centre whose edge holds v and is not at an end (that
+    edge is at least as near to every sample). Both are dropped, as :func:`near_pairs` does
+    for the second kind on its direct path; the minima over the remaining pairs are the same.
+    """
+    seg = tuple(v[cols] for v in _split(edges))
+    at_a, at_b = _end_classes(centers[rows, 0], centers[rows, 1], seg, radius)
+    end = at_a | at_b
+    if np.count_nonzero(end) < 2:
+        return rows, cols
+    ax, ay, bx, by = seg
+    vx, vy = np.where(at_a, ax, bx), np.where(at_a, ay, by)  # the vertex of each end pair
+    solid = ~end
+    # keys (centre, x, y) of the end pairs' vertices and of the solid pairs' two ends
+    kr = np.concatenate([rows[end], rows[solid], rows[solid]])
+    kx = np.concatenate([vx[end], ax[solid], bx[solid]])
+    ky = np.concatenate([vy[end], ay[solid], by[solid]])
+    order = np.lexsort((ky, kx, kr))
+    same = (kr[order][1:] == kr[order][:-1]) & (kx[order][1:] == kx[order][:-1]) & (ky[order][1:] == ky[order][:-1])
+    group = np.empty(len(order), dtype=np.intp)
+    group[order] = np.concatenate([[0], np.cumsum(~same)])
+    n_end = int(np.count_nonzero(end))
+    end_group = group[:n_end]
+    held = np.zeros(int(group.max()) + 1, dtype=bool)
+    held[group[n_end:]] = True  # a solid pair of the centre holds this vertex
+    first = np.zeros(len(end_group), dtype=bool)
+    _, first_idx = np.unique(end_group, return_index=True)
+    first[first_idx] = True  # one end pair per (centre, vertex)
+    keep = np.ones(len(rows), dtype=bool)
+    keep[end.nonzero()[0]] = first & ~held[end_group]
+    return rows[keep], cols[keep]
+
+
 def _pair_d2_classified(
     centers: np.ndarray,
     offsets: np.ndarray,
@@ -386,6 +426,8 @@ def nearest_distance(
     if rows is not None and not _ALL(rows):
         keep = rows[r]
         r, c = r[keep], c[keep]
+    if not single and len(r):
+        r, c = _drop_redundant_ends(centers, edges, r, c, radius)
     if single and len(r) == m:
         np.sqrt(_pair_d2_classified(centers, offsets, edges, r, c, radius), out=out)
     elif single and len(r):
