@@ -39,7 +39,7 @@ from tracs_plugins.metrics.checks import (
     check_shape,
 )
 
-__all__ = ["DEFAULT_EPS", "trajectory_log_scores", "trajectory_scores", "fuse_logits", "fuse"]
+__all__ = ["DEFAULT_EPS", "trajectory_log_scores", "trajectory_scores", "fuse_logits", "fuse", "scores_one_row"]
 
 #: Clamp of P(C) before the log in eq. 3: a fully violated state contributes log(1e-6) ≈ -13.8.
 DEFAULT_EPS = 1e-6
@@ -47,6 +47,8 @@ DEFAULT_EPS = 1e-6
 #: Floor on p_symbolic inside eq. 4, far below any eq. 3 output (≥ DEFAULT_EPS / K), so
 #: an exact 0 from elsewhere gives a large finite penalty instead of -inf / NaN.
 _FUSE_FLOOR = 1e-30
+
+_MIN, _MAX, _SUM = np.minimum.reduce, np.maximum.reduce, np.add.reduce
 
 
 def _back(t: torch.Tensor, was_numpy: bool) -> Any:
@@ -172,3 +174,54 @@ def fuse(
         t = torch.from_numpy(logits)
         return torch.softmax(t, dim=-1).numpy()
     return torch.softmax(logits, dim=-1)
+
+
+def scores_one_row(point: np.ndarray, p_neural: np.ndarray, weight: float | None, eps: float
+             ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Eq. 3 (and eq. 4 with a weight ``w``) for one scenario's ``[K, T]`` P(C), in NumPy.
+
+    For per-frame callers (:class:`~tracs_plugins.stream.ComplianceStream`): the formulas of
+    :func:`trajectory_scores` and :func:`fuse` on one row, without their tensor checks (a few
+    hundred microseconds on ``[1, 6]``, more than the arithmetic). Inputs those checks would
+    reject or renormalise (P(C) outside [0, 1] or not finite; mode probabilities not summing
+    to 1) go through the checked functions, for their errors and warnings. Same numbers up
+    to rounding (~1e-16). Returns ``[K]`` tensors: the TraCS scores and the fused
+    probabilities (None without a weight).
+    """
+    k, t = point.shape
+    if not (k and t and _MIN(point, axis=None) >= -1e-6 and _MAX(point, axis=None) <= 1 + 1e-6):  # NaN fails too
+        symbolic = trajectory_scores(torch.from_numpy(point)[None], eps=eps)[0]
+        ps = symbolic.numpy()
+    else:
+        log_p = np.maximum(point, eps)
+        np.minimum(log_p, 1.0, out=log_p)
+        np.log(log_p, out=log_p)
+        mean_log = _SUM(log_p, axis=1)
+        mean_log /= t
+        top = _MAX(mean_log)
+        shifted = mean_log - top
+        ps = np.exp(shifted - np.log(_SUM(np.exp(shifted))))
+        symbolic = torch.from_numpy(ps)
+    if weight is None:
+        return symbolic, None
+    pn = p_neural
+    if not (len(pn) == k and abs(_SUM(pn) - 1.0) <= 1e-4 and _MIN(pn) >= 0 and _MAX(pn) <= 1 + 1e-4):
+        wt = torch.as_tensor(weight, dtype=torch.float64).expand(1)
+        return symbolic, fuse(torch.from_numpy(np.array(pn))[None], symbolic[None], wt,
+                              on_unnormalized="renormalize")[0]
+    if not math.isfinite(weight):
+        raise ValueError(f"Expected `w` to be finite but got {weight}")
+    if _MIN(pn) > 0:
+        log_pn = np.log(pn)
+    else:  # the pool never revives a mode the backbone ruled out: log 0 = -inf
+        with np.errstate(divide="ignore"):
+            log_pn = np.log(pn)
+    logits = np.maximum(ps, _FUSE_FLOOR)
+    np.log(logits, out=logits)
+    logits -= math.log(1.0 / k)
+    logits *= weight
+    logits += log_pn
+    logits -= _MAX(logits)
+    np.exp(logits, out=logits)
+    logits /= _SUM(logits)
+    return symbolic, torch.from_numpy(logits)

@@ -9,7 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from tracs_plugins.scoring import DEFAULT_EPS, fuse, fuse_logits, trajectory_log_scores, trajectory_scores
+from tracs_plugins.scoring import (
+    DEFAULT_EPS,
+    fuse,
+    fuse_logits,
+    scores_one_row,
+    trajectory_log_scores,
+    trajectory_scores,
+)
 
 probs3 = st.tuples(st.integers(1, 4), st.integers(1, 7), st.integers(1, 9)).flatmap(
     lambda s: arrays(np.float64, s, elements=st.sampled_from([0.0, 1.0, 0.5, 1e-9]) | st.floats(0, 1))
@@ -132,3 +139,31 @@ def test_fuse_bad_inputs() -> None:
 def test_scores_gradient_flows_to_point_probabilities() -> None:
     p = torch.rand(2, 3, 4, dtype=torch.float64).clamp(0.05, 0.95).requires_grad_()
     assert torch.autograd.gradcheck(lambda x: trajectory_scores(x), (p,))
+
+
+@settings(max_examples=150, deadline=None)
+@given(probs3, st.integers(0, 10_000), st.sampled_from([None, 0.0, 1.0, 2.5]), st.booleans())
+def test_one_row_fast_path_equals_the_checked_functions(p: np.ndarray, seed: int, w, zero_mode: bool) -> None:
+    """``scores_one_row`` (the stream's per-frame eq. 3/4) gives what the checked functions give."""
+    point = p[0]
+    pn = simplex(1, point.shape[0], seed)[0]
+    if zero_mode and len(pn) > 1:  # a mode the backbone ruled out stays at 0
+        pn[0] = 0.0
+        pn /= pn.sum()
+    symbolic, fused = scores_one_row(point, pn, w, DEFAULT_EPS)
+    np.testing.assert_allclose(symbolic.numpy(), trajectory_scores(point[None])[0], rtol=0, atol=1e-14)
+    if w is None:
+        assert fused is None
+    else:
+        want = fuse(pn[None], symbolic.numpy()[None], w)[0]
+        np.testing.assert_allclose(fused.numpy(), want, rtol=0, atol=1e-14)
+
+
+def test_one_row_fast_path_keeps_the_checked_errors_and_warnings() -> None:
+    with pytest.raises(ValueError, match="point_probability"):
+        scores_one_row(np.full((2, 3), 1.5), np.array([0.5, 0.5]), 1.0, DEFAULT_EPS)
+    with pytest.warns(UserWarning, match="renormalising"):
+        _, fused = scores_one_row(np.full((2, 3), 0.5), np.array([0.2, 0.2]), 1.0, DEFAULT_EPS)
+    np.testing.assert_allclose(fused.numpy(), [0.5, 0.5])
+    with pytest.raises(ValueError, match="finite"):
+        scores_one_row(np.full((2, 3), 0.5), np.array([0.5, 0.5]), float("nan"), DEFAULT_EPS)

@@ -78,9 +78,11 @@ def test_nearest_distance_pair_path_drops_only_redundant_ends(seed: int, scale: 
     boundary = shapely.union_all([shapely.LinearRing(r) for r in rings])
     want = shapely.distance(boundary, pts).reshape(len(centers), len(offsets))
     np.testing.assert_allclose(got, want, atol=1e-9)
-    near = kernels.near_pairs(centers, edges, 2 * radius + 1e-9)
-    r, c = kernels._drop_redundant_ends(centers, edges, near.rows, near.cols, radius)
+    near = kernels.near_pairs(centers, edges, 2 * radius + 1e-9)  # every pair within the window
+    pruned = kernels.near_pairs(centers, edges, 2 * radius + 1e-9, radius=radius)  # redundant end pairs dropped
+    r, c = pruned.rows, pruned.cols
     assert len(r) <= len(near.rows) and set(r.tolist()) == set(range(len(centers)))  # every centre keeps a pair
+    np.testing.assert_array_equal(pruned.dmin, near.dmin)
     full = kernels._row_min(kernels._pair_d2(centers, offsets, edges, near.rows, near.cols), near.rows)[1]
     kept = kernels._row_min(kernels._pair_d2(centers, offsets, edges, r, c), r)[1]
     np.testing.assert_allclose(np.sqrt(kept), np.sqrt(full), atol=1e-12)

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from tracs_plugins.reports.figures import save_csv
-from tracs_plugins.reports.run_data import ReportError, ReportRun, load_forecasts, load_other_agents
+from tracs_plugins.reports.run_data import ReportError, ReportRun, load_case_inputs
 from tracs_plugins.reports.table1 import DEFAULT_METRICS, convention_line, table1_frame, write_table1
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
@@ -101,8 +101,7 @@ def _fig4(run: ReportRun, out: Path, scenarios: Sequence[str], metric: str, pred
     from tracs_plugins.reports.case_study import compute_case, plot_case
 
     made = []
-    forecasts = load_forecasts(run, scenarios, predictions)
-    others = load_other_agents(run, scenarios)
+    forecasts, others = load_case_inputs(run, scenarios, predictions)
     present = set(run.results["scenario_id"].astype(str))
     for sid in scenarios:
         if sid not in present:

@@ -20,7 +20,7 @@ import numpy as np
 
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
 
-__all__ = ["ReportError", "ReportRun", "load_run", "load_forecasts", "load_other_agents"]
+__all__ = ["ReportError", "ReportRun", "load_run", "load_case_inputs", "load_forecasts"]
 
 
 class ReportError(ValueError):
@@ -164,24 +164,28 @@ def _from_submission(path: Path, rows: Mapping[str, int], results: ScenarioResul
     return out
 
 
-def load_forecasts(
+def load_case_inputs(
     run: ReportRun, scenario_ids: Sequence[str], predictions: Any = None
-) -> dict[str, np.ndarray]:
-    """``{scenario_id: [K, T, 2]}`` candidate trajectories (global frame, the results' mode order).
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """What Fig. 4 needs per scenario: ``{id: [K, T, 2]}`` candidates (global frame, the results'
+    mode order) and ``{id: OtherAgentsForecast}`` (one row) of the backbone's other agents.
 
-    Sources, first that has the scenario wins: ``predictions`` (the callback's gathered
-    ``(scenario ids, track ids, trajectories, probabilities)``), the run's prediction
-    cache, its ``submission.parquet``. Scenarios none of them holds are left out.
+    Candidates, first source that has the scenario wins: ``predictions`` (the callback's
+    gathered ``(scenario ids, track ids, trajectories, probabilities)``), the run's
+    prediction cache, its ``submission.parquet``. Other agents only a prediction cache
+    keeps, and only runs that scored with them (``run_info.json``'s ``other_agents``) are
+    looked up. The cache is read at most once. Scenarios no source holds are left out.
     """
     index = {str(s): i for i, s in enumerate(run.results["scenario_id"])}
     wanted = {s: index[s] for s in scenario_ids if s in index}
     out: dict[str, np.ndarray] = {}
+    others: dict[str, Any] = {}
     if predictions is not None:
         sids, _, traj, _ = predictions
         pos = {str(s): i for i, s in enumerate(sids)}
         out.update({s: np.asarray(traj[pos[s]], dtype=np.float64) for s in wanted if s in pos})
     missing = {s: i for s, i in wanted.items() if s not in out}
-    if missing and run.cache_dir is not None:
+    if run.cache_dir is not None and (missing or run.info.get("other_agents")):
         from tracs_plugins.cache import load_cache
 
         forecast = load_cache(run.cache_dir).forecast
@@ -189,23 +193,15 @@ def load_forecasts(
         traj = forecast.trajectories
         out.update({s: traj[pos[s]].double().numpy() for s in missing if s in pos})
         missing = {s: i for s, i in missing.items() if s not in out}
+        if forecast.other_agents is not None:
+            others = {s: forecast.rows(pos[s], pos[s] + 1).other_agents for s in wanted if s in pos}
     if missing and (run.results_dir / "submission.parquet").is_file():
         out.update(_from_submission(run.results_dir / "submission.parquet", missing, run.results))
-    return out
+    return out, others
 
 
-def load_other_agents(run: ReportRun, scenario_ids: Sequence[str]) -> dict[str, Any]:
-    """``{scenario_id: OtherAgentsForecast}`` (one row each) of the backbone's other-agent predictions.
-
-    Only a prediction cache keeps them (``submission.parquet`` and the callback's gathered
-    predictions hold the focal agent only); scenarios without them are left out.
-    """
-    if run.cache_dir is None:
-        return {}
-    from tracs_plugins.cache import load_cache
-
-    forecast = load_cache(run.cache_dir).forecast
-    if forecast.other_agents is None:
-        return {}
-    pos = {str(s): i for i, s in enumerate(forecast.scenario_id)}
-    return {s: forecast.rows(pos[s], pos[s] + 1).other_agents for s in scenario_ids if s in pos}
+def load_forecasts(
+    run: ReportRun, scenario_ids: Sequence[str], predictions: Any = None
+) -> dict[str, np.ndarray]:
+    """``{scenario_id: [K, T, 2]}`` candidate trajectories (see :func:`load_case_inputs`)."""
+    return load_case_inputs(run, scenario_ids, predictions)[0]

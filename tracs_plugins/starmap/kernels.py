@@ -185,12 +185,9 @@ def near_pairs(
     leaves many pairs, balls of ``BLOCK`` consecutive centres prune further. ``ball_dg``:
     :func:`_ball` of the centres and edges, if known.
 
-    With ``radius`` (R, the largest sample offset) a pair whose every sample's nearest
-    point on the edge is the same end vertex v (the centre projects more than R/|u|
-    beyond it) is dropped when another candidate edge of the centre has v as an end and
-    is not such a pair itself: that edge is at least as near to every sample (it holds
-    v). Ring vertices are shared by two edges, so near a polygon's vertex this halves the
-    pairs. (Only on the direct path: few centre x edge pairs.)
+    With ``radius`` (R, the largest sample offset) the end pairs that cannot change a
+    sample's minimum are dropped (:func:`_drop_redundant_ends`): ring vertices are shared by
+    two edges, so near a polygon this removes about 40% of the pairs. ``dmin`` is unchanged.
     """
     m = len(centers)
     _, rho0, dg0 = _ball(centers, edges) if ball_dg is None else ball_dg
@@ -206,16 +203,18 @@ def near_pairs(
         d = np.sqrt(point_segment_d2(centers[:, 0:1], centers[:, 1:2], seg))
         dmin = _MIN(d, axis=1)
         keep = d <= (dmin + window)[:, None]
-        if radius is not None and k > 1 and np.count_nonzero(keep) > m:  # some centre has several
-            keep &= ~_dominated(centers[:, 0:1], centers[:, 1:2], seg, radius, edges[cand])
         rows, local = keep.nonzero()
-        return NearPairs(rows, cand[local], dmin)
-    rows, cols, _ = _candidates(centers, edges, keep_ball, keep_block)
-    seg = tuple(v[cols] for v in _split(edges))
-    d = np.sqrt(point_segment_d2(centers[rows, 0], centers[rows, 1], seg))
-    dmin = np.minimum.reduceat(d, _starts(rows))  # every centre has >= 1 pair (its block's nearest edge)
-    keep = d <= dmin[rows] + window
-    return NearPairs(rows[keep], cols[keep], dmin)
+        cols = cand[local]
+    else:
+        rows, cols, _ = _candidates(centers, edges, keep_ball, keep_block)
+        seg = tuple(v[cols] for v in _split(edges))
+        d = np.sqrt(point_segment_d2(centers[rows, 0], centers[rows, 1], seg))
+        dmin = np.minimum.reduceat(d, _starts(rows))  # every centre has >= 1 pair (its block's nearest edge)
+        keep = d <= dmin[rows] + window
+        rows, cols = rows[keep], cols[keep]
+    if radius is not None and len(rows) > m:  # some centre has several pairs
+        rows, cols = _drop_redundant_ends(centers, edges, rows, cols, radius)
+    return NearPairs(rows, cols, dmin)
 
 
 def _end_classes(px, py, seg, radius) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
@@ -227,22 +226,6 @@ def _end_classes(px, py, seg, radius) -> tuple[np.ndarray, np.ndarray]:  # noqa:
     t0 = ((px - ax) * ux + (py - ay) * uy) / np.where(ok, den, 1.0)
     slack = radius / np.sqrt(np.where(ok, den, 1.0))
     return ~ok | (t0 + slack <= 0.0), ok & (t0 - slack >= 1.0)
-
-
-def _dominated(px: np.ndarray, py: np.ndarray, seg: tuple, radius: float, cand: np.ndarray) -> np.ndarray:
-    """``[M, k]`` the pairs (centre ``(px, py) [M, 1]``, candidate edge ``cand [k, 4]``, ``seg`` its
-    columns ``[1, k]``) that :func:`near_pairs` may drop (see there)."""
-    k = len(cand)
-    at_a, at_b = _end_classes(px, py, seg, radius)
-    solid = ~(at_a | at_b)
-    a, b = cand[:, :2], cand[:, 2:]
-    other = ~np.eye(k, dtype=bool)
-
-    def holds(v: np.ndarray) -> np.ndarray:  # [k, k]: edge j has vertex v_i as an end (j != i)
-        out = _ALL(v[:, None] == a[None], axis=-1) | _ALL(v[:, None] == b[None], axis=-1)
-        return (out & other).astype(np.float64)
-
-    return (at_a & (solid @ holds(a).T > 0)) | (at_b & (solid @ holds(b).T > 0))
 
 
 def _pair_d2(
@@ -286,8 +269,8 @@ def _drop_redundant_ends(
     :func:`_end_classes`) measures ``|p - v|``: the same as another such pair of the centre at
     v (polygon vertices are shared by two edges, so far from a polygon most pairs come twice),
     and never less than a pair of the centre whose edge holds v and is not at an end (that
-    edge is at least as near to every sample). Both are dropped, as :func:`near_pairs` does
-    for the second kind on its direct path; the minima over the remaining pairs are the same.
+    edge is at least as near to every sample). Both are dropped; the minima over the
+    remaining pairs are the same, and every centre keeps at least one pair.
     """
     seg = tuple(v[cols] for v in _split(edges))
     at_a, at_b = _end_classes(centers[rows, 0], centers[rows, 1], seg, radius)
@@ -426,8 +409,6 @@ def nearest_distance(
     if rows is not None and not _ALL(rows):
         keep = rows[r]
         r, c = r[keep], c[keep]
-    if not single and len(r):
-        r, c = _drop_redundant_ends(centers, edges, r, c, radius)
     if single and len(r) == m:
         np.sqrt(_pair_d2_classified(centers, offsets, edges, r, c, radius), out=out)
     elif single and len(r):

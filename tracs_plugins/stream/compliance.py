@@ -23,7 +23,6 @@ The compiled program then runs on the atoms, eq. 3 and eq. 4 follow. The result 
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -37,7 +36,7 @@ import torch
 from tracs_plugins.constants import AV2_HISTORY_STEPS
 from tracs_plugins.scene import Scene, load_scene
 from tracs_plugins.scorer import Rules, StarMapSettings, TraCSScorer
-from tracs_plugins.scoring import _FUSE_FLOOR, DEFAULT_EPS, fuse, trajectory_scores
+from tracs_plugins.scoring import DEFAULT_EPS, scores_one_row
 from tracs_plugins.sources import Normal
 from tracs_plugins.starmap import SceneFeatures, StarMapConfig
 from tracs_plugins.starmap.agents import AgentStates
@@ -53,7 +52,6 @@ from .frames import Frame, StreamError, focal_class_of
 
 __all__ = ["ComplianceStream", "StreamScores", "map_scene"]
 
-_MIN, _MAX, _SUM = np.minimum.reduce, np.maximum.reduce, np.add.reduce
 
 _TOKENS = itertools.count()
 
@@ -222,7 +220,7 @@ class ComplianceStream:
                 f"frames must arrive in time order: timestep {frame.timestep} after {self._last_timestep}; "
                 "call reset() to start over"
             )
-        focal_class = focal_class_of(frame, self.focal_track_id)
+        focal_class = focal_class_of(frame, self.focal_track_id)  # also checks that the focal agent is there
         history = self._add(frame)
         feats = SceneFeatures(
             scenario_id=self.scenario_id,
@@ -259,7 +257,7 @@ class ComplianceStream:
         k, t = traj.shape[:2]
         point = self._point_probability(sources, k, t)
         weight = self.w if w is None else float(w)
-        symbolic, fused = _eq3_eq4(point, frame.probabilities, weight, self.scorer.eps)
+        symbolic, fused = scores_one_row(point, frame.probabilities, weight, self.scorer.eps)
         self._last_timestep = frame.timestep
         return StreamScores(frame.timestep, torch.from_numpy(point), symbolic, fused, weight, recomputed,
                             time.perf_counter() - t0)
@@ -324,56 +322,6 @@ class ComplianceStream:
             return (motion, a.last_position[cls].tobytes(), a.last_velocity[cls].tobytes(),
                     a.lag_steps[cls].tobytes())
         return motion
-
-
-def _eq3_eq4(point: np.ndarray, p_neural: np.ndarray, weight: float | None, eps: float
-             ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Eq. 3 (and eq. 4 with a weight) for one frame's ``[K, T]`` P(C), in NumPy.
-
-    The formulas of :func:`~tracs_plugins.scoring.trajectory_scores` and
-    :func:`~tracs_plugins.scoring.fuse` on one row, without their per-call tensor checks
-    (a few hundred microseconds on ``[1, 6]``, more than the arithmetic). Inputs those
-    checks would reject or renormalise (P(C) outside [0, 1] or not finite; mode
-    probabilities not summing to 1) go through the checked functions, for their errors
-    and warnings. Same numbers up to rounding (~1e-16).
-    """
-    k, t = point.shape
-    if not (k and t and _MIN(point, axis=None) >= -1e-6 and _MAX(point, axis=None) <= 1 + 1e-6):  # NaN fails too
-        symbolic = trajectory_scores(torch.from_numpy(point)[None], eps=eps)[0]
-        ps = symbolic.numpy()
-    else:
-        log_p = np.maximum(point, eps)
-        np.minimum(log_p, 1.0, out=log_p)
-        np.log(log_p, out=log_p)
-        mean_log = _SUM(log_p, axis=1)
-        mean_log /= t
-        top = _MAX(mean_log)
-        shifted = mean_log - top
-        ps = np.exp(shifted - np.log(_SUM(np.exp(shifted))))
-        symbolic = torch.from_numpy(ps)
-    if weight is None:
-        return symbolic, None
-    pn = p_neural
-    if not (len(pn) == k and abs(_SUM(pn) - 1.0) <= 1e-4 and _MIN(pn) >= 0 and _MAX(pn) <= 1 + 1e-4):
-        wt = torch.as_tensor(weight, dtype=torch.float64).expand(1)
-        return symbolic, fuse(torch.from_numpy(np.array(pn))[None], symbolic[None], wt,
-                              on_unnormalized="renormalize")[0]
-    if not math.isfinite(weight):
-        raise ValueError(f"Expected `w` to be finite but got {weight}")
-    if _MIN(pn) > 0:
-        log_pn = np.log(pn)
-    else:  # the pool never revives a mode the backbone ruled out: log 0 = -inf
-        with np.errstate(divide="ignore"):
-            log_pn = np.log(pn)
-    logits = np.maximum(ps, _FUSE_FLOOR)
-    np.log(logits, out=logits)
-    logits -= math.log(1.0 / k)
-    logits *= weight
-    logits += log_pn
-    logits -= _MAX(logits)
-    np.exp(logits, out=logits)
-    logits /= _SUM(logits)
-    return symbolic, torch.from_numpy(logits)
 
 
 class _AgentTable:
