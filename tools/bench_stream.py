@@ -13,10 +13,11 @@ from-scratch path just filled). Pinned to one core, one torch thread. Wall time
 (``perf_counter``) and the thread's CPU time (``thread_time``: without the waits for a busy
 core) are both reported. The last line is the speed-up of the ``loop`` protocol (ratio of
 the median wall per-frame latencies, from scratch / stream); the line before it, the
-``interleaved`` one.
+``interleaved`` one. With several ``--scenario`` folders (a sweep, e.g. generated scenes) each
+is reported as above, then a summary; the last two lines are then the worst scenario's ratios.
 
-    .venv/bin/python tools/bench_stream.py [--scenario DIR] [--rules all] [--modes 6] [--steps 60]
-        [--history 50] [--passes 3]
+    .venv/bin/python tools/bench_stream.py [--scenario DIR [DIR ...]] [--rules all] [--modes 6]
+        [--steps 60] [--history 50] [--passes 3]
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "av2" 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--scenario", type=Path, default=None, help="scenario folder (default: the shared real one)")
+    parser.add_argument("--scenario", type=Path, nargs="+", default=None,
+                        help="scenario folder(s) (default: the shared real one); several: a sweep, one summary")
     parser.add_argument("--rules", default="all")
     parser.add_argument("--modes", type=int, default=6)
     parser.add_argument("--steps", type=int, default=60)
@@ -61,13 +63,32 @@ def main() -> int:
         core = min(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {core})
     torch.set_num_threads(1)
-    scenario = args.scenario
-    if scenario is None:
+    scenarios = args.scenario
+    if scenarios is None:
         dirs = sorted(SHARED.iterdir()) if SHARED.is_dir() else []
         if not dirs:
             print(f"no scenario given and none found under {SHARED}; pass --scenario DIR", file=sys.stderr)
             return 2
-        scenario = dirs[0]
+        scenarios = dirs[:1]
+    results = [bench_one(scenario, args) for scenario in scenarios]
+    if len(results) > 1:
+        print(f"sweep over {len(results)} scenarios (median per-frame latencies; ratio = from scratch / stream):")
+        for r in results:
+            print(f"  {r['scenario']}: stream p50 {r['loop_p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms; "
+                  f"loop {r['loop']:.2f}x, interleaved {r['interleaved']:.2f}x")
+        loops = np.array([r["loop"] for r in results])
+        inter = np.array([r["interleaved"] for r in results])
+        print(f"  loop: min {loops.min():.2f}x, median {np.median(loops):.2f}x; interleaved: min {inter.min():.2f}x, "
+              f"median {np.median(inter):.2f}x; worst stream p99 {max(r['p99_ms'] for r in results):.2f} ms; "
+              f"largest difference {max(r['worst'] for r in results):.3g}")
+        print(f"speed-up interleaved, worst of {len(results)} scenarios: {inter.min():.2f}x")
+        print(f"speed-up (median per-frame latency, from scratch / stream, each in its own loop), "
+              f"worst of {len(results)} scenarios: {loops.min():.2f}x")
+    return 0
+
+
+def bench_one(scenario: Path, args: argparse.Namespace) -> dict:
+    """Both protocols on one scenario; prints its report, returns its key figures."""
     scene = load_scene(scenario)
     if args.candidates == "fan":
         def make(t: int, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -141,7 +162,16 @@ def main() -> int:
     print(f"largest difference stream vs from scratch (P(C), fused), every frame of both protocols: {worst:.3g}")
     print(f"speed-up interleaved (median per-frame latency, from scratch / stream): {ratios['interleaved']:.2f}x")
     print(f"speed-up (median per-frame latency, from scratch / stream, each in its own loop): {ratios['loop']:.2f}x")
-    return 0
+    loop_stream = latency_summary(loop_s["stream"])
+    inter_stream = latency_summary(inter["stream"])
+    return {
+        "scenario": scene.scenario_id,
+        "loop": ratios["loop"],
+        "interleaved": ratios["interleaved"],
+        "loop_p50_ms": loop_stream["p50_ms"],
+        "p99_ms": max(loop_stream["p99_ms"], inter_stream["p99_ms"]),
+        "worst": worst,
+    }
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
 """The cold path's shortcuts give what the plain formulas give.
 
-- ``kernels.nearest_distance`` on polygon rings (vertices shared by two edges, so end pairs are
-  dropped in favour of the edge through that end), with skipped rows, against shapely; and on
-  many centres and rings (the per-centre pair path, which drops redundant end pairs).
+- ``kernels.nearest_distance`` on polygon rings (vertices shared by two edges), with skipped
+  rows, against shapely; and on many centres along a path near many rings (the compiled
+  kernel's block and per-centre pruning).
 - ``MapFeature.nearest_edges`` (distances without selecting members or building a union)
   against the distance to the whole type's union, valid and invalid members alike.
 - ``agent_states_from_scene`` (each class read on first use) against a per-track loop.
@@ -61,10 +61,9 @@ def test_nearest_distance_on_rings_is_exact(seed: int, scale: float, skip: bool)
 
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 10_000), st.floats(0.05, 1.5), st.booleans())
-def test_nearest_distance_pair_path_drops_only_redundant_ends(seed: int, scale: float, snap: bool) -> None:
-    """Many centres and edges (the per-centre pair path, where end pairs at a shared vertex and
-    end pairs dominated by an edge through the vertex are dropped): still shapely's distances,
-    and bitwise what the kept-everything minimum gives."""
+def test_nearest_distance_block_pruning_is_exact(seed: int, scale: float, snap: bool) -> None:
+    """Many centres and edges (blocks of consecutive centres prune the edges, then each centre
+    its own): shapely's distances, and what the unpruned minimum over every edge gives."""
     rng = np.random.default_rng(seed)
     rings = _rings(rng, int(rng.integers(3, 9)), snap)
     edges = np.concatenate([np.concatenate([r, np.roll(r, -1, axis=0)], axis=1) for r in rings])
@@ -72,20 +71,14 @@ def test_nearest_distance_pair_path_drops_only_redundant_ends(seed: int, scale: 
     steps = rng.normal(0, 1.0, (int(rng.integers(300, 500)), 2))
     centers = start + np.cumsum(steps, axis=0) * 0.3  # a wandering path: consecutive centres are close
     offsets = rng.normal(0, scale, (int(rng.integers(2, 12)), 2))
-    radius = kernels._radius(offsets)
     got = kernels.nearest_distance(centers, offsets, edges)
     pts = shapely.points((centers[:, None, :] - offsets[None]).reshape(-1, 2))
     boundary = shapely.union_all([shapely.LinearRing(r) for r in rings])
     want = shapely.distance(boundary, pts).reshape(len(centers), len(offsets))
     np.testing.assert_allclose(got, want, atol=1e-9)
-    near = kernels.near_pairs(centers, edges, 2 * radius + 1e-9)  # every pair within the window
-    pruned = kernels.near_pairs(centers, edges, 2 * radius + 1e-9, radius=radius)  # redundant end pairs dropped
-    r, c = pruned.rows, pruned.cols
-    assert len(r) <= len(near.rows) and set(r.tolist()) == set(range(len(centers)))  # every centre keeps a pair
-    np.testing.assert_array_equal(pruned.dmin, near.dmin)
-    full = kernels._row_min(kernels._pair_d2(centers, offsets, edges, near.rows, near.cols), near.rows)[1]
-    kept = kernels._row_min(kernels._pair_d2(centers, offsets, edges, r, c), r)[1]
-    np.testing.assert_allclose(np.sqrt(kept), np.sqrt(full), atol=1e-12)
+    every = np.repeat(np.arange(len(centers)), len(edges)), np.tile(np.arange(len(edges)), len(centers))
+    full = kernels._pair_d2(centers, offsets, edges, *every).reshape(len(centers), len(edges), -1)
+    np.testing.assert_array_equal(got, np.sqrt(full.min(axis=1)))  # the same formula: bitwise
 
 
 @pytest.mark.parametrize("seed", range(40))

@@ -45,6 +45,29 @@ def test_inside_is_exact(seed: int, scale: float) -> None:
     np.testing.assert_array_equal(got, want)
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.5, 1.0, 2.0]), st.booleans())
+def test_inside_is_exact_on_the_boundary(seed: int, step: float, holes: bool) -> None:
+    """Snapped geometry: samples land on edges, on vertices and on the lines through them (the
+    crossing count's degenerate cases, which must fall back to shapely's exact test)."""
+    rng = np.random.default_rng(seed)
+    parts = [shapely.Polygon(np.round(rng.uniform(-6, 6, (int(rng.integers(3, 7)), 2)))) for _ in range(3)]
+    area = shapely.union_all([shapely.make_valid(p) for p in parts])
+    if holes:
+        area = area.difference(shapely.box(*np.round(rng.uniform(-3, 0, 2)), *np.round(rng.uniform(0, 3, 2))))
+    area = shapely.multipolygons([g for g in shapely.get_parts(area) if g.geom_type == "Polygon"])
+    if area.is_empty:
+        return
+    shapely.prepare(area)
+    centers = np.round(rng.uniform(-7, 7, (60, 2)) / step) * step
+    offsets = np.round(rng.normal(0, 1.0, (9, 2)) / step) * step
+    offsets[0] = 0.0
+    got = kernels.inside(area, centers, offsets, boundary_edges(area))
+    pts = (centers[:, None, :] - offsets[None]).reshape(-1, 2)
+    want = shapely.contains_xy(area, pts[:, 0], pts[:, 1]).reshape(got.shape)
+    np.testing.assert_array_equal(got, want)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.floats(0.0, 2.0))
 def test_segment_hits_match_shapely(seed: int, scale: float) -> None:

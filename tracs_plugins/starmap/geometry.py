@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from . import kernels
+from . import compiled
 
 __all__ = [
     "MapFeature",
@@ -507,7 +507,7 @@ class MapFeature:
         if ring is None or not len(ring[0]):
             return None
         segs, owner = ring
-        dg = np.sqrt(kernels.point_segment_d2(g[0], g[1], (segs[:, 0], segs[:, 1], segs[:, 2], segs[:, 3])))
+        dg = compiled.point_edge_distances(float(g[0]), float(g[1]), np.ascontiguousarray(segs, dtype=np.float64))
         keep = (dg - rho <= np.minimum.reduce(dg) + rho + window).nonzero()[0]
         which = np.zeros(m.count, dtype=bool)
         which[owner[keep]] = True

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from . import kernels
+from . import compiled, kernels
 from ._lazy import lazy
 from .agents import AgentSet
 from .config import StarMapConfig
@@ -354,6 +354,7 @@ class AgentProbe:
         self.s = states
         self.config = config
         self.r = agents.radius
+        self._agents = agents
         valid = agents.valid  # [A, T]
         # invalid agents are parked far away (finite); `_parked`: some agent is, at some step
         self._parked = not np.logical_and.reduce(valid, axis=None)
@@ -489,27 +490,33 @@ class AgentProbe:
     def _flat(self, v: np.ndarray) -> np.ndarray:
         return v.reshape(self.k * self.t, -1)
 
-    def _min_dist(self, idx: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """``[K, T, N]`` distance to the nearest disc (0 inside)."""
-        absent = float(self.config.absent_distance)
-        if len(idx) == 0:
-            return np.full((self.k, self.t, self._n), absent)
-        d2 = self._d2(idx, pts)
-        d = d2[0] if len(idx) == 1 else np.minimum.reduce(d2, axis=0)
-        np.sqrt(d, out=d)
-        d -= self.r
-        np.maximum(d, 0.0, out=d)
-        if self._parked:
-            d = np.where(d > _FAR / 2, absent, d)  # no valid agent at that step: the absent default
-        return d
+    @lazy
+    def _compiled_inputs(self) -> tuple[np.ndarray, ...]:
+        """The agents' arrays as :func:`compiled.agent_min_distance` takes them (contiguous)."""
+        c = np.ascontiguousarray
+        return (
+            c(self._agents.positions, dtype=np.float64),
+            c(self._std, dtype=np.float64),
+            c(self._z, dtype=np.float64),
+            c(self.valid, dtype=bool),
+        )
+
+    def _min_dist(self, pts: np.ndarray) -> np.ndarray:
+        """``[K, T, N]`` distance to the nearest disc (0 inside; the absent default where no agent is valid)."""
+        return compiled.agent_min_distance(
+            np.ascontiguousarray(pts.reshape(self.k, self.t, 2), dtype=np.float64),
+            *self._compiled_inputs,
+            float(self.r),
+            float(self.config.absent_distance),
+        )
 
     @lazy
     def dist_x(self) -> np.ndarray:
-        return self._min_dist(self._nearest, self.s.x)
+        return self._min_dist(self.s.x)
 
     @lazy
     def dist_next(self) -> np.ndarray:
-        return self._min_dist(self._nearest, self.s.next)
+        return self._min_dist(self.s.next)
 
     def _any_within(self, idx: np.ndarray, d2: np.ndarray | None) -> np.ndarray:
         if d2 is None or len(idx) == 0:

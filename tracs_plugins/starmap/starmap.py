@@ -26,6 +26,7 @@ from tracs_plugins.vocabulary import (
     lookup,
 )
 
+from . import compiled
 from .config import StarMapConfig
 from .errors import StarMapError
 from .features import SceneFeatures
@@ -308,16 +309,16 @@ class StarMap:
         return MapProbe(mf, states, self.map_offsets(feature), self.config)
 
     def _moments(self, samples: np.ndarray, kind: SourceKind, shape: tuple[int, int]) -> Any:
-        """Mean (and, for densities, std) over the samples: ``ndarray.mean``/``std``'s own operations, unwrapped."""
+        """Mean (and, for densities, std) over the samples, in one compiled pass (:func:`compiled.sample_moments`)."""
         n = samples.shape[1]
-        total = np.add.reduce(samples, axis=1, dtype=np.float64, keepdims=True)
-        mean = total / n
-        if kind == SourceKind.DENSITY:
-            ddof = self.config.std_ddof if n > self.config.std_ddof else 0
-            dev = samples - mean
-            dev *= dev
-            var = np.add.reduce(dev, axis=1) / max(n - ddof, 0)
-            return Normal(mean.reshape(shape), np.sqrt(var).reshape(shape))
+        density = kind == SourceKind.DENSITY
+        ddof = self.config.std_ddof if n > self.config.std_ddof else 0
+        values = samples if samples.flags.c_contiguous else np.ascontiguousarray(samples)
+        if values.dtype != np.float64 and values.dtype != np.bool_:
+            values = values.astype(np.float64)
+        mean, std = compiled.sample_moments(values, int(ddof), density)
+        if density:
+            return Normal(mean.reshape(shape), std.reshape(shape))
         return mean.reshape(shape)
 
 
