@@ -78,7 +78,8 @@ def test_nearest_distance_block_pruning_is_exact(seed: int, scale: float, snap: 
     np.testing.assert_allclose(got, want, atol=1e-9)
     every = np.repeat(np.arange(len(centers)), len(edges)), np.tile(np.arange(len(edges)), len(centers))
     full = kernels._pair_d2(centers, offsets, edges, *every).reshape(len(centers), len(edges), -1)
-    np.testing.assert_array_equal(got, np.sqrt(full.min(axis=1)))  # the same formula: bitwise
+    # end pairs take the clamped formula's own numbers, interior pairs the line distance (~1e-16 relative)
+    np.testing.assert_allclose(got, np.sqrt(full.min(axis=1)), rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("seed", range(40))

@@ -68,6 +68,27 @@ def test_inside_is_exact_on_the_boundary(seed: int, step: float, holes: bool) ->
     np.testing.assert_array_equal(got, want)
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.25, 0.5, 1.0]), st.floats(0.0, 1.0))
+def test_inside_of_a_path_is_exact(seed: int, step: float, scale: float) -> None:
+    """Consecutive centres (a wandering path, snapped: links through vertices, along edges and
+    ending on the boundary), tested as a chain from few exact anchors: shapely's answers."""
+    rng = np.random.default_rng(seed)
+    parts = [shapely.Polygon(np.round(rng.uniform(-6, 6, (int(rng.integers(3, 8)), 2)))) for _ in range(4)]
+    area = shapely.union_all([shapely.make_valid(p) for p in parts])
+    area = shapely.multipolygons([g for g in shapely.get_parts(area) if g.geom_type == "Polygon"])
+    if area.is_empty:
+        return
+    shapely.prepare(area)
+    moves = np.round(rng.normal(0, 1.5, (int(rng.integers(30, 200)), 2)) / step) * step
+    centers = np.clip(np.cumsum(moves, axis=0), -8, 8)
+    offsets = rng.normal(0, scale, (int(rng.integers(1, 6)), 2))
+    got = kernels.inside(area, centers, offsets, boundary_edges(area))
+    pts = (centers[:, None, :] - offsets[None]).reshape(-1, 2)
+    want = shapely.contains_xy(area, pts[:, 0], pts[:, 1]).reshape(got.shape)
+    np.testing.assert_array_equal(got, want)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 10_000), st.floats(0.0, 2.0))
 def test_segment_hits_match_shapely(seed: int, scale: float) -> None:

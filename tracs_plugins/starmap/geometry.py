@@ -99,8 +99,8 @@ def _usable(g: np.ndarray) -> np.ndarray:
 def check_members(requests: list[tuple[Members, np.ndarray]]) -> None:
     """Make and check (``Members.usable``) the polygons of several ring member sets in one batch.
 
-    ``requests``: ``(members, idx)`` pairs (``idx`` sorted and unique per pair; a member set may
-    appear once). The same polygons and answers as each set's own check, with one
+    ``requests``: ``(members, idx)`` pairs (``idx`` may repeat members; a member set may appear
+    once). The same polygons and answers as each set's own check, with one
     ``from_ragged_array``, ``is_valid_reason`` and ``area`` call for all of them: a cold scene
     asks a few members of each of several area types.
     """
@@ -109,7 +109,7 @@ def check_members(requests: list[tuple[Members, np.ndarray]]) -> None:
         if m._rings is not None and len(idx):
             missing = idx[m._usable[idx] < 0]
             if len(missing):
-                todo.append((m, missing))
+                todo.append((m, np.unique(missing)))
     if len(todo) < 2:
         for m, idx in todo:
             m._check(idx)
@@ -507,22 +507,14 @@ class MapFeature:
         if ring is None or not len(ring[0]):
             return None
         segs, owner = ring
-        dg = compiled.point_edge_distances(float(g[0]), float(g[1]), np.ascontiguousarray(segs, dtype=np.float64))
-        keep = (dg - rho <= np.minimum.reduce(dg) + rho + window).nonzero()[0]
-        which = np.zeros(m.count, dtype=bool)
-        which[owner[keep]] = True
-        return segs[keep], dg[keep], which.nonzero()[0]
+        keep, dg, which = compiled.nearest_candidates(float(g[0]), float(g[1]), float(rho), float(window), segs, owner, m.count)
+        return segs[keep], dg, which
 
     def inside_members(self, lo: Any, hi: Any) -> np.ndarray:
         """The members whose bounding box meets the box ``[lo, hi]`` (``(x, y)`` pairs; members only)."""
         (lx, ly), (hx, hy) = lo, hi
         tx, ty = 1e-9 * (1.0 + max(-lx, hx)), 1e-9 * (1.0 + max(-ly, hy))  # (rounding)
-        b = self.members.bounds
-        meets = b[:, 0] <= hx + tx
-        meets &= b[:, 1] <= hy + ty
-        meets &= b[:, 2] >= lx - tx
-        meets &= b[:, 3] >= ly - ty
-        return meets.nonzero()[0]
+        return compiled.boxes_meeting(self.members.bounds, lx - tx, ly - ty, hx + tx, hy + ty)
 
     def local(self, lo: Any, hi: Any, distance: bool, sel: np.ndarray | None = None) -> LocalArea:
         """What inside tests or distances need for points in the box ``[lo, hi]`` (an area type;

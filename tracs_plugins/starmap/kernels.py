@@ -77,10 +77,12 @@ def center_edge_distance(centers: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def _radius(offsets: np.ndarray) -> float:
+    """The largest ``|d_n|`` (``hypot``: offsets of 1e-200 m square to 0, and a radius of 0 would
+    let every sample share its state's answer, wrong for a state exactly on a boundary)."""
     if not len(offsets):
         return 0.0
     x, y = offsets[:, 0], offsets[:, 1]  # (per column: a reduction over a length-2 axis is slow)
-    return float(np.sqrt(_MAX(x * x + y * y)))
+    return float(_MAX(np.hypot(x, y)))
 
 
 def _starts(rows: np.ndarray) -> np.ndarray:
@@ -264,7 +266,7 @@ def nearest_distance(
         np.ascontiguousarray(offsets, dtype=np.float64),
         np.ascontiguousarray(near, dtype=np.float64),
         ask,
-        window,
+        float(radius),
         BLOCK,
     )
 

@@ -83,10 +83,8 @@ class _States:
     @lazy
     def box(self) -> tuple[list[float], list[float]]:
         """Bounding box of the positions and next positions: ``[xmin, ymin]``, ``[xmax, ymax]``."""
-        both = np.concatenate([self.x, self.next])
-        x, y = both[:, 0], both[:, 1]  # (per column: a reduction over a length-2 axis is slow)
-        lo, hi = np.minimum.reduce, np.maximum.reduce
-        return [float(lo(x)), float(lo(y))], [float(hi(x)), float(hi(y))]
+        x0, y0, x1, y1 = compiled.box_of_two(self.x, self.next)
+        return [x0, y0], [x1, y1]
 
 
 class MapProbe:
@@ -181,7 +179,8 @@ class MapProbe:
     def pending(self, relations: set[str]) -> list[tuple[Any, np.ndarray]]:
         """``(members, idx)``: the member polygons that computing ``relations`` will check
         (``Members.usable``), for :func:`geometry.check_members` to check with other types' in
-        one batch; nothing is checked here."""
+        one batch; nothing is checked here. ``idx`` may repeat members (usually all are checked
+        already, so only the unchecked ones are deduplicated, there)."""
         m = self.f.members
         if self.f.kind != AREA or m is None or m._rings is None or not m.count:
             return []
@@ -197,7 +196,7 @@ class MapProbe:
             wanted.append(sel if len(sel) <= _FULL_FRACTION * m.count else np.arange(m.count))
         if not wanted:
             return []
-        return [(m, wanted[0] if len(wanted) == 1 else np.unique(np.concatenate(wanted)))]
+        return [(m, wanted[0] if len(wanted) == 1 else np.concatenate(wanted))]  # (check_members dedupes)
 
     def _edge_dist(
         self, pts: np.ndarray, over: np.ndarray | None, around: tuple, near: tuple | None = None
