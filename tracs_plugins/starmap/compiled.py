@@ -1,16 +1,16 @@
 """Compiled per-sample loops (numba) for the kernels whose NumPy form is mostly call overhead.
 
-A state of a candidate trajectory has a handful of edges near it and N = 32 samples: the
-NumPy pair path spends most of its time on the few hundred array calls that find, classify
-and gather those pairs, not on the arithmetic. Here the same pruning and the same clamped
-point-segment formula run as one compiled loop over blocks, centres, pairs and samples.
+A state of a candidate trajectory has a handful of edges near it and N = 32 samples: a NumPy
+pair path spends most of its time on the few hundred array calls that find, classify and
+gather those pairs, not on the arithmetic. Here the same exact pruning runs as one compiled
+loop over balls of states, states, pairs and samples (docs/starmap.md, "Compiled kernels").
 
-The numbers are those of :func:`kernels.point_segment_d2` evaluated the way the NumPy pair path
-forms them (``p = c - d_n`` first, then ``p - a``): the minimum over a superset of the
-candidate edges is exact, so only the per-pair formula decides the result, and it is the same
-sequence of IEEE operations. numba comes with ``av2`` (its rendering uses it); the compiled
-code is cached beside this file (or in numba's user cache where that is read-only), so only
-the first call on a machine compiles (about a second).
+Every kernel gives the answers of the exact formula up to rounding (distances ~1e-16
+relative; inside tests exactly shapely's, deferring the degenerate cases to it; moments
+bit for bit NumPy's). numba comes with ``av2``; the compiled code is cached beside this file
+(or in numba's user cache where that is read-only), so only the first use on a machine
+compiles (about 10 s for all of them) and later processes load it (about 0.4 s). No kernel
+is recursive: numba cannot load a cached recursive function.
 """
 
 from __future__ import annotations
