@@ -16,7 +16,6 @@ offsets = rng.normal(0, 0.3, (16, 2))
 edges = np.concatenate([rng.uniform(-5, 5, (40, 2)), rng.uniform(-5, 5, (40, 2))], axis=1)
 out = [
     C.nearest_distance_blocks(centers, offsets, edges, np.ones(70, dtype=bool), 1.0, 10).sum(),
-    C.within_blocks(centers, edges, 0.8, 10).sum(),
     sum(a.sum() for a in C.inside_flips(centers, offsets, edges, 1.0, 10)),
     C.agent_min_distance(centers[:60].reshape(6, 10, 2), rng.normal(0, 3, (4, 10, 2)), np.ones((4, 10)),
                          rng.normal(0, 1, (4, 16, 2)), np.ones((4, 10), dtype=bool), 0.5, 99.0).sum(),

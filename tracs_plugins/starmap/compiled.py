@@ -30,7 +30,6 @@ __all__ = [
     "point_edge_distances",
     "sample_moments",
     "seg_d2",
-    "within_blocks",
 ]
 
 
@@ -231,44 +230,6 @@ def nearest_distance_blocks(
                     _pair_samples(cx, cy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3], ox, oy, radius, best)
                 for s in range(n):
                     out[i, s] = math.sqrt(best[s])
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def within_blocks(centers: np.ndarray, edges: np.ndarray, radius: float, block: int) -> np.ndarray:
-    """``[M]`` bool: the centre is within ``radius`` of some edge (``dmin <= radius``), exactly.
-
-    A ball of consecutive centres (centroid g, radius rho; ``_OUTER_BLOCKS`` blocks, then each
-    block) keeps only the edges with ``d(g, e) - rho <= radius`` (``d(c, e) >= d(g, e) - rho``),
-    and a centre stops at its first edge within reach.
-    """
-    m = centers.shape[0]
-    e = edges.shape[0]
-    out = np.zeros(m, dtype=np.bool_)
-    if e == 0:
-        return out
-    every = np.arange(e)
-    outer_idx = np.empty(e, dtype=np.intp)
-    idx = np.empty(e, dtype=np.intp)
-    outer = block * _OUTER_BLOCKS
-    for o0 in range(0, m, outer):
-        o1 = min(o0 + outer, m)
-        gx, gy, rho = _ball(centers, o0, o1)
-        k_outer = _near_reach(gx, gy, rho, edges, every, e, radius, outer_idx)
-        if k_outer == 0:
-            continue
-        for b0 in range(o0, o1, block):
-            b1 = min(b0 + block, o1)
-            gx, gy, rho = _ball(centers, b0, b1)
-            k = _near_reach(gx, gy, rho, edges, outer_idx, k_outer, radius, idx)
-            for i in range(b0, b1):
-                cx = centers[i, 0]
-                cy = centers[i, 1]
-                for q in range(k):
-                    j = idx[q]
-                    if math.sqrt(seg_d2(cx, cy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3])) <= radius:
-                        out[i] = True
-                        break
     return out
 
 

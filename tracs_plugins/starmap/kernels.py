@@ -31,7 +31,6 @@ __all__ = [
     "nearest_distance",
     "nearest_tangent",
     "vertex_directions",
-    "within",
     "inside",
     "segment_hits",
     "segment_distance_within",
@@ -313,28 +312,6 @@ def vertex_directions(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pts = np.concatenate([starts, last])
     dirs = np.concatenate([unit, np.zeros((len(last), 2))])
     return np.concatenate([pts, pts], axis=1), dirs
-
-
-def within(centers: np.ndarray, edges: np.ndarray, radius: float, ball: tuple | None = None) -> np.ndarray:
-    """``[M]`` bool: the centre is within ``radius`` of some edge (``dmin <= radius``), exactly.
-
-    Only edges that can come within ``radius`` of the ball of all centres are passed on to
-    :func:`compiled.within_blocks`, which prunes them per block of centres, so states far from
-    every edge (the common case) cost one distance per edge. ``ball``: :func:`_ball` of the centres.
-    """
-    m = len(centers)
-    if m == 0 or len(edges) == 0:
-        return np.zeros(m, dtype=bool)
-    _, rho0, dg0 = _ball(centers, edges) if ball is None else ball
-    near = dg0 - rho0 <= radius + 1e-9  # d(c, e) >= d(g, e) - rho
-    if not _ANY(near):
-        return np.zeros(m, dtype=bool)
-    return compiled.within_blocks(
-        np.ascontiguousarray(centers, dtype=np.float64),
-        np.ascontiguousarray(edges[near], dtype=np.float64),
-        float(radius),
-        BLOCK,
-    )
 
 
 def inside(
