@@ -34,6 +34,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from tracs_plugins.av2io import SceneError, find_scenario_files  # noqa: E402
 from tracs_plugins.scene import load_scene  # noqa: E402
 from tracs_plugins.stream import (  # noqa: E402
     ComplianceStream,
@@ -70,6 +71,12 @@ def main() -> int:
             print(f"no scenario given and none found under {SHARED}; pass --scenario DIR", file=sys.stderr)
             return 2
         scenarios = dirs[:1]
+    for scenario in scenarios:  # every folder checked before minutes go into the first ones
+        try:
+            find_scenario_files(scenario)
+        except SceneError as exc:
+            print(f"bench_stream: {exc}", file=sys.stderr)
+            return 2
     results = [bench_one(scenario, args) for scenario in scenarios]
     if len(results) > 1:
         print(f"sweep over {len(results)} scenarios (median per-frame latencies; ratio = from scratch / stream):")

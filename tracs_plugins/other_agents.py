@@ -32,15 +32,23 @@ Example:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
 from typing import Any
 
 import torch
 
+from tracs_plugins.config_io import closest_names
 from tracs_plugins.constants import AV2_DT
 from tracs_plugins.contracts import OtherAgentsForecast
 
-__all__ = ["AgentSelection", "AUTHORS_SELECTION", "most_probable_others", "select_other_agents"]
+__all__ = [
+    "AgentSelection",
+    "AUTHORS_SELECTION",
+    "agent_selection_from",
+    "most_probable_others",
+    "select_other_agents",
+]
 
 
 @dataclass(frozen=True)
@@ -74,6 +82,49 @@ class AgentSelection:
 
 #: The TraCS authors' selection: moving (> 0.25 m/s), within 25 m, at most 15.
 AUTHORS_SELECTION = AgentSelection()
+
+
+_SELECTION_FIELDS: dict[str, str] = {
+    "min_speed": "a number", "max_distance": "a number", "dt": "a number", "max_agents": "an int or null",
+    "focal_mode": "a string",
+}
+
+
+def agent_selection_from(value: Any) -> AgentSelection | None:
+    """An :class:`AgentSelection` from None, an AgentSelection or a mapping of its fields (a
+    config file's or a caller's): the one parser for the callback's and the trust head's option.
+
+    Raises:
+        TypeError: ``value`` is none of these.
+        ValueError: naming the offending ``agent_selection`` field (unknown ones with the
+            closest names).
+    """
+    if value is None or isinstance(value, AgentSelection):
+        return value
+    if not isinstance(value, Mapping):
+        raise TypeError(f"Expected `agent_selection` to be an AgentSelection, a mapping of its fields "
+                        f"{sorted(_SELECTION_FIELDS)} or None but got {type(value).__name__} {value!r}")
+    known = {f.name for f in fields(AgentSelection)}
+    kwargs: dict[str, Any] = {}
+    for key, item in value.items():
+        if key not in known:
+            close = closest_names(str(key), known)
+            hint = f"; did you mean {' or '.join(repr('agent_selection.' + c) for c in close)}?" if close else ""
+            raise ValueError(f"unknown key 'agent_selection.{key}'{hint} (valid keys of agent_selection: "
+                             f"{', '.join(sorted(known))})")
+        kind = _SELECTION_FIELDS[key]
+        ok = {
+            "a number": isinstance(item, (int, float)) and not isinstance(item, bool),
+            "an int or null": item is None or (isinstance(item, int) and not isinstance(item, bool)),
+            "a string": isinstance(item, str),
+        }[kind]
+        if not ok:
+            raise ValueError(f"Expected `agent_selection.{key}` to be {kind} but got {item!r}")
+        kwargs[key] = float(item) if kind == "a number" else item
+    try:
+        return AgentSelection(**kwargs)
+    except ValueError as exc:
+        raise ValueError(f"`agent_selection`: {exc}") from None
 
 
 def most_probable_others(positions: Any, probabilities: Any, valid: Any, agent_class: Any) -> OtherAgentsForecast:

@@ -176,8 +176,9 @@ def fuse(
     return torch.softmax(logits, dim=-1)
 
 
-def scores_one_row(point: np.ndarray, p_neural: np.ndarray, weight: float | None, eps: float
-             ) -> tuple[torch.Tensor, torch.Tensor | None]:
+def scores_one_row(
+    point: np.ndarray, p_neural: np.ndarray, weight: float | None, eps: float
+) -> tuple[torch.Tensor, torch.Tensor | None]:
     """Eq. 3 (and eq. 4 with a weight ``w``) for one scenario's ``[K, T]`` P(C), in NumPy.
 
     For per-frame callers (:class:`~tracs_plugins.stream.ComplianceStream`): the formulas of

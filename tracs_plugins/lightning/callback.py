@@ -41,7 +41,7 @@ from tracs_plugins.config_io import ConfigError, load_config
 from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import Forecast, GroundTruth
 from tracs_plugins.metrics.functional import check_convention
-from tracs_plugins.other_agents import AgentSelection
+from tracs_plugins.other_agents import AgentSelection, agent_selection_from
 from tracs_plugins.pipeline.outputs import Predictions, write_run_outputs
 from tracs_plugins.pipeline.postprocess import TraCSPostProcessor
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
@@ -117,12 +117,7 @@ class TraCSCallback(Callback):
     ) -> None:
         super().__init__()
         self.metric_convention = check_convention(metric_convention)
-        if isinstance(agent_selection, Mapping):
-            agent_selection = AgentSelection(**agent_selection)
-        if agent_selection is not None and not isinstance(agent_selection, AgentSelection):
-            raise TypeError(f"Expected `agent_selection` to be an AgentSelection, a mapping of its fields or None "
-                            f"but got {type(agent_selection).__name__}")
-        self.agent_selection = agent_selection
+        self.agent_selection = agent_selection_from(agent_selection)
         self._saw_other_agents = False  # some test batch carried the backbone's other-agent predictions
         if trust_checkpoint is not None and w is not None:
             raise ValueError("Expected either `trust_checkpoint` or a fixed `w`, not both")

@@ -173,10 +173,7 @@ def build_report(
     with_metric = [r for r in runs if f"base_{metric}" in r.results.columns]
     if not with_metric:
         raise ReportError(f"no run has per-scenario {metric} (a split without ground truth?)")
-    conventions = {r.name: str(r.info.get("metric_convention") or "av2") for r in with_metric}
-    if len(set(conventions.values())) > 1:
-        report.notes.append("Table 1 mixes metric conventions (" + ", ".join(f"{n}: {c}" for n, c in
-                            conventions.items()) + "); re-run the callbacks with one metric_convention")
+    conventions = {r.name: str(r.info.get("metric_convention") or "av2") for r in with_metric}  # (said under Table 1)
     report.tables.update(write_table1({r.name: r.metrics for r in with_metric}, out, convention=conventions))
     frame = table1_frame({r.name: r.metrics for r in with_metric}, DEFAULT_METRICS)
     gates = _gate_rates(runs)

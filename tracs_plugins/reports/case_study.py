@@ -82,13 +82,12 @@ def worst_scenarios(run: ReportRun, n: int, metric: str = "bMinADE1") -> list[st
 def _scorer_settings(run: ReportRun) -> dict[str, Any]:
     """The StaR Map settings, eps and agent selection the run's scores were made with (``run_info.json``;
     the defaults for runs that did not record them)."""
-    from tracs_plugins.other_agents import AgentSelection
+    from tracs_plugins.other_agents import agent_selection_from
     from tracs_plugins.scoring import DEFAULT_EPS
 
     info = run.info
-    selection = info.get("agent_selection")
     return {"starmap": info.get("starmap") or None, "eps": float(info.get("eps") or DEFAULT_EPS),
-            "agent_selection": None if selection is None else AgentSelection(**selection)}
+            "agent_selection": agent_selection_from(info.get("agent_selection"))}
 
 
 def compute_case(run: ReportRun, scenario_id: str, trajectories: np.ndarray, metric: str = "bMinADE1",

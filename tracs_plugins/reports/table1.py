@@ -362,7 +362,8 @@ def convention_line(convention: str | Mapping[str, str] | None) -> str:
     if len(kinds) == 1:
         return convention_line(next(iter(kinds)))
     per = ", ".join(f"{name}: `{c}`" for name, c in convention.items())
-    return f"Metric conventions differ between backbones ({per}); their numbers are not comparable."
+    return (f"Metric conventions differ between backbones ({per}); their numbers are not comparable: re-run "
+            "the callbacks with one metric_convention.")
 
 
 def write_table1(

@@ -72,13 +72,12 @@ def _ball(centers: np.ndarray, b0: int, b1: int) -> tuple[float, float, float]:
 @numba.njit(cache=True, nogil=True)
 def _near_min(
     gx: float, gy: float, rho: float, edges: np.ndarray, cand: np.ndarray, count: int, window: float,
-    dist: np.ndarray, out: np.ndarray, out_dist: np.ndarray,
+    dist: np.ndarray, out: np.ndarray,
 ) -> int:
-    """Of the ``count`` edges ``cand``, into ``out`` (their ``d(g, e)`` into ``out_dist``): those
-    that can be within ``window`` of the nearest edge of a centre in the ball (g, rho), i.e.
-    ``d(g, e) - rho <= min d(g, .) + rho + window`` (a centre c of the ball has ``d(c, e) >=
-    d(g, e) - rho`` and ``dmin(c) <= d(g, e') + rho``; every centre's nearest edge passes).
-    Returns how many."""
+    """Of the ``count`` edges ``cand``, into ``out``: those that can be within ``window`` of the
+    nearest edge of a centre in the ball (g, rho), i.e. ``d(g, e) - rho <= min d(g, .) + rho +
+    window`` (a centre c of the ball has ``d(c, e) >= d(g, e) - rho`` and ``dmin(c) <= d(g, e') +
+    rho``; every centre's nearest edge passes). ``dist``: scratch. Returns how many."""
     low = np.inf
     for q in range(count):
         j = cand[q]
@@ -90,7 +89,6 @@ def _near_min(
     for q in range(count):
         if dist[q] <= limit:
             out[k] = cand[q]
-            out_dist[k] = dist[q]
             k += 1
     return k
 
@@ -192,7 +190,6 @@ def nearest_distance_blocks(
     outer_idx = np.empty(e, dtype=np.intp)
     idx = np.empty(e, dtype=np.intp)
     dist = np.empty(e)
-    kept_dist = np.empty(e)
     dc = np.empty(e)
     best = np.empty(n)
     ox = np.ascontiguousarray(offsets[:, 0])  # (separate columns: the sample loop vectorises)
@@ -203,13 +200,13 @@ def nearest_distance_blocks(
         if not ask[o0:o1].any():
             continue
         gx, gy, rho = _ball(centers, o0, o1)
-        k_outer = _near_min(gx, gy, rho, edges, every, e, window, dist, outer_idx, kept_dist)
+        k_outer = _near_min(gx, gy, rho, edges, every, e, window, dist, outer_idx)
         for b0 in range(o0, o1, block):
             b1 = min(b0 + block, o1)
             if not ask[b0:b1].any():
                 continue
             gx, gy, rho = _ball(centers, b0, b1)
-            k = _near_min(gx, gy, rho, edges, outer_idx, k_outer, window, dist, idx, kept_dist)
+            k = _near_min(gx, gy, rho, edges, outer_idx, k_outer, window, dist, idx)
             for i in range(b0, b1):
                 if not ask[i]:
                     continue
@@ -261,7 +258,6 @@ def agent_min_distance(
             zmax[a] = max(zmax[a], math.sqrt(z[a, s, 0] * z[a, s, 0] + z[a, s, 1] * z[a, s, 1]))
     dg = np.empty(a_count)
     spread = np.empty(a_count)
-    keep = np.empty(a_count, dtype=np.intp)
     cx = np.empty((a_count, n))
     cy = np.empty((a_count, n))
     best = np.empty(n)
@@ -286,7 +282,6 @@ def agent_min_distance(
         kept = 0
         for a in range(a_count):
             if valid[a, t] and dg[a] - rho - spread[a] <= upper:
-                keep[kept] = a
                 for s in range(n):  # the samples' centres, as the NumPy path forms them
                     cx[kept, s] = mu[a, t, 0] + std[a, t] * z[a, s, 0]
                     cy[kept, s] = mu[a, t, 1] + std[a, t] * z[a, s, 1]
@@ -541,12 +536,8 @@ def nearest_candidates(
     ``[k]`` with ``d(g, e) - rho <= min d(g, .) + rho + window``, their distances to g, and the
     sorted members owning them (``owner``: each edge's member, of ``members``)."""
     e = edges.shape[0]
-    dg = np.empty(e)
-    low = np.inf
-    for j in range(e):
-        dg[j] = math.sqrt(seg_d2(gx, gy, edges[j, 0], edges[j, 1], edges[j, 2], edges[j, 3]))
-        low = min(low, dg[j])
-    limit = low + rho + window
+    dg = point_edge_distances(gx, gy, edges)
+    limit = dg.min() + rho + window if e else 0.0
     keep = np.empty(e, dtype=np.intp)
     k = 0
     which = np.zeros(members, dtype=np.bool_)

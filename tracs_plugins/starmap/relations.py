@@ -334,10 +334,12 @@ class AgentProbe:
     draw per agent and sample, scaled by the horizon's std, so a sample is a coherent
     trajectory per agent. Agents are discs of the class's radius.
 
-    Arrays are laid out ``[A, K, T, N]`` (agents first, so reductions over agents are
-    element-wise) and only agents that can matter are expanded: for the nearest-agent
-    relations those whose lower-bound distance beats the best upper bound, for the
-    "within the disc" relations those that can come within reach at all.
+    ``distance`` and ``approaches`` (the distance at x and x') run in
+    :func:`compiled.agent_min_distance`, which prunes the agents per step by lower and upper
+    distance bounds. The other relations are laid out ``[A, K, T, N]`` (agents first, so
+    reductions over agents are element-wise) and only agents that can matter are expanded:
+    for ``follows``/``opposes`` those whose lower-bound distance beats the best upper bound
+    (:attr:`_nearest`), for the "within the disc" relations those that can come within reach.
     """
 
     def __init__(

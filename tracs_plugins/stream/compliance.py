@@ -52,7 +52,6 @@ from .frames import Frame, StreamError, focal_class_of
 
 __all__ = ["ComplianceStream", "StreamScores", "map_scene"]
 
-
 _TOKENS = itertools.count()
 
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tracs_plugins.config_io import closest_names, load_config, load_config_file
-from tracs_plugins.other_agents import AgentSelection
+from tracs_plugins.config_io import load_config, load_config_file
+from tracs_plugins.other_agents import AgentSelection, agent_selection_from
 
 __all__ = ["TrustConfig", "DEFAULT_THRESHOLDS", "POLICIES", "SELECT_BY", "agent_selection_from"]
 
@@ -123,43 +122,3 @@ class TrustConfig:
     def from_yaml(cls, path: str | Path, **overrides: Any) -> TrustConfig:
         """Settings from a YAML mapping (the shipped ``configs/trust/*.yaml``), then ``overrides``."""
         return load_config_file(cls, path, "trust config", **overrides)
-
-
-_SELECTION_FIELDS: dict[str, str] = {
-    "min_speed": "a number", "max_distance": "a number", "dt": "a number", "max_agents": "an int or null",
-    "focal_mode": "a string",
-}
-
-
-def agent_selection_from(value: Any) -> AgentSelection | None:
-    """An :class:`AgentSelection` from None, an AgentSelection or a mapping of its fields.
-
-    Raises:
-        ValueError: naming the offending ``agent_selection`` field.
-    """
-    if value is None or isinstance(value, AgentSelection):
-        return value
-    if not isinstance(value, Mapping):
-        raise ValueError(f"Expected `agent_selection` to be null or a mapping of {sorted(_SELECTION_FIELDS)} "
-                         f"but got {type(value).__name__} {value!r}")
-    known = {f.name for f in fields(AgentSelection)}
-    kwargs: dict[str, Any] = {}
-    for key, item in value.items():
-        if key not in known:
-            close = closest_names(str(key), known)
-            hint = f"; did you mean {' or '.join(repr('agent_selection.' + c) for c in close)}?" if close else ""
-            raise ValueError(f"unknown key 'agent_selection.{key}'{hint} (valid keys of agent_selection: "
-                             f"{', '.join(sorted(known))})")
-        kind = _SELECTION_FIELDS[key]
-        ok = {
-            "a number": isinstance(item, (int, float)) and not isinstance(item, bool),
-            "an int or null": item is None or (isinstance(item, int) and not isinstance(item, bool)),
-            "a string": isinstance(item, str),
-        }[kind]
-        if not ok:
-            raise ValueError(f"Expected `agent_selection.{key}` to be {kind} but got {item!r}")
-        kwargs[key] = float(item) if kind == "a number" else item
-    try:
-        return AgentSelection(**kwargs)
-    except ValueError as exc:
-        raise ValueError(f"`agent_selection`: {exc}") from None
