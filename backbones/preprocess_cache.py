@@ -14,7 +14,6 @@ import hashlib
 import io
 import json
 import logging
-import os
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -22,19 +21,11 @@ from typing import Any
 
 import torch
 
-from tracs_plugins.files import atomic_write_bytes
+from tracs_plugins.files import atomic_write_bytes, folder_fingerprint
 
 __all__ = ["PreprocessCache", "folder_fingerprint"]
 
 logger = logging.getLogger(__name__)
-
-
-def folder_fingerprint(folder: Path) -> str:
-    """Names, sizes and mtimes of the folder's files (cheap: no file is read)."""
-    with os.scandir(folder) as it:  # one stat per file (this runs for every scenario of every batch)
-        stats = [(e.name, e.stat()) for e in it if e.is_file()]
-    entries = sorted((name, st.st_size, st.st_mtime_ns) for name, st in stats)
-    return hashlib.sha1(json.dumps(entries).encode()).hexdigest()[:16]
 
 
 class PreprocessCache:

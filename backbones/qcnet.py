@@ -9,16 +9,25 @@ What is ours is the glue:
   the encoder and decoder that ``QCNet.__init__`` builds, under the same attribute names
   (``encoder``, ``decoder``), so a ``QCNet`` Lightning checkpoint's ``state_dict`` loads
   unchanged and ``forward`` is ``QCNet.forward`` (encoder, then decoder).
-* **Hyper-parameters** come from the upstream: the defaults of
-  ``QCNet.add_model_specific_args`` (read from ``predictors/qcnet.py`` by parsing it, since
-  importing it needs torchvision), the required ones from the README's Argoverse 2 training
-  command (:data:`AV2_REQUIRED`), then ``hyper_parameters`` overrides (e.g. a checkpoint's).
-* **Input.** ``ArgoverseV2Dataset.process`` (the upstream's own preprocessing) runs on one
-  scenario folder at a time: its ``__init__`` runs too, but not PyG's ``Dataset.__init__``,
-  which would download the split or process all of it, and whose length is the hard-coded
-  split size. Its pickle is read back into a ``HeteroData`` and kept in a
-  :class:`~backbones.preprocess_cache.PreprocessCache`; batches are
-  ``Batch.from_data_list`` as PyG's DataLoader makes them.
+* **Hyper-parameters.** A ``QCNet`` checkpoint carries its own (``save_hyperparameters``):
+  where the wrapper's ``checkpoint_path`` holds them, they build the model
+  (:meth:`QCNetForecaster.adopt_checkpoint_hyper_parameters`); a value the config also sets
+  and that disagrees is an error naming the key and both values. Without them (a plain state
+  dict) the model is the upstream's defaults: those of ``QCNet.add_model_specific_args`` (read
+  from ``predictors/qcnet.py`` by parsing it, since importing it needs torchvision) and the
+  README's Argoverse 2 training command (:data:`AV2_REQUIRED`), with one warning listing them.
+* **Input, future-blind.** ``ArgoverseV2Dataset.process`` (the upstream's own preprocessing)
+  runs on one scenario folder at a time, always as for the **test** split: for "train"/"val"
+  the upstream's ``predict_mask`` depends on which agents have rows after the current step,
+  and the decoder's edges with it, so a val scenario would be encoded from its future. Rows
+  after step ``H-1`` are then removed from the item (positions, headings, velocities, valid
+  flags), so the input is the same whatever the split is called and whether the future
+  exists; metrics read the future from the data module. Its ``__init__`` runs too, but not
+  PyG's ``Dataset.__init__``, which would download the split or process all of it. Items are
+  kept in a :class:`~backbones.preprocess_cache.PreprocessCache` whose key holds the
+  checkout's dataset code, the time axis and the mode; batches are ``Batch.from_data_list``
+  as PyG's DataLoader makes them. :meth:`QCNetForecaster.training_item` gives the
+  upstream's own item of a split, future and targets included, for training.
 * **Frames.** ``loc_refine_pos`` ``[N, K, T, 2]`` is in each agent's own frame: origin at
   its position at step ``H-1``, x along its heading there (``TargetBuilder`` maps the
   ground truth into it with ``(p - o) @ R(θ)``). Global = ``local @ R(θ)^T + o``, what
@@ -30,16 +39,20 @@ What is ours is the glue:
   scene's agents observed at step ``H-1``.
 * **Other agents**: QCNet forecasts every agent; their most likely mode, global, for the
   agents observed at step ``H-1`` (the focal left out) is the ``OtherAgentsForecast``.
+  "Observed at ``H-1``" is the track having a row at that step (``tracs_observed_now``, added
+  to the item), the upstream's ``current_valid_mask``: its ``valid_mask`` at ``H-1`` also
+  needs step ``H-2`` (``vector_repr``) and would drop agents that just appeared.
 """
 
 from __future__ import annotations
 
 import ast
 import contextlib
+import hashlib
 import inspect
 import pickle
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -48,11 +61,18 @@ import torch
 from torch import nn
 
 from backbones.preprocess_cache import PreprocessCache
-from backbones.upstream import UpstreamError, UpstreamRepo, import_upstream, resolve_root, upstream_context
+from backbones.upstream import (
+    UpstreamError,
+    UpstreamRepo,
+    import_upstream,
+    resolve_root,
+    settle_hyper_parameters,
+    upstream_context,
+)
 from tracs_plugins.adapters import BackboneAdapter
 from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import OtherAgentsForecast
-from tracs_plugins.frames import to_global
+from tracs_plugins.frames import heading_frame_to_global
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["AV2_REQUIRED", "HOOKS", "QCNET_REPO", "QCNetAdapter", "QCNetForecaster", "agent_frame_to_global",
@@ -138,8 +158,9 @@ class QCNetForecaster(nn.Module):
         upstream_root: the ZikangZhou/QCNet checkout (default ``$TRACS_QCNET_ROOT``).
         num_history_steps, num_future_steps, dt: the data's time axis (linked from the data
             module); QCNet's AV2 setting is 50 / 60 at 10 Hz.
-        hyper_parameters: overrides of the upstream's arguments (e.g. those a checkpoint
-            was trained with: its ``hyper_parameters``).
+        hyper_parameters: upstream arguments the config sets (``hidden_dim``, radii, ...). A
+            checkpoint's own ``hyper_parameters`` fill in the rest; one that disagrees with a
+            value set here is an error (:meth:`adopt_checkpoint_hyper_parameters`).
         preprocess_cache_dir: keep the preprocessed scenarios on disk too (one file each).
     """
 
@@ -155,19 +176,45 @@ class QCNetForecaster(nn.Module):
         self.root = resolve_root(QCNET_REPO, upstream_root)
         mods = import_upstream(QCNET_REPO, self.root, ["modules", "datasets", "datasets.argoverse_v2_dataset"])
         self._dataset_module = mods["datasets.argoverse_v2_dataset"]
-        hp = {**upstream_defaults(self.root), **AV2_REQUIRED, "num_historical_steps": int(num_history_steps),
-              "num_future_steps": int(num_future_steps), **dict(hyper_parameters or {})}
-        self.hyper_parameters = hp
-        encoder_cls, decoder_cls = mods["modules"].QCNetEncoder, mods["modules"].QCNetDecoder
+        self._module_classes = (mods["modules"].QCNetEncoder, mods["modules"].QCNetDecoder)
+        self.num_history_steps, self.num_future_steps = int(num_history_steps), int(num_future_steps)
+        #: what the config states (the data's time axis included); a checkpoint must agree with it
+        self.explicit_hyper_parameters = {"num_historical_steps": self.num_history_steps,
+                                          "num_future_steps": self.num_future_steps, **dict(hyper_parameters or {})}
+        self.upstream_defaults = {**upstream_defaults(self.root), **AV2_REQUIRED}
+        self.hyper_parameters: dict[str, Any] = {}
+        self._build({**self.upstream_defaults, **self.explicit_hyper_parameters})
+        self._features_cls = _feature_class(mods["datasets"])
+        self._extractors: dict[str, Any] = {}
+        dataset_code = hashlib.sha1(Path(self._dataset_module.__file__).read_bytes()).hexdigest()[:16]
+        settings = {"upstream": "QCNet", "root": str(self.root), "dataset_code": dataset_code, "dim": 3,
+                    "H": self.num_history_steps, "T": self.num_future_steps}
+        #: future-blind inference items (test-split masks, rows after H-1 removed)
+        self.preprocess_cache = PreprocessCache({**settings, "mode": "inference-v2"}, cache_dir=preprocess_cache_dir)
+        self._training_caches = {split: PreprocessCache({**settings, "mode": f"upstream-{split}"},
+                                                        cache_dir=preprocess_cache_dir) for split in ("train", "val")}
+
+    def _build(self, hp: Mapping[str, Any]) -> None:
+        encoder_cls, decoder_cls = self._module_classes
         with upstream_context(QCNET_REPO, self.root):  # PyG looks its layers' modules up by name
             self.encoder = encoder_cls(**_arguments_of(encoder_cls, hp, {"num_layers": None}))
             self.decoder = decoder_cls(**_arguments_of(decoder_cls, hp, {"num_layers": "num_dec_layers"}))
-        self.num_history_steps, self.num_future_steps = int(num_history_steps), int(num_future_steps)
-        self._features_cls = _feature_class(mods["datasets"])
-        self._extractors: dict[str, Any] = {}
-        self.preprocess_cache = PreprocessCache(
-            {"upstream": "QCNet", "root": str(self.root), "dim": 3, "H": self.num_history_steps,
-             "T": self.num_future_steps}, cache_dir=preprocess_cache_dir)
+        self.hyper_parameters = dict(hp)
+
+    def adopt_checkpoint_hyper_parameters(self, hparams: Mapping[str, Any] | None, source: str) -> None:
+        """Rebuild the model with the hyper-parameters a ``QCNet`` checkpoint was trained with.
+
+        Called by the wrapper before the weights load. A checkpoint that records none (a plain
+        state dict, or one of another module) keeps the upstream defaults, with one warning.
+        """
+        model_keys = sorted({*_arguments_of(self._module_classes[0], self.upstream_defaults, {"num_layers": None}),
+                             *_arguments_of(self._module_classes[1], self.upstream_defaults,
+                                            {"num_layers": "num_dec_layers"}), "num_dec_layers"})
+        record = dict(hparams) if hparams and "hidden_dim" in hparams and "num_modes" in hparams else None
+        hp = settle_hyper_parameters("QCNet", source, self.upstream_defaults, self.explicit_hyper_parameters, record,
+                                     model_keys, where="the config (model.backbone.init_args)")
+        if hp != self.hyper_parameters:
+            self._build(hp)
 
     # ---- the model -----------------------------------------------------------------------
     def forward(self, data: Any) -> dict[str, torch.Tensor]:
@@ -178,11 +225,10 @@ class QCNetForecaster(nn.Module):
     @property
     def agent_type_names(self) -> list[str]:
         """The upstream's agent type names; its ``type`` feature indexes them."""
-        return list(self._extractor("val")._agent_types)
+        return list(self._extractor("test")._agent_types)
 
     # ---- the input ------------------------------------------------------------------------
     def _extractor(self, split: str) -> Any:
-        split = split if split in ("train", "val", "test") else "val"  # only "test" changes the features
         if split not in self._extractors:
             with tempfile.TemporaryDirectory() as empty:
                 self._extractors[split] = self._features_cls(
@@ -190,10 +236,26 @@ class QCNetForecaster(nn.Module):
                     num_historical_steps=self.num_history_steps, num_future_steps=self.num_future_steps)
         return self._extractors[split]
 
-    def preprocess(self, scenario_dir: str | Path, split: str) -> dict[str, Any]:
-        """The upstream's processed dict of one scenario folder (cached)."""
-        folder = Path(scenario_dir)
-        return self.preprocess_cache.get(folder, lambda f: self._process(f, split))
+    def preprocess(self, scenario_dir: str | Path) -> dict[str, Any]:
+        """The model's input for one scenario folder, future-blind (see the module doc; cached)."""
+        return self.preprocess_cache.get(Path(scenario_dir), self._inference_item)
+
+    def training_item(self, scenario_dir: str | Path, split: str) -> dict[str, Any]:
+        """The upstream's own item of a ``train`` / ``val`` scenario, future and masks as its split makes them."""
+        if split not in self._training_caches:
+            raise ValueError(f"QCNet: training items are for the 'train' and 'val' splits, not {split!r}; inference "
+                             "input is preprocess(), the same for every split")
+        return self._training_caches[split].get(Path(scenario_dir), lambda f: self._process(f, split))
+
+    def _inference_item(self, folder: Path) -> dict[str, Any]:
+        item = self._process(folder, "test")
+        agent = item["agent"]
+        h = self.num_history_steps
+        for key in ("position", "heading", "velocity"):
+            agent[key][:, h:] = 0
+        agent["valid_mask"][:, h:] = False
+        agent["tracs_observed_now"] = _observed_at(folder, agent["id"], h - 1)
+        return item
 
     def _process(self, folder: Path, split: str) -> dict[str, Any]:
         if not any(folder.glob("log_map_archive_*.json")) or not (folder / f"scenario_{folder.name}.parquet").exists():
@@ -208,22 +270,27 @@ class QCNetForecaster(nn.Module):
             with open(Path(staging) / f"{folder.name}.pkl", "rb") as handle:
                 return pickle.load(handle)
 
-    def make_batch(self, scenario_dirs: list[str], splits: list[str]) -> Any:
-        """A PyG ``Batch`` of the scenarios, as the upstream's DataLoader collates them."""
+    def make_batch(self, scenario_dirs: Sequence[str | Path]) -> Any:
+        """A PyG ``Batch`` of the scenarios' inference input, as the upstream's DataLoader collates them."""
         from torch_geometric.data import Batch, HeteroData
 
-        graphs = [HeteroData(self.preprocess(d, s)) for d, s in zip(scenario_dirs, splits, strict=True)]
-        return Batch.from_data_list(graphs)
+        return Batch.from_data_list([HeteroData(self.preprocess(d)) for d in scenario_dirs])
+
+
+def _observed_at(folder: Path, agent_ids: Sequence[str], step: int) -> torch.Tensor:
+    """Which of ``agent_ids`` have a row at ``step`` in the scenario's parquet (the upstream's current_valid_mask)."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(folder / f"scenario_{folder.name}.parquet", columns=["track_id", "timestep"])
+    steps = table.column("timestep").to_numpy()
+    tracks = {str(t) for t, s in zip(table.column("track_id").to_pylist(), steps, strict=True) if s == step}
+    return torch.tensor([str(a) in tracks for a in agent_ids], dtype=torch.bool)
 
 
 def agent_frame_to_global(local: torch.Tensor, position: torch.Tensor, heading: torch.Tensor,
                           num_history_steps: int) -> torch.Tensor:
-    """``[N, K, T, 2]`` in each agent's frame at step ``H-1`` -> global: ``l @ R(θ)^T + o``."""
-    origin = position[:, num_history_steps - 1, :2]
-    theta = heading[:, num_history_steps - 1]
-    cos, sin = theta.cos(), theta.sin()
-    rotation = torch.stack([torch.stack([cos, -sin], -1), torch.stack([sin, cos], -1)], -2)
-    return to_global(local, origin, rotation)
+    """``[N, K, T, 2]`` in each agent's frame at step ``H-1`` -> global (float64): ``l @ R(θ)^T + o``."""
+    return heading_frame_to_global(local, position[:, num_history_steps - 1, :2], heading[:, num_history_steps - 1])
 
 
 def _arguments_of(cls: type, hp: Mapping[str, Any], renamed: Mapping[str, str | None]) -> dict[str, Any]:
@@ -249,10 +316,8 @@ class QCNetAdapter(BackboneAdapter):
         if "scenario_dir" not in batch:
             raise KeyError("QCNetAdapter: the batch has no 'scenario_dir' (use tracs_plugins' AV2DataModule)")
         dirs = list(batch["scenario_dir"])
-        split = batch.get("split", "val")
-        splits = list(split) if isinstance(split, (list, tuple)) else [split] * len(dirs)
         device = next(backbone.parameters()).device
-        data = backbone.make_batch(dirs, splits).to(device)
+        data = backbone.make_batch(dirs).to(device)  # the same input for every split (future-blind)
         pred = backbone(data)
         agent = data["agent"]
         h = backbone.num_history_steps
@@ -264,7 +329,7 @@ class QCNetAdapter(BackboneAdapter):
         if "track_id" in batch and focal_ids != [str(t) for t in batch["track_id"]]:
             raise ValueError(f"QCNet's focal tracks {focal_ids} are not the batch's {list(batch['track_id'])}")
         everyone = agent_frame_to_global(pred["loc_refine_pos"][..., :2], agent["position"], agent["heading"], h)
-        current = agent["valid_mask"][:, h - 1] if "valid_mask" in agent else torch.ones_like(agent["batch"], dtype=bool)
+        current = agent["tracs_observed_now"]  # a row at step H-1 (valid_mask there also needs step H-2)
         self._last = {"focal": focal, "graph": agent["batch"], "current": current, "num_graphs": torch.tensor(len(dirs))}
         return {
             "trajectories": everyone[focal],

@@ -19,17 +19,23 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import logging
+import math
 import os
 import sys
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
-from tracs_plugins.adapters import BackboneSetupError
+from tracs_plugins.adapters import BackboneCheckpointError, BackboneSetupError
 
-__all__ = ["UpstreamError", "UpstreamRepo", "import_upstream", "require_timm", "resolve_root", "upstream_context"]
+__all__ = ["UpstreamError", "UpstreamRepo", "import_upstream", "require_timm", "resolve_root", "settle_hyper_parameters",
+           "upstream_context"]
+
+logger = logging.getLogger(__name__)
 
 _LOCK = threading.RLock()
 #: checkout root -> its modules by name (out of sys.modules except inside upstream_context)
@@ -166,3 +172,40 @@ def require_timm(repo: UpstreamRepo) -> None:
             f"({type(exc).__name__}: {exc}). timm imports torchvision: install the torchvision build made for this "
             "torch (a CUDA torchvision wheel with a CPU torch fails with 'operator torchvision::nms does not exist')"
         ) from exc
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    if isinstance(a, bool) or isinstance(b, bool):
+        return a is b or a == b
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
+def settle_hyper_parameters(name: str, source: str, defaults: Mapping[str, Any], explicit: Mapping[str, Any],
+                            checkpoint: Mapping[str, Any] | None, keys: Iterable[str],
+                            where: str = "the config") -> dict[str, Any]:
+    """The model's arguments: the checkpoint's own where it records them, else the upstream defaults.
+
+    ``explicit`` are the values the user's config sets; one that the checkpoint records
+    differently is an error naming the key and both values (a radius or time span changes
+    no parameter shape, so a wrong one would load without a word). Without a checkpoint
+    record, the defaults of ``keys`` not set explicitly are listed in one warning.
+    """
+    keys = list(keys)
+    if checkpoint is None:
+        assumed = {k: defaults[k] for k in keys if k in defaults and k not in explicit}
+        if assumed:
+            logger.warning("%s: %s records no hyper-parameters; assuming the upstream defaults %s", name, source,
+                           ", ".join(f"{k}={v!r}" for k, v in assumed.items()))
+        return {**defaults, **explicit}
+    for key, value in explicit.items():
+        if key in checkpoint and not _same_value(value, checkpoint[key]):
+            raise BackboneCheckpointError(
+                f"{name}: {source} was trained with {key}={checkpoint[key]!r} but {where} sets {key}={value!r}; "
+                f"remove {key} from {where} (the checkpoint's value is then used) or use a checkpoint trained "
+                f"with {key}={value!r}")
+    recorded = {k: checkpoint[k] for k in keys if k in checkpoint}
+    return {**defaults, **recorded, **explicit}

@@ -52,8 +52,8 @@ from tracs_plugins.constants import AV2_TEST_SCENARIOS  # noqa: E402
 from tracs_plugins.contracts import Forecast, GroundTruth  # noqa: E402
 from tracs_plugins.pipeline.postprocess import TraCSPostProcessor  # noqa: E402
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics  # noqa: E402
-from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec  # noqa: E402
-from tracs_plugins.resources import resolve_rules  # noqa: E402
+from tracs_plugins.pipeline.scoring_pool import ScoringPool  # noqa: E402
+from tracs_plugins.pipeline.scoring_spec import build_scoring_spec  # noqa: E402
 from tracs_plugins.scene import find_scenario_files, load_scene  # noqa: E402
 from tracs_plugins.vocabulary import AGENT_CLASSES  # noqa: E402
 
@@ -162,7 +162,7 @@ def _stream(pool: ScoringPool, post: TraCSPostProcessor, batches: list, max_pend
 
 def run(warm: list, timed: list, workers: int) -> dict[str, float]:
     """One configuration: one-off start-up (on ``warm``), then the cold ``timed`` batches."""
-    spec = ScoringSpec(resolve_rules("all"))
+    spec = build_scoring_spec("all")  # the callback's defaults, built as the callback builds them
     t0 = time.perf_counter()
     post = TraCSPostProcessor(gate=trust_gate(), ks=(1, 6))
     with ScoringPool(spec, workers) as pool:

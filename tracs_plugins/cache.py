@@ -89,16 +89,16 @@ def chunk_from_forecast(forecast: Forecast, truth: GroundTruth) -> dict[str, Any
         "scenario_id": list(forecast.scenario_id),
         "track_id": list(forecast.track_id),
         "agent_class": cpu(forecast.agent_class).long(),
-        "trajectories": cpu(forecast.trajectories).float(),
+        "trajectories": cpu(forecast.trajectories).double(),  # global positions: float64
         "probabilities": cpu(forecast.probabilities).float(),
         "focal_embedding": cpu(forecast.focal_embedding).float(),
         "scene_embedding": cpu(forecast.scene_embedding).float(),
-        "gt_positions": cpu(truth.positions).float(),
+        "gt_positions": cpu(truth.positions).double(),
         "gt_valid": cpu(truth.valid).bool(),
     }
     if forecast.other_agents is not None:
         oa = forecast.other_agents
-        chunk["other_positions"] = cpu(oa.positions).float()
+        chunk["other_positions"] = cpu(oa.positions).double()
         chunk["other_valid"] = cpu(oa.valid).bool()
         chunk["other_class"] = cpu(oa.agent_class).long()
     return chunk

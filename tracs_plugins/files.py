@@ -9,12 +9,14 @@ files, tables, pictures and caches are readable by whoever the user's umask allo
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import secrets
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_replace_from"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_replace_from", "folder_fingerprint"]
 
 _FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
 
@@ -69,3 +71,15 @@ def atomic_replace_from(path: str | Path, write: Callable[[Path], object]) -> No
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def folder_fingerprint(folder: str | Path) -> str:
+    """Names, sizes and mtimes of a folder's files (cheap: no file is read).
+
+    Part of every per-scenario cache key, so an edited or replaced scenario folder (another
+    data root with the same ids, a parquet without its future rows) never hits a stale item.
+    """
+    with os.scandir(folder) as it:  # one stat per file (this runs for every scenario of every batch)
+        stats = [(e.name, e.stat()) for e in it if e.is_file()]
+    entries = sorted((name, st.st_size, st.st_mtime_ns) for name, st in stats)
+    return hashlib.sha1(json.dumps(entries).encode()).hexdigest()[:16]

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["to_global", "to_local"]
+__all__ = ["heading_frame_to_global", "rotation_of", "to_global", "to_local"]
 
 
 def to_local(points: np.ndarray, origin: np.ndarray, rotation: np.ndarray) -> np.ndarray:
@@ -32,3 +32,21 @@ def to_global(points: Any, origin: Any, rotation: Any) -> Any:
     else:
         out = flat @ np.swapaxes(rotation, -1, -2) + origin[:, None, :]
     return out.reshape(points.shape)
+
+
+def rotation_of(theta: torch.Tensor) -> torch.Tensor:
+    """``R(θ) = [[cos, -sin], [sin, cos]]`` ``[B, 2, 2]`` for headings ``[B]``: local x axis along θ."""
+    cos, sin = theta.cos(), theta.sin()
+    return torch.stack([torch.stack([cos, -sin], -1), torch.stack([sin, cos], -1)], -2)
+
+
+def heading_frame_to_global(points: torch.Tensor, origin: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+    """``[B, ..., 2]`` in a frame at ``origin`` ``[B, 2]`` with x along ``theta`` ``[B]`` -> global, in float64.
+
+    The frame every upstream backbone predicts in (QCNet per agent, DeMo and Polaris per
+    focal agent): ``local = (g - o) @ R(θ)``, so ``g = local @ R(θ)^T + o``, which is what
+    their submission code writes (``traj @ [[c, s], [-s, c]] + o``). float64 throughout:
+    city coordinates are ~1e4 m, where float32 steps are ~1e-3 m.
+    """
+    b = points.shape[0]
+    return to_global(points.double(), origin.double().reshape(b, 2), rotation_of(theta.double().reshape(b)))

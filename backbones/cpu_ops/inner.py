@@ -150,7 +150,9 @@ def bimamba_inner_fn(
     """Vim's "v1" bidirectional scan: the backward pass reuses the forward conv and projections.
 
     Only ``A_b`` is separate; conv output, delta, B, C and z are time-reversed, scanned with
-    the same ``D`` and dt bias, flipped back and added before ``out_proj``.
+    the same ``D`` and dt bias, flipped back and added before ``out_proj``. As upstream (its CUDA
+    ``BiMambaInnerFn`` and ``bimamba_inner_ref`` alike), a given B or C is flipped along its last
+    axis, which for a time-invariant ``(d_inner, d_state)`` one is the state axis; no mixer passes one.
     """
     u, z, delta, B, C = _scan_inputs(
         xz, conv1d_weight, conv1d_bias, x_proj_weight, delta_proj_weight, A, B, C, B_proj_bias, C_proj_bias
@@ -158,7 +160,7 @@ def bimamba_inner_fn(
     y = selective_scan_fn(u, delta, A, B, C, D, z=z, delta_bias=delta_bias, delta_softplus=delta_softplus)
 
     def rev(t: Tensor) -> Tensor:
-        return t.flip([-1]) if t.dim() >= 3 else t  # time-invariant (dim, N) B/C stay
+        return t.flip([-1])  # upstream's B.flip([-1]), also for a time-invariant (dim, N) B or C
 
     y_b = selective_scan_fn(
         rev(u),

@@ -24,6 +24,7 @@ __all__ = [
     "install_cpu_mamba",
     "install_cpu_natten",
     "kernel_status",
+    "set_aside",
     "uninstall_cpu_ops",
 ]
 
@@ -45,6 +46,7 @@ _NATTEN_PROBES = ("natten",)
 _NATTEN_ATTRS = (("natten", "NeighborhoodAttention1D"),)
 
 _why_cpu: dict[str, str] = {}  # package -> why the real one was not used
+_set_aside: dict[str, str] = {}  # package -> why its real install is not used by the upstream (wrong API)
 
 
 def _mamba_layout() -> Layout:
@@ -163,13 +165,26 @@ def _install(
 ) -> Active:
     if _is_ours(top):
         return "cpu"
-    problem = _real_problem(top, probes, attrs)
+    problem = _set_aside.get(top) or _real_problem(top, probes, attrs)
     if problem is None:
         return "real"
     _register(layout())
     _why_cpu[top] = problem
     logger.info("using the pure-PyTorch CPU stand-in for %s (%s)", top, problem)
     return "cpu"
+
+
+def set_aside(top: str, why: str) -> None:
+    """Take a real ``top`` of the wrong API out of ``sys.modules`` so the next install registers ours.
+
+    Its module objects stay alive where they are referenced (a test may hold natten 0.21 as a
+    reference); only the names go. The next :func:`install_cpu_mamba` / :func:`install_cpu_natten`
+    then finds it unusable for the upstream and registers the stand-in.
+    """
+    for name in _family(top):
+        del sys.modules[name]
+    _set_aside[top] = why
+    logger.info("%s set aside for the pure-PyTorch CPU stand-in: %s", top, why)
 
 
 def install_cpu_mamba() -> Active:
@@ -228,4 +243,5 @@ def uninstall_cpu_ops() -> list[str]:
     for name in removed:
         del sys.modules[name]
         _why_cpu.pop(name, None)
+        _set_aside.pop(name, None)
     return removed

@@ -189,18 +189,18 @@ def test_preprocessing_is_cached_per_scenario(synthetic_root, tmp_path, monkeypa
     calls = []
     extract = backbone.extractor.get_data
     monkeypatch.setattr(backbone.extractor, "get_data", lambda path: calls.append(path) or extract(path))
-    first = backbone.upstream_batch(dirs)
-    assert backbone.cache.misses == 3 and len(calls) == 3
-    second = backbone.upstream_batch(dirs)  # the second epoch
-    assert backbone.cache.misses == 3 and len(calls) == 3
+    first = backbone.make_batch(dirs)
+    assert backbone.preprocess_cache.misses == 3 and len(calls) == 3
+    second = backbone.make_batch(dirs)  # the second epoch
+    assert backbone.preprocess_cache.misses == 3 and len(calls) == 3
     fresh = _forecaster(preprocess_cache_dir=str(tmp_path / "cache"))  # another run: read from disk
 
     def refuse(path):
         raise AssertionError(f"extractor called again for {path}")
 
     monkeypatch.setattr(fresh.extractor, "get_data", refuse)
-    third = fresh.upstream_batch(dirs)
-    assert fresh.cache.misses == 0
+    third = fresh.make_batch(dirs)
+    assert fresh.preprocess_cache.misses == 0
     for key, value in first.items():
         if isinstance(value, torch.Tensor):
             assert torch.equal(value, second[key]) and torch.equal(value, third[key]), key

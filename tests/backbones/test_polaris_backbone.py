@@ -108,7 +108,7 @@ def test_forecast_contract(source, polaris, request) -> None:
     assert torch.isfinite(forecast.trajectories).all() and torch.isfinite(forecast.scene_embedding).all()
     assert forecast.track_id == [str(t) for t in batch["track_id"]]
     other = forecast.other_agents
-    a = out.raw["polaris_input"]["x_key_valid_mask"].shape[1] - 1
+    a = out.raw["upstream_batch"]["x_key_valid_mask"].shape[1] - 1
     assert other.positions.shape == (b, max(a, 1), 60, 2) and other.valid.shape == other.agent_class.shape
     assert bool(other.valid.any()) and set(other.agent_class[~other.valid].tolist()) <= {-1}
     assert int(other.agent_class.max()) < 5  # indices into AGENT_CLASSES
@@ -123,7 +123,7 @@ def test_global_frame_is_the_upstream_submission_conversion(source, branch, pola
         first_batch(request.getfixturevalue("real_root"), 1)
     with torch.no_grad():
         out = PolarisAdapter()(polaris, batch)
-    data, up = out.raw["polaris_input"], out.raw["polaris"]
+    data, up = out.raw["upstream_batch"], out.raw["upstream"]
     traj, prob = submission.SubmissionAv2().format_data(data, up["y_hat_new_new"], up["pi_new_new"], inference=True)
     assert out.trajectories.dtype == torch.float64
     np.testing.assert_allclose(out.trajectories.numpy(), traj, rtol=0, atol=1e-5)
@@ -160,14 +160,14 @@ def test_hooks_leave_outputs_bit_identical(polaris, synthetic_batch) -> None:
         wrapper._hooks.remove()
         handle.remove()
     for key in ("y_hat_new_new", "pi_new_new", "y_hat_new", "pi_new", "y_hat", "pi", "y_hat_others"):
-        assert torch.equal(plain.raw["polaris"][key], hooked.raw["polaris"][key]), key
+        assert torch.equal(plain.raw["upstream"][key], hooked.raw["upstream"][key]), key
     assert torch.equal(plain.trajectories, hooked.trajectories) and torch.equal(plain.logits, hooked.logits)
     assert torch.equal(plain.other_agents.positions, hooked.other_agents.positions)
     # the focal latent is row 0 of what the decoder reads (its mode query); the scene latent the mean of
     # the valid agent rows
     encoding = seen["encoding"]
     assert torch.equal(forecast.focal_embedding, encoding[:, 0])
-    mask = hooked.raw["polaris_input"]["x_key_valid_mask"]
+    mask = hooked.raw["upstream_batch"]["x_key_valid_mask"]
     mean = torch.stack([encoding[i, : mask.shape[1]][mask[i]].mean(0) for i in range(mask.shape[0])])
     torch.testing.assert_close(forecast.scene_embedding, mean)
 
@@ -232,7 +232,7 @@ def test_upstream_lightning_checkpoint_loads_unchanged(branch, synthetic_batch, 
         wrapper._hooks.remove()
     assert torch.equal(backbone.state_dict()[key], saved["state_dict"][key])
     for name in ("y_hat_new_new", "pi_new_new", "y_hat_others"):
-        assert torch.equal(out.raw["polaris"][name], theirs[name]), name
+        assert torch.equal(out.raw["upstream"][name], theirs[name]), name
     traj, prob = upstream.submission_handler.format_data(data, theirs["y_hat_new_new"], theirs["pi_new_new"],
                                                          inference=True)
     np.testing.assert_allclose(out.trajectories.numpy(), traj, rtol=0, atol=1e-5)
@@ -287,7 +287,7 @@ def test_time_axis_other_than_av2_is_rejected() -> None:
     from backbones.polaris import PolarisForecaster
 
     for kwargs in ({"num_future_steps": 30}, {"num_history_steps": 20}, {"dt": 0.2}):
-        with pytest.raises(ValueError, match="AV2's time axis only"):
+        with pytest.raises(ValueError, match="time axis to be Polaris"):
             PolarisForecaster(**kwargs)
 
 

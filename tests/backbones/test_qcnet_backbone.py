@@ -71,7 +71,7 @@ def test_forecast_contract(source, qcnet, request) -> None:
     assert other is not None and other.positions.shape[0] == b and other.positions.shape[2:] == (60, 2)
     assert other.valid.any()
     # global frame: QCNet's own input says where the focal agent was last seen, and so does ours
-    data = qcnet.make_batch(batch["scenario_dir"], [split] * b)
+    data = qcnet.make_batch(batch["scenario_dir"])
     focal = data["agent"]["category"] == 3
     torch.testing.assert_close(data["agent"]["position"][focal, 49, :2].double(), batch["history"][:, -1].double(),
                                rtol=0, atol=1e-3)
@@ -92,7 +92,7 @@ def test_global_frame_inverts_the_upstreams_target_builder(qcnet, sim_root) -> N
         def forward(self, data):
             return transforms.TargetBuilder.__call__(self, data)
 
-    data = TargetBuilder(50, 60)(HeteroData(qcnet.preprocess(folder, "val")))
+    data = TargetBuilder(50, 60)(HeteroData(qcnet.training_item(folder, "val")))
     agent = data["agent"]
     local = agent["target"][..., :2].double()[:, None]  # [N, 1, T, 2]
     back = agent_frame_to_global(local, agent["position"].double(), agent["heading"].double(), 50)[:, 0]
@@ -106,7 +106,7 @@ def test_hooks_leave_outputs_bit_identical(qcnet, real_root) -> None:
     from tracs_plugins.adapters import LatentHooks
 
     batch = first_batch(real_root, 1, "test")
-    data = qcnet.make_batch(batch["scenario_dir"], ["test"])
+    data = qcnet.make_batch(batch["scenario_dir"])
     with torch.no_grad():
         plain = qcnet(data.clone())
         hooks = LatentHooks(qcnet, HOOKS)
@@ -164,7 +164,7 @@ def test_upstream_lightning_module_checkpoint_loads(real_root, tmp_path) -> None
     trainer.save_checkpoint(ckpt)
     batch = first_batch(real_root, 1, "test")
     wrapper = wrap(_forecaster(seed=4), "qcnet", checkpoint_path=str(ckpt))
-    data = wrapper.backbone.make_batch(batch["scenario_dir"], ["test"])
+    data = wrapper.backbone.make_batch(batch["scenario_dir"])
     with torch.no_grad(), upstream_context(QCNET_REPO, root):
         ours, theirs = wrapper.backbone(data.clone()), module.eval()(data.clone())
     assert torch.equal(ours["loc_refine_pos"], theirs["loc_refine_pos"]) and torch.equal(ours["pi"], theirs["pi"])
@@ -173,11 +173,11 @@ def test_upstream_lightning_module_checkpoint_loads(real_root, tmp_path) -> None
 def test_preprocessing_is_cached_per_scenario(sim_root, tmp_path) -> None:
     model = _forecaster(preprocess_cache_dir=str(tmp_path / "pre"))
     folders = [str(p) for p in sorted((sim_root / "val").iterdir())[:2]]
-    model.make_batch(folders, ["val", "val"])
-    model.make_batch(folders, ["val", "val"])
+    model.make_batch(folders)
+    model.make_batch(folders)
     assert model.preprocess_cache.misses == 2
     fresh = _forecaster(preprocess_cache_dir=str(tmp_path / "pre"))  # a new process: read from disk
-    fresh.make_batch(folders, ["val", "val"])
+    fresh.make_batch(folders)
     assert fresh.preprocess_cache.misses == 0
     assert len(list((tmp_path / "pre").rglob("*.pt"))) == 2
 

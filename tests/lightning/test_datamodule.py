@@ -132,6 +132,28 @@ def test_feature_cache_round_trip(tmp_path: Path, synthetic_root: Path) -> None:
             assert value == second[key]
 
 
+
+def test_feature_cache_is_keyed_by_the_scenario_files(tmp_path: Path, synthetic_root: Path) -> None:
+    """A scenario folder whose files differ (here: its future rows removed) is not served from the cache."""
+    import shutil
+
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    other = tmp_path / "other"
+    shutil.copytree(synthetic_root / "test", other / "test")
+    for folder in (other / "test").iterdir():
+        parquet = folder / f"scenario_{folder.name}.parquet"
+        table = pq.read_table(parquet)
+        pq.write_table(table.filter(pc.less(table.column("timestep"), 50)), parquet)
+    batches = []
+    for root in (synthetic_root, other):
+        dm = AV2DataModule(root, batch_size=8, cache_dir=tmp_path / "cache")
+        dm.setup("test")
+        batches.append(next(iter(dm.test_dataloader())))
+    assert batches[0]["future_valid"].any() and not batches[1]["future_valid"].any()
+    assert len(list((tmp_path / "cache").rglob("*.pt"))) == 16
+
 def test_chunk_sampler_skips_and_splits_ranks() -> None:
     s = ChunkBatchSampler(10, 3, skip={1})
     assert [b[0][0] for b in s] == [0, 2, 3]

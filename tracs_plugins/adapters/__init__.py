@@ -17,8 +17,11 @@ from tracs_plugins.adapters.checkpoint import (
     RANDOM_WEIGHTS,
     BackboneCheckpointError,
     MissingWeightsError,
+    adopt_checkpoint_settings,
+    checkpoint_hyper_parameters,
     extract_backbone_state,
     load_backbone_weights,
+    read_checkpoint,
 )
 from tracs_plugins.adapters.hooks import HookPathError, LatentHooks, resolve_module
 
@@ -32,7 +35,10 @@ __all__ = [
     "LatentHooks",
     "MissingWeightsError",
     "RANDOM_WEIGHTS",
+    "adopt_checkpoint_settings",
+    "checkpoint_hyper_parameters",
     "extract_backbone_state",
     "load_backbone_weights",
+    "read_checkpoint",
     "resolve_module",
 ]

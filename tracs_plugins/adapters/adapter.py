@@ -101,8 +101,8 @@ class BackboneAdapter:
         if traj.ndim != 4 or traj.shape[-1] != 2:
             raise ValueError(f"Expected backbone trajectories [B, K, T, 2] but got {tuple(traj.shape)}")
         frame = self.frame or getattr(backbone, "frame", "global")
-        if frame == "agent":
-            traj = to_global(traj, batch["origin"], batch["rotation"])
+        if frame == "agent":  # in float64: city coordinates (~1e4 m) have ~1e-3 m float32 steps
+            traj = to_global(traj.double(), batch["origin"].double(), batch["rotation"].double())
         latents = {k: raw[k] for k in ("focal_embedding", "scene_embedding") if k in raw}
         other = raw.get("other_agents")
         if other is not None and not isinstance(other, OtherAgentsForecast):

@@ -15,8 +15,8 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["BackboneCheckpointError", "MissingWeightsError", "RANDOM_WEIGHTS", "load_backbone_weights",
-           "extract_backbone_state"]
+__all__ = ["BackboneCheckpointError", "MissingWeightsError", "RANDOM_WEIGHTS", "adopt_checkpoint_settings",
+           "checkpoint_hyper_parameters", "extract_backbone_state", "load_backbone_weights", "read_checkpoint"]
 
 #: The weights source of a backbone nobody trained (recorded in prediction-cache manifests).
 RANDOM_WEIGHTS = "random initialisation"
@@ -61,15 +61,40 @@ def extract_backbone_state(obj: Any, target_keys: set[str]) -> tuple[dict[str, t
     return best, best_prefix
 
 
-def load_backbone_weights(backbone: nn.Module, path: str | Path) -> None:
-    """Load ``path`` into ``backbone`` strictly; raise one readable error on any mismatch."""
+def read_checkpoint(path: str | Path) -> Any:
+    """The object a checkpoint file holds (read once; weights and hyper-parameters both come from it)."""
     path = Path(path)
     if not path.is_file():
         raise BackboneCheckpointError(f"{path}: checkpoint file not found")
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=False)
+        return torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:
         raise BackboneCheckpointError(f"{path}: not a torch checkpoint ({type(exc).__name__}: {exc})") from exc
+
+
+def checkpoint_hyper_parameters(obj: Any) -> Mapping[str, Any] | None:
+    """A Lightning checkpoint's ``hyper_parameters`` (what ``save_hyperparameters`` recorded), else None."""
+    hp = obj.get("hyper_parameters") if isinstance(obj, Mapping) else None
+    return hp if isinstance(hp, Mapping) and hp else None
+
+
+def adopt_checkpoint_settings(backbone: nn.Module, obj: Any, source: str | Path) -> None:
+    """Let the backbone build itself from the checkpoint's own hyper-parameters, before weights load.
+
+    A backbone opts in with ``adopt_checkpoint_hyper_parameters(hparams, source)`` (the upstream
+    adapters do): values that change no parameter shape (radii, time spans) would otherwise be
+    wrong without a word. ``hparams`` is None for a plain state dict.
+    """
+    adopt = getattr(backbone, "adopt_checkpoint_hyper_parameters", None)
+    if callable(adopt):
+        adopt(checkpoint_hyper_parameters(obj), str(source))
+
+
+def load_backbone_weights(backbone: nn.Module, path: str | Path, obj: Any = None) -> None:
+    """Load ``path`` (or ``obj``, what it holds) into ``backbone`` strictly; one readable error on any mismatch."""
+    path = Path(path)
+    if obj is None:
+        obj = read_checkpoint(path)
     target = backbone.state_dict()
     try:
         state, prefix = extract_backbone_state(obj, set(target))
@@ -81,11 +106,12 @@ def load_backbone_weights(backbone: nn.Module, path: str | Path) -> None:
               for k in sorted(set(state) & set(target)) if state[k].shape != target[k].shape]
     if missing or unexpected or shapes:
         recorded = ""
-        hp = obj.get("hyper_parameters", {}) if isinstance(obj, Mapping) else {}
-        if isinstance(hp, Mapping) and hp.get("backbone_class"):
+        hp = checkpoint_hyper_parameters(obj) or {}
+        if hp.get("backbone_class"):
             recorded = f" The checkpoint was written for {hp['backbone_class']}."
+        first = f"first shape mismatch {shapes[0]}; " if shapes else ""
         raise BackboneCheckpointError(
-            f"{path} does not fit {type(backbone).__module__}.{type(backbone).__qualname__}: "
+            f"{path} does not fit {type(backbone).__module__}.{type(backbone).__qualname__}: {first}"
             f"{len(missing)} missing keys [{_sample(missing)}], {len(unexpected)} unexpected keys "
             f"[{_sample(unexpected)}], {len(shapes)} shape mismatches [{_sample(shapes, 3)}].{recorded} "
             "Use the checkpoint of this backbone, or set `model.backbone` to the class it was trained with."

@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Future
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +37,6 @@ import torch
 from lightning.pytorch.callbacks import Callback
 from typing_extensions import override
 
-from tracs_plugins.config_io import ConfigError, load_config
-from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import Forecast, GroundTruth
 from tracs_plugins.metrics.functional import check_convention
 from tracs_plugins.other_agents import AgentSelection, agent_selection_from
@@ -46,6 +44,13 @@ from tracs_plugins.pipeline.outputs import Predictions, write_run_outputs
 from tracs_plugins.pipeline.postprocess import TraCSPostProcessor
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
 from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec, SymbolicBatch
+from tracs_plugins.pipeline.scoring_spec import (
+    build_scoring_spec,
+    check_fitted_convention,
+    check_fitted_spec,
+    spec_record,
+    starmap_from,
+)
 from tracs_plugins.resources import DEFAULT_RULES, resolve_rules
 from tracs_plugins.scoring import DEFAULT_EPS
 from tracs_plugins.starmap import StarMapConfig
@@ -65,7 +70,9 @@ class TraCSCallback(Callback):
         starmap: StaR Map settings (None: the defaults). Its `dt` must match the data
             module's (it follows the data module when left at the AV2 default).
         trust_checkpoint: a trust_head.ckpt from `tracs trust fit`; its threshold theta
-            gates the fusion (binary, as in the paper).
+            gates the fusion (binary, as in the paper). A gate fitted on scores made with
+            other settings (rules text, StaR Map, dt, eps, history steps, agent selection)
+            is refused in ``setup``, naming the first setting that differs.
         theta: overrides the checkpoint's threshold.
         w: fixed fusion weight for every scenario instead of a trust gate (default 1.0
             when no checkpoint is given: ungated fusion, which the paper finds harmful
@@ -139,12 +146,8 @@ class TraCSCallback(Callback):
         if not ks or min(ks) < 1:
             raise ValueError(f"Expected `ks` to be positive ints but got {ks}")
         self.rules = resolve_rules(rules)
-        if isinstance(starmap, Mapping):  # Python callers may pass the fields; YAML gets them typed already
-            starmap = load_config(StarMapConfig, starmap, source="TraCSCallback", prefix="starmap.")
-        if starmap is not None and not isinstance(starmap, StarMapConfig):
-            raise TypeError(f"Expected `starmap` to be a StarMapConfig, a mapping of its fields or None but got "
-                            f"{type(starmap).__name__}")
-        self.starmap = starmap
+        # Python callers may pass the fields; YAML gets them typed already
+        self.starmap: StarMapConfig | None = starmap_from(starmap, source="TraCSCallback")
         self.trust_checkpoint = trust_checkpoint
         self.theta = None if theta is None else float(theta)
         self.w = None if w is None else float(w)
@@ -156,10 +159,12 @@ class TraCSCallback(Callback):
         self.scoring_workers = scoring_workers
         self.max_pending = max(1, 2 * scoring_workers) if max_pending is None else int(max_pending)
         self.eps = float(eps)
+        build_scoring_spec(self.rules, self.starmap, self.eps, self.agent_selection, source="TraCSCallback")  # checks
         self.backbone_name = backbone_name
         self.plots = plots
         self.report = report
         self._pool: ScoringPool | None = None
+        self._spec: ScoringSpec | None = None
         self._post: TraCSPostProcessor | None = None
         self._pending: deque[tuple[Future[SymbolicBatch], Forecast, GroundTruth | None]] = deque()
         self._parts: list[ScenarioResults] = []
@@ -201,9 +206,13 @@ class TraCSCallback(Callback):
         if stage != "test":
             return
         self._saw_other_agents = False
+        spec = self._scoring_spec(trainer)
         gate = None
         if self.trust_checkpoint is not None:
             gate = TrustGate.from_checkpoint(self.trust_checkpoint)
+            # the gate is only valid on the scores it was fitted on: refuse other settings before any work
+            check_fitted_spec(gate.info.get("scoring_spec"), spec_record(spec), self.trust_checkpoint)
+            check_fitted_convention(gate.info.get("metric_convention"), self.metric_convention, self.trust_checkpoint)
             if self.theta is not None:
                 gate.theta = self.theta
         elif self.w is None:
@@ -215,8 +224,7 @@ class TraCSCallback(Callback):
         use_origin = True if gate is None else bool(getattr(gate, "use_focal_origin", True))
         self._post = TraCSPostProcessor(gate=gate, w=1.0 if self.w is None else self.w, ks=self.ks,
                                         use_focal_origin=use_origin, convention=self.metric_convention)
-        spec = ScoringSpec(self.rules, self._starmap_for(trainer), self.eps, self._history_steps(trainer),
-                           agent_selection=self.agent_selection)
+        self._spec = spec
         self._pool = ScoringPool(spec, self.scoring_workers)
         self._pending.clear()
         self._predictions = []
@@ -282,6 +290,7 @@ class TraCSCallback(Callback):
             log_dict = {f"tracs/{k}": v for k, v in self.metrics.items() if np.isfinite(v)}
             pl_module.log_dict(log_dict, sync_dist=trainer.world_size > 1)
         predictions = self._gather_predictions(trainer) if self.write_submission or self.report else None
+        spec = self._spec if self._spec is not None else self._scoring_spec(trainer)
         if trainer.is_global_zero:
             out = self._output_dir(trainer)
             self.output_path = out
@@ -296,9 +305,9 @@ class TraCSCallback(Callback):
                 "split": self.split,
                 "metric_convention": self.metric_convention,
                 # what the scores were made with, so a report can recompute them exactly (Fig. 4)
-                "starmap": asdict(self._starmap_for(trainer)),
-                "eps": self.eps,
-                "agent_selection": None if self.agent_selection is None else asdict(self.agent_selection),
+                "starmap": asdict(spec.starmap or StarMapConfig()),
+                "eps": spec.eps,
+                "agent_selection": None if spec.agent_selection is None else asdict(spec.agent_selection),
                 "other_agents": self._saw_other_agents,
             }
             written = write_run_outputs(
@@ -316,7 +325,7 @@ class TraCSCallback(Callback):
 
                 report_from_callback(out, self.backbone_name or type(pl_module).__name__, self._root(trainer),
                                      predictions, trainer.loggers, trainer.global_step,
-                                     num_history_steps=self._history_steps(trainer))
+                                     num_history_steps=spec.num_history_steps)
         self._parts = []
         self._predictions = []
 
@@ -363,22 +372,14 @@ class TraCSCallback(Callback):
         root = self.data_root or getattr(getattr(trainer, "datamodule", None), "root", None)
         return None if root is None else str(root)
 
-    def _history_steps(self, trainer: pl.Trainer) -> int:
-        """Observed steps of the scenes: the data module's setting (AV2's without one)."""
-        return int(getattr(getattr(trainer, "datamodule", None), "num_history_steps", AV2_HISTORY_STEPS))
-
-    def _starmap_for(self, trainer: pl.Trainer) -> StarMapConfig:
-        """The StaR Map settings with the data's time step (kinematics divide by it)."""
-        starmap = self.starmap or StarMapConfig()
-        dt = getattr(getattr(trainer, "datamodule", None), "dt", None)
-        if dt is None or float(dt) == starmap.dt:
-            return starmap
-        if starmap.dt != AV2_DT:  # set explicitly, and differently from the data
-            raise ConfigError(
-                f"TraCSCallback: starmap.dt = {starmap.dt} s but the data module's dt = {dt} s; "
-                "leave starmap.dt unset (it follows the data) or make the two agree"
-            )
-        return replace(starmap, dt=float(dt))
+    def _scoring_spec(self, trainer: pl.Trainer) -> ScoringSpec:
+        """The spec of this run: the callback's settings with the data module's history length and dt
+        (the same function ``tracs trust fit`` builds the gate's scores with)."""
+        dm = getattr(trainer, "datamodule", None)
+        steps, dt = getattr(dm, "num_history_steps", None), getattr(dm, "dt", None)
+        return build_scoring_spec(self.rules, self.starmap, self.eps, self.agent_selection,
+                                  num_history_steps=None if steps is None else int(steps),
+                                  dt=None if dt is None else float(dt), source="TraCSCallback")
 
     def _drain(self, wait_until: int | None) -> None:
         """Finish completed batches in submission order. With ``wait_until`` block until at

@@ -198,12 +198,22 @@ def stage_predict(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str,
     return out
 
 
+def scoring_settings(cfg: DemoConfig, rules: list[str] | None = None) -> Any:
+    """The test stage's callback settings (``rules`` overriding its program): the trust stage fits on
+    scores made exactly as the test stage's ``TraCSCallback`` makes them."""
+    from tracs_plugins.pipeline.scoring_spec import ScoringSettings
+
+    settings = cfg.test.callback
+    return ScoringSettings(list(rules or settings.rules), settings.starmap, agent_selection=cfg.trust.selection,
+                           metric_convention=settings.metric_convention, source="demo config test.callback")
+
+
 def stage_trust(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     from tracs_plugins.lightning.trust_fit import run_fit
 
     pred = state.done("predict")
     summary = run_fit(pred["val_cache"], pred["test_cache"], run_dir / "trust", state.done("data")["root"],
-                      cfg.test.callback.rules, cfg.trust)
+                      None, cfg.trust, scoring=scoring_settings(cfg))
     return {"checkpoint": str(summary["checkpoint"]), "theta": summary.get("theta")}
 
 
@@ -217,7 +227,7 @@ def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, An
                              trust_checkpoint=state.done("trust")["checkpoint"], output_dir=str(out_dir),
                              backbone_name="Reference", scoring_workers=settings.scoring_workers,
                              write_submission=settings.write_submission,
-                             metric_convention=settings.metric_convention)
+                             metric_convention=settings.metric_convention, agent_selection=cfg.trust.selection)
     model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
     dm = _datamodule(cfg, state, run_dir, cfg.test.batch_size)
     trainer = _trainer(logger=_loggers(cfg, run_dir, "test"), callbacks=[callback],
@@ -265,7 +275,7 @@ def stage_compare(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str,
     results: dict[str, Any] = {"metric_convention": cfg.compare.metric_convention, "theta": gate.theta,
                                "labels": list(programs), "programs": programs, "metrics": {}, "gate_rate": {}}
     for label, rules in programs.items():
-        inputs = load_split(pred["test_cache"], root, "test", rules, cfg.trust)
+        inputs = load_split(pred["test_cache"], root, "test", None, cfg.trust, scoring=scoring_settings(cfg, rules))
         w_hat = gate.predict(inputs.features().float(), inputs.latents)
         w = apply_policy(w_hat, gate.theta, gate.policy).double()
         results["metrics"][label] = compare_metrics(inputs, w, cfg.compare.metric_convention)

@@ -3,7 +3,9 @@
 :func:`fit_trust` runs the whole procedure on in-memory :class:`TrustInputs` and
 writes, under ``out_dir``:
 
-- ``trust_head.ckpt``: best-epoch weights + the chosen theta (see :mod:`.gate`);
+- ``trust_head.ckpt``: best-epoch weights + the chosen theta (see :mod:`.gate`), and the
+  record of the scoring spec the inputs' TraCS scores were made with (``scoring_spec``),
+  which ``TraCSCallback`` checks its own against;
 - ``logs/fit/metrics.csv``: per-epoch train/val loss and learning rate (CSV logger);
 - ``sweep_internal.csv``: the theta sweep on the internal validation fold.
 """
@@ -30,6 +32,8 @@ from tracs_plugins.cache import read_manifest
 from tracs_plugins.files import atomic_write_text
 from tracs_plugins.lightning.loggers import wandb_logger
 from tracs_plugins.lightning.trust_module import TrustDataModule, TrustHeadModule, TrustTensors, split_folds
+from tracs_plugins.metrics.functional import check_convention
+from tracs_plugins.pipeline.scoring_spec import ScoringSettings
 from tracs_plugins.reports.trust_plots import plot_learning_curves
 from tracs_plugins.runtime import configure_threads
 from tracs_plugins.trust.config import TrustConfig
@@ -38,7 +42,7 @@ from tracs_plugins.trust.evaluate import evaluate_gate, write_evaluation
 from tracs_plugins.trust.features import TrustInputError, trust_feature_names
 from tracs_plugins.trust.gate import TrustGate, save_gate_checkpoint
 from tracs_plugins.trust.inputs import TrustInputs
-from tracs_plugins.trust.runs import load_split, write_sweep_plots, write_table1_files
+from tracs_plugins.trust.runs import check_same_scoring, load_split, write_sweep_plots, write_table1_files
 from tracs_plugins.trust.sweep import SweepResult, threshold_sweep
 from tracs_plugins.trust.targets import optimal_weights
 
@@ -157,8 +161,13 @@ def _train(config: TrustConfig, inputs: TrustInputs, features: torch.Tensor, tar
     return trainer, checkpoint
 
 
-def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: str | Path = "trust_out") -> TrustFit:
+def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: str | Path = "trust_out",
+              convention: str = "av2") -> TrustFit:
     """Fit the trust head on a val split and choose theta on its internal fold.
+
+    theta minimises bMinADE1 under ``convention`` (the callback's ``metric_convention``). The
+    checkpoint records ``inputs.scoring`` (how the TraCS scores were made; None for
+    precomputed ones) and the convention.
 
     Raises:
         TrustInputError: too few scenarios for the split, or unusable inputs.
@@ -167,12 +176,12 @@ def fit_trust(inputs: TrustInputs, config: TrustConfig | None = None, out_dir: s
     before = torch.get_num_threads()
     configure_threads(requested=config.torch_threads)
     try:
-        return _fit_trust(inputs, config, Path(out_dir))
+        return _fit_trust(inputs, config, Path(out_dir), check_convention(convention))
     finally:
         torch.set_num_threads(before)
 
 
-def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path) -> TrustFit:
+def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path, convention: str) -> TrustFit:
     out_dir.mkdir(parents=True, exist_ok=True)
     train_idx, val_idx = split_folds(len(inputs), config.val_fraction, config.seed)
     features = inputs.features().float()
@@ -205,6 +214,9 @@ def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path) -> Trust
             "best_val_loss": best_val,
             "n_train": len(train_idx),
             "n_val": len(val_idx),
+            # what the scores were made with: whoever applies the gate must score the same way
+            "scoring_spec": None if inputs.scoring is None else dict(inputs.scoring),
+            "metric_convention": convention,
         }
         ckpt_path = save_gate_checkpoint(best_path, out_dir / "trust_head.ckpt", gate_info)
     finally:
@@ -215,7 +227,7 @@ def _fit_trust(inputs: TrustInputs, config: TrustConfig, out_dir: Path) -> Trust
     w_hat = gate.predict(features[val_idx], fold.latents)
     sweep = threshold_sweep(
         fold.p_backbone, fold.p_tracs, fold.trajectories, fold.gt, fold.agent_class, w_hat,
-        config.thresholds, config.policy, config.select_by, fold.gt_valid,
+        config.thresholds, config.policy, config.select_by, fold.gt_valid, convention,
     )
     gate_info["theta"] = sweep.theta
     gate_info["sweep"] = sweep.to_dict()
@@ -238,20 +250,30 @@ def run_fit(
     test_split: str | None = None,
     symbolic_val: str | Path | None = None,
     symbolic_test: str | Path | None = None,
+    scoring: ScoringSettings | None = None,
 ) -> dict[str, Any]:
-    """Fit on the val cache, report on the test cache; returns the summary also written to ``summary.json``."""
+    """Fit on the val cache, report on the test cache; returns the summary also written to ``summary.json``.
+
+    ``scoring``: the settings the callback will score with (from its run config,
+    :func:`tracs_plugins.pipeline.run_config.read_run_config`); ``rules`` overrides its rules.
+    Without it, ``rules`` and the trust config's ``agent_selection`` with the callback's defaults.
+    """
     config = config or TrustConfig()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    val = load_split(val_cache, data_root, val_split, rules, config, symbolic_val, default_split="val")
-    test = load_split(test_cache, data_root, test_split, rules, config, symbolic_test, default_split="test")
+    convention = scoring.metric_convention if scoring is not None else "av2"
+    val = load_split(val_cache, data_root, val_split, rules, config, symbolic_val, default_split="val",
+                     scoring=scoring)
+    test = load_split(test_cache, data_root, test_split, rules, config, symbolic_test, default_split="test",
+                      scoring=scoring)
+    check_same_scoring(val, test)
     if test.latent_dim != val.latent_dim:
         raise TrustInputError(
             f"{test_cache}: latent size {test.latent_dim} differs from the val cache's {val.latent_dim} "
             f"({val_cache}); both caches must come from the same backbone"
         )
-    fit = fit_trust(val, config, out)
-    evaluation = evaluate_gate(fit.gate, test, config.thresholds)
+    fit = fit_trust(val, config, out, convention)
+    evaluation = evaluate_gate(fit.gate, test, config.thresholds, convention)
     files = write_evaluation(evaluation, out)
     files.append(plot_learning_curves(fit.curves, fit.best_epoch, out / "learning_curves.png"))
     files += write_sweep_plots(evaluation, out, fit.gate)
@@ -275,6 +297,8 @@ def run_fit(
                  for m in evaluation.metrics},
         "files": sorted(str(p) for p in files),
         "config": config.to_dict(),
+        "scoring_spec": val.scoring,
+        "metric_convention": convention,
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     return summary

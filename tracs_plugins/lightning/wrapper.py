@@ -32,7 +32,9 @@ from tracs_plugins.adapters import (
     BackboneAdapter,
     LatentHooks,
     MissingWeightsError,
+    adopt_checkpoint_settings,
     load_backbone_weights,
+    read_checkpoint,
 )
 from tracs_plugins.config_io import ConfigError, closest_names
 from tracs_plugins.contracts import Forecast, GroundTruth
@@ -74,6 +76,11 @@ def instantiate_backbone(spec: nn.Module | Mapping[str, Any] | str) -> nn.Module
     if not isinstance(module, nn.Module):
         raise TypeError(f"{spec['class_path']} built a {type(module).__name__}, expected an nn.Module")
     return module
+
+
+def _positions(points: torch.Tensor) -> torch.Tensor:
+    """Global positions as float64 (~1e-3 m float32 steps at city coordinates); float32 or bfloat16 widened."""
+    return points.double()
 
 
 class BackboneWrapper(pl.LightningModule):
@@ -134,9 +141,12 @@ class BackboneWrapper(pl.LightningModule):
         self.hparams["backbone_class"] = self.backbone_class
         self.adapter = adapter or BackboneAdapter()
         self.hook_paths = hooks
+        checkpoint = read_checkpoint(checkpoint_path) if checkpoint_path else None
+        if checkpoint_path:  # before the hooks: an upstream backbone may rebuild itself from its hyper-parameters
+            adopt_checkpoint_settings(self.backbone, checkpoint, checkpoint_path)
         self._hooks = LatentHooks(self.backbone, hooks)  # unknown path -> HookPathError, now
         if checkpoint_path:
-            load_backbone_weights(self.backbone, checkpoint_path)
+            load_backbone_weights(self.backbone, checkpoint_path, checkpoint)
         self.checkpoint_path = checkpoint_path
         self.allow_random_weights = allow_random_weights
         self._weights_restored = False  # by a Lightning checkpoint or a fit in this run
@@ -199,7 +209,7 @@ class BackboneWrapper(pl.LightningModule):
             scenario_id=list(batch["scenario_id"]),
             track_id=[str(t) for t in batch["track_id"]],
             agent_class=batch["agent_class"].long(),
-            trajectories=out.trajectories.float(),
+            trajectories=_positions(out.trajectories),
             probabilities=torch.softmax(logits.float(), dim=-1),
             focal_embedding=latents["focal_embedding"].float(),
             scene_embedding=latents["scene_embedding"].float(),
@@ -207,7 +217,7 @@ class BackboneWrapper(pl.LightningModule):
         )
         truth = None
         if "future" in batch and bool(batch["future_valid"].any()):
-            truth = GroundTruth(batch["future"].float(), batch["future_valid"].bool())
+            truth = GroundTruth(_positions(batch["future"]), batch["future_valid"].bool())
         return forecast, truth, out
 
     @override

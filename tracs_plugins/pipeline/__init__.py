@@ -8,6 +8,9 @@ and the benchmarks:
 - :mod:`.forecast_io`: a Forecast as NumPy arrays, for worker processes;
 - :mod:`.scoring_pool`: scenes -> StaR Map -> rules -> trajectory scores (eq. 3), inline
   or in worker processes;
+- :mod:`.scoring_spec`: the one constructor of the pool's ``ScoringSpec`` (the callback's and
+  the trust fit's) and the record a trust gate keeps of it; :mod:`.run_config`: those
+  settings read from a LightningCLI run config;
 - :mod:`.postprocess`: trust gate, fusion (eq. 4) and per-scenario metrics;
 - :mod:`.results` / :mod:`.outputs`: per-scenario rows, their aggregation and every
   file of a run (tables and plots come from :mod:`tracs_plugins.reports`).

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from tracs_plugins.files import atomic_write_bytes
+from tracs_plugins.files import atomic_write_bytes, folder_fingerprint
 from tracs_plugins.pipeline.features import FeatureConfig, extract_features
 
 __all__ = ["AV2ScenarioDataset", "collate_scenarios", "ChunkKey"]
@@ -74,13 +74,15 @@ class AV2ScenarioDataset(Dataset):
 
     def _load(self, index: int) -> dict[str, Any]:
         sid = self.scenario_ids[index]
-        cached = self.cache_dir / f"{sid}.pt" if self.cache_dir is not None else None
+        folder = self.split_dir / sid
+        # keyed by the folder's files too: another root with the same ids, or an edited scenario, is rebuilt
+        cached = self.cache_dir / f"{sid}-{folder_fingerprint(folder)}.pt" if self.cache_dir is not None else None
         if cached is not None and cached.exists():
             try:
                 return torch.load(cached, map_location="cpu", weights_only=True)
             except Exception as exc:  # a foreign or truncated file: rebuild it
                 logger.warning("%s: unreadable feature cache (%s); rebuilding", cached, exc)
-        raw = extract_features(self.split_dir / sid, self.config)
+        raw = extract_features(folder, self.config)
         item = {k: (torch.from_numpy(np.ascontiguousarray(v)) if isinstance(v, np.ndarray) else v)
                 for k, v in raw.items()}
         if cached is not None:

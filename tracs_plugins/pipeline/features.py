@@ -236,7 +236,7 @@ def extract_features(scenario_dir: str | Path, config: FeatureConfig | None = No
         "track_id": focal_id,
         "agent_class": class_index(focal_class) if focal_class is not None else -1,
         "history": pos[f, :h].astype(np.float32),
-        "future": future.astype(np.float32),
+        "future": future.astype(np.float64),  # global: float64 (city coordinates)
         "future_valid": valid[f, h:],
         "origin": origin.astype(np.float64),
         "rotation": rotation.astype(np.float32),

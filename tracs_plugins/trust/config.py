@@ -45,8 +45,9 @@ class TrustConfig:
             kept in the prediction cache) the StaR Map sees when the TraCS scores the head is
             trained on are computed: None keeps every valid one, a mapping of
             :class:`~tracs_plugins.other_agents.AgentSelection`'s fields (``{}``: the TraCS
-            authors' filter) selects as it does. **Set it the same as the ``agent_selection``
-            of the** ``TraCSCallback`` **that will apply the gate**, or the head is trained on
+            authors' filter) selects as it does. Used when no run config is given: with one
+            (``tracs trust fit --config <run config>``) the selection is its ``TraCSCallback``'s,
+            and a different non-null value here is an error, so the head is never trained on
             other scores than the ones it gates at test time. Caches without other agents
             (constant-velocity extrapolation) score the same either way. Stored as the full
             mapping of the selection's fields (or None); :attr:`selection` gives the object.

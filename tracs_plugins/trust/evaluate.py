@@ -1,7 +1,8 @@
 """Test-split evaluation of a fitted gate: Base, ungated fusion, gated fusion (both policies).
 
-Metrics come from :class:`tracs_plugins.metrics.ForecastMetrics` (AV2 definitions,
-overall, per class and class-balanced). Results are written as JSON (everything),
+Metrics come from :class:`tracs_plugins.metrics.ForecastMetrics` (AV2 definitions, or the
+``paper`` convention when the run config's callback uses it; overall, per class and
+class-balanced). Results are written as JSON (everything),
 CSV (one row per method x metric x group) and Markdown (the paper's Table 1 layout),
 plus per-scenario rows for downstream plots (tail-risk, per-class KDEs).
 """
@@ -56,6 +57,7 @@ class TrustEvaluation:
         sweep: the same theta sweep on this split (the paper's Fig. 6 is the test version).
         scenarios: per-scenario rows (id, class, w_hat, w per policy, bMinADE1 per method).
         counts: scenarios per class.
+        convention: the metric convention of every number (``av2`` or ``paper``).
     """
 
     theta: float
@@ -65,6 +67,7 @@ class TrustEvaluation:
     scenarios: list[dict[str, Any]]
     counts: dict[str, int]
     extra: dict[str, Any] = field(default_factory=dict)
+    convention: str = "av2"
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -74,21 +77,24 @@ class TrustEvaluation:
             "methods": METHODS,
             "metrics": self.metrics,
             "sweep": self.sweep.to_dict(),
+            "metric_convention": self.convention,
             **self.extra,
         }
 
 
-def _metrics(inputs: TrustInputs, probabilities: torch.Tensor) -> dict[str, float]:
+def _metrics(inputs: TrustInputs, probabilities: torch.Tensor, convention: str = "av2") -> dict[str, float]:
     from tracs_plugins.metrics import ForecastMetrics
+    from tracs_plugins.metrics.functional import check_convention
 
-    metric = ForecastMetrics()
+    metric = ForecastMetrics(convention=check_convention(convention))
     metric.update(inputs.trajectories.float(), probabilities.float(), inputs.gt.float(), inputs.agent_class,
                   gt_valid=inputs.gt_valid)
     return {k: float(v) for k, v in metric.compute().items()}
 
 
-def evaluate_gate(gate: TrustGate, inputs: TrustInputs, thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS) -> TrustEvaluation:
-    """Apply ``gate`` (its own theta) to a split and measure every method."""
+def evaluate_gate(gate: TrustGate, inputs: TrustInputs, thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS,
+                  convention: str = "av2") -> TrustEvaluation:
+    """Apply ``gate`` (its own theta) to a split and measure every method (metrics under ``convention``)."""
     if gate.use_focal_origin != (inputs.origin is not None):
         raise TrustInputError(
             f"{inputs.source}: the gate was fitted with endpoint displacement "
@@ -104,11 +110,12 @@ def evaluate_gate(gate: TrustGate, inputs: TrustInputs, thresholds: tuple[float,
     }
     probs = {m: fused_probabilities(inputs.p_backbone, inputs.p_tracs, w) for m, w in weights.items()}
     probs["base"] = inputs.p_backbone  # exactly the backbone, not a w = 0 round trip
-    metrics = {m: _metrics(inputs, p) for m, p in probs.items()}
-    per_scenario = {m: bminade1(inputs.trajectories, p, inputs.gt, inputs.gt_valid) for m, p in probs.items()}
+    metrics = {m: _metrics(inputs, p, convention) for m, p in probs.items()}
+    per_scenario = {m: bminade1(inputs.trajectories, p, inputs.gt, inputs.gt_valid, convention)
+                    for m, p in probs.items()}
     sweep = threshold_sweep(
         inputs.p_backbone, inputs.p_tracs, inputs.trajectories, inputs.gt, inputs.agent_class, w_hat,
-        thresholds, gate.policy, str(gate.info.get("select_by", "overall")), inputs.gt_valid,
+        thresholds, gate.policy, str(gate.info.get("select_by", "overall")), inputs.gt_valid, convention,
     )
     rows = []
     for i, sid in enumerate(inputs.scenario_id):
@@ -122,7 +129,7 @@ def evaluate_gate(gate: TrustGate, inputs: TrustInputs, thresholds: tuple[float,
         row.update({f"bMinADE1_{m}": float(v[i]) for m, v in per_scenario.items()})
         rows.append(row)
     counts = {c: int((inputs.agent_class == j).sum()) for j, c in enumerate(AGENT_CLASSES)}
-    return TrustEvaluation(gate.theta, gate.policy, metrics, sweep, rows, counts)
+    return TrustEvaluation(gate.theta, gate.policy, metrics, sweep, rows, counts, convention=convention)
 
 
 def _json_safe(x: Any) -> Any:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -33,7 +34,12 @@ class SymbolicScores:
 
 @dataclass
 class TrustInputs:
-    """Per-scenario inputs of a split (all tensors share the row order of ``scenario_id``)."""
+    """Per-scenario inputs of a split (all tensors share the row order of ``scenario_id``).
+
+    ``scoring`` is the record of the spec the TraCS scores were made with
+    (:func:`tracs_plugins.pipeline.scoring_spec.spec_record`), None for precomputed scores;
+    a fitted gate keeps it so whoever applies the gate can check theirs against it.
+    """
 
     scenario_id: list[str]
     agent_class: torch.Tensor  # [B] long
@@ -45,6 +51,7 @@ class TrustInputs:
     latents: torch.Tensor  # [B, 2D]
     origin: torch.Tensor | None = None  # [B, 2]
     source: str = "inputs"
+    scoring: dict[str, Any] | None = None
 
     def __len__(self) -> int:
         return len(self.scenario_id)
@@ -70,6 +77,7 @@ class TrustInputs:
             self.latents[index],
             None if self.origin is None else self.origin[index],
             self.source,
+            self.scoring,
         )
 
 

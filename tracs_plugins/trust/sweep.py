@@ -2,8 +2,9 @@
 
 Binary policy: ``w = 1[w_hat >= theta]``; continuous policy: ``w = w_hat * 1[w_hat >= theta]``.
 The sweep evaluates bMinADE1 (overall and class-balanced) of the fused distribution for
-every theta and both policies, using the project's AV2 metrics
-(:func:`tracs_plugins.metrics.forecast_metrics`) and fusion (:func:`tracs_plugins.scoring.fuse`).
+every theta and both policies, using the project's metrics
+(:func:`tracs_plugins.metrics.forecast_metrics`, AV2's definitions or the ``paper``
+convention, as the callback that applies the gate) and fusion (:func:`tracs_plugins.scoring.fuse`).
 theta is chosen by minimising bMinADE1 (lower is better); ties go to the smallest theta.
 """
 
@@ -45,12 +46,18 @@ def class_balanced(values: torch.Tensor, agent_class: torch.Tensor) -> float:
 
 
 def bminade1(
-    trajectories: torch.Tensor, probabilities: torch.Tensor, gt: torch.Tensor, gt_valid: torch.Tensor | None = None
+    trajectories: torch.Tensor,
+    probabilities: torch.Tensor,
+    gt: torch.Tensor,
+    gt_valid: torch.Tensor | None = None,
+    convention: str = "av2",
 ) -> torch.Tensor:
-    """Per-scenario brier-minADE at k = 1 ``[B]`` (the project's AV2 definition)."""
+    """Per-scenario brier-minADE at k = 1 ``[B]`` (the project's definition under ``convention``)."""
     from tracs_plugins.metrics import forecast_metrics
+    from tracs_plugins.metrics.functional import check_convention
 
-    return forecast_metrics(trajectories, probabilities, gt, 1, gt_valid=gt_valid)["brier_minADE"]
+    return forecast_metrics(trajectories, probabilities, gt, 1, gt_valid=gt_valid,
+                            convention=check_convention(convention))["brier_minADE"]
 
 
 @dataclass
@@ -101,8 +108,9 @@ def threshold_sweep(
     policy: str = "binary",
     select_by: str = "overall",
     gt_valid: torch.Tensor | None = None,
+    convention: str = "av2",
 ) -> SweepResult:
-    """Sweep theta for both policies; pick theta for ``policy`` by ``select_by`` bMinADE1."""
+    """Sweep theta for both policies; pick theta for ``policy`` by ``select_by`` bMinADE1 (under ``convention``)."""
     if select_by not in SELECT_BY:
         raise ValueError(f"Expected `select_by` to be one of {list(SELECT_BY)} but got {select_by!r}")
     b = p_backbone.shape[0]
@@ -111,12 +119,12 @@ def threshold_sweep(
             f"Expected `w_hat` [{b}] and `agent_class` [{b}] but got {list(w_hat.shape)} and {list(agent_class.shape)}"
         )
     agent_class = agent_class.long()
-    base = bminade1(trajectories, p_backbone, gt, gt_valid)
+    base = bminade1(trajectories, p_backbone, gt, gt_valid, convention)
     result = SweepResult(float(base.mean()), class_balanced(base, agent_class), policy=policy, select_by=select_by)
     for pol in POLICIES:
         for theta in thresholds:
             w = apply_policy(w_hat, theta, pol)
-            values = bminade1(trajectories, fused_probabilities(p_backbone, p_tracs, w), gt, gt_valid)
+            values = bminade1(trajectories, fused_probabilities(p_backbone, p_tracs, w), gt, gt_valid, convention)
             overall, balanced = float(values.mean()), class_balanced(values, agent_class)
             result.rows.append(
                 {
