@@ -279,12 +279,13 @@ class QCNetForecaster(nn.Module):
 
 def _observed_at(folder: Path, agent_ids: Sequence[str], step: int) -> torch.Tensor:
     """Which of ``agent_ids`` have a row at ``step`` in the scenario's parquet (the upstream's current_valid_mask)."""
+    import numpy as np
     import pyarrow.parquet as pq
 
     table = pq.read_table(folder / f"scenario_{folder.name}.parquet", columns=["track_id", "timestep"])
-    steps = table.column("timestep").to_numpy()
-    tracks = {str(t) for t, s in zip(table.column("track_id").to_pylist(), steps, strict=True) if s == step}
-    return torch.tensor([str(a) in tracks for a in agent_ids], dtype=torch.bool)
+    at_step = table.column("timestep").to_numpy() == step
+    tracks = np.asarray(table.column("track_id").to_pylist(), dtype=str)[at_step]
+    return torch.from_numpy(np.isin(np.asarray(agent_ids, dtype=str), tracks))
 
 
 def agent_frame_to_global(local: torch.Tensor, position: torch.Tensor, heading: torch.Tensor,

@@ -52,9 +52,9 @@ def test_chunk_holds_the_other_agents(tmp_path: Path) -> None:
     chunk = read_chunk(write_chunk(tmp_path, 0, chunk_from_forecast(fc, truth)))
     assert set(chunk) == set(CHUNK_KEYS) | set(OTHER_AGENT_KEYS)
     oa = fc.other_agents
-    assert chunk["other_positions"].dtype == torch.float32 and chunk["other_valid"].dtype == torch.bool
+    assert chunk["other_positions"].dtype == torch.float64 and chunk["other_valid"].dtype == torch.bool
     assert chunk["other_class"].dtype == torch.long
-    torch.testing.assert_close(chunk["other_positions"], oa.positions.float())
+    torch.testing.assert_close(chunk["other_positions"], oa.positions.double())
     assert torch.equal(chunk["other_valid"], oa.valid) and torch.equal(chunk["other_class"], oa.agent_class)
     plain, _ = _forecast(["a"], None, seed=0)
     assert set(chunk_from_forecast(plain, GroundTruth(truth.positions[:1], truth.valid[:1]))) == set(CHUNK_KEYS)
@@ -72,7 +72,7 @@ def test_round_trip_pads_agents_and_deduplicates(tmp_path: Path) -> None:
     source = [(0, 0, 2), (0, 1, 2), (1, 0, 5), (1, 2, 5), (2, 0, 0)]
     for row, (c, r, a) in enumerate(source):
         want = written[c].other_agents
-        torch.testing.assert_close(oa.positions[row, :a], want.positions[r].float())
+        torch.testing.assert_close(oa.positions[row, :a], want.positions[r].double())
         assert torch.equal(oa.valid[row, :a], want.valid[r])
         assert torch.equal(oa.agent_class[row, :a], want.agent_class[r])
         # padding slots: invalid, class -1, positions 0
@@ -83,7 +83,7 @@ def test_round_trip_pads_agents_and_deduplicates(tmp_path: Path) -> None:
     every = load_cache(tmp_path, deduplicate=False)
     assert every.forecast.scenario_id == ["a", "b", "c", "b", "d", "e"]
     assert tuple(every.forecast.other_agents.positions.shape) == (6, 5, T, 2)
-    torch.testing.assert_close(every.forecast.other_agents.positions[3], written[1].other_agents.positions[1].float())
+    torch.testing.assert_close(every.forecast.other_agents.positions[3], written[1].other_agents.positions[1].double())
     # rows() slices the loaded other agents with the rest
     part = cached.forecast.rows(1, 3)
     assert torch.equal(part.other_agents.valid, oa.valid[1:3])

@@ -49,12 +49,16 @@ def run_python(*parts: str, extra_path: Path | None = None) -> str:
 #: the three ways a scenario can reach a backbone: as recorded, without the other agents' future
 #: rows (agents leaving the view), and without any future row (an AV2 test-split folder)
 FUTURE_VARIANTS = ("recorded", "others_future_removed", "all_future_removed")
+#: the split each variant is read as: the future exists in val (agents may leave the view), not in test
+VARIANT_SPLIT = {"recorded": "val", "others_future_removed": "val", "all_future_removed": "test"}
 
 
 def future_variants(scenario_dirs: list[Path], out: Path, num_history_steps: int = 50) -> dict[str, Path]:
     """One data root per :data:`FUTURE_VARIANTS` holding ``scenario_dirs`` (maps symlinked, parquets filtered).
 
-    Every variant is a ``test/`` split, the way `tracs predict --data.predict_split test` reads it.
+    A variant lies in the split of :data:`VARIANT_SPLIT`: the scenario as recorded and without the
+    other agents' future are val scenarios, the one without any future a test-split one, so the
+    caches must also agree whatever the split is called.
     """
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
@@ -63,7 +67,7 @@ def future_variants(scenario_dirs: list[Path], out: Path, num_history_steps: int
     for variant in FUTURE_VARIANTS:
         root = out / variant
         for folder in scenario_dirs:
-            target = root / "test" / folder.name
+            target = root / VARIANT_SPLIT[variant] / folder.name
             target.mkdir(parents=True)
             for f in folder.iterdir():
                 if f.suffix == ".json":
@@ -80,8 +84,8 @@ def future_variants(scenario_dirs: list[Path], out: Path, num_history_steps: int
     return roots
 
 
-def predict_cache_arrays(config: Path, root: Path, cache_dir: Path) -> dict[str, Any]:
-    """`tracs predict` with ``config`` on ``root``'s test split into ``cache_dir``; the cache's forecast arrays."""
+def predict_cache_arrays(config: Path, root: Path, cache_dir: Path, split: str = "test") -> dict[str, Any]:
+    """`tracs predict` with ``config`` on ``root``'s ``split`` into ``cache_dir``; the cache's forecast arrays."""
     import numpy as np
     import yaml
 
@@ -93,7 +97,7 @@ def predict_cache_arrays(config: Path, root: Path, cache_dir: Path) -> dict[str,
     overlay.write_text(yaml.safe_dump({
         "trainer": {"callbacks": [{"class_path": "tracs_plugins.lightning.PredictionCacheWriter",
                                    "init_args": {"cache_dir": str(cache_dir)}}]},
-        "data": {"root": str(root), "predict_split": "test"}}))
+        "data": {"root": str(root), "predict_split": split}}))
     assert main(["predict", "--config", str(config), "--config", str(overlay)]) == 0
     cached = load_cache(cache_dir)
     f = cached.forecast
@@ -111,7 +115,7 @@ def assert_future_blind(config: Path, scenario_dirs: list[Path], tmp_path: Path,
     import numpy as np
 
     roots = future_variants(scenario_dirs, tmp_path / "variants")
-    caches = {v: predict_cache_arrays(config, r, tmp_path / "caches" / v) for v, r in roots.items()}
+    caches = {v: predict_cache_arrays(config, r, tmp_path / "caches" / v, VARIANT_SPLIT[v]) for v, r in roots.items()}
     recorded = caches["recorded"]
     assert recorded.get("other_valid") is None or recorded["other_valid"].any(), "no other agent to compare"
     for variant in FUTURE_VARIANTS[1:]:

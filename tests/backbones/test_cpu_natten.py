@@ -212,7 +212,9 @@ def test_install_cpu_natten_registers_a_marked_idempotent_natten():
         import importlib.util, sys
         from backbones.cpu_ops import install_cpu_natten, kernel_status, uninstall_cpu_ops
         assert "natten" not in sys.modules
-        assert importlib.util.find_spec("natten") is None, "a real natten is installed here"
+        if importlib.util.find_spec("natten") is not None:  # e.g. natten 0.21, the reference of
+            from backbones.cpu_ops.install import set_aside  # test_cpu_ops_upstream_refs.py: set it
+            set_aside("natten", "another API is installed")  # aside, as require_kernels does
         assert install_cpu_natten() == "cpu"
         module = sys.modules["natten"]
         assert install_cpu_natten() == "cpu" and sys.modules["natten"] is module

@@ -2,9 +2,10 @@
 
 For each backbone (the built-in reference model always; QCNet, DeMo, Polaris master and
 wo_mamba from their checkouts), the real AV2 scenario and generated ones are predicted three
-ways (as recorded, with the other agents' future rows removed, with every future row removed
-as in a test-split folder) and every forecast array of the three caches must agree to 1e-6.
-QCNet's val split used to fail this: its ``predict_mask`` reads which agents have future rows.
+ways (as recorded and with the other agents' future rows removed, both read as val scenarios; with
+every future row removed, read as a test-split folder) and every forecast array of the three caches
+must agree to 1e-6. QCNet's val split used to fail this: its ``predict_mask`` reads which agents have
+future rows.
 """
 
 from __future__ import annotations

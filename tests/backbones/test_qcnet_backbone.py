@@ -119,6 +119,41 @@ def test_hooks_leave_outputs_bit_identical(qcnet, real_root) -> None:
         assert torch.equal(plain[key], hooked[key]), key
 
 
+@pytest.mark.parametrize("source", ["real", "sim"])
+def test_latents_are_the_mode_queries_entering_to_pi(source, qcnet, request) -> None:
+    """Table 3's latents: what ``to_pi`` (and the refinement heads) read, captured here by our own pre-hook.
+
+    Focal = the focal row's mean over its K queries; scene = the mean of those over the agents
+    that have a row at step 49 (read from the parquet here, independently of the adapter).
+    """
+    import pyarrow.parquet as pq
+
+    root = request.getfixturevalue("real_root" if source == "real" else "sim_root")
+    batch = first_batch(root, 1 if source == "real" else 2, "test")
+    wrapper = wrap(qcnet, "qcnet", allow_random_weights=True)
+    captured: list[torch.Tensor] = []
+    handle = qcnet.decoder.to_pi.register_forward_pre_hook(lambda _m, args: captured.append(args[0].detach()))
+    try:
+        with torch.no_grad():
+            forecast, _, _ = wrapper.forecast(batch)
+    finally:
+        handle.remove()
+    assert len(captured) == 1
+    data = qcnet.make_batch(batch["scenario_dir"])
+    agent = data["agent"]
+    queries = captured[0].mean(dim=1)  # [N, D]
+    ids = [i for graph_ids in agent["id"] for i in graph_ids] if isinstance(agent["id"][0], list) else agent["id"]
+    for g, folder in enumerate(batch["scenario_dir"]):
+        table = pq.read_table(Path(folder) / f"scenario_{Path(folder).name}.parquet").to_pandas()
+        now = set(table.loc[table["timestep"] == 49, "track_id"].astype(str))
+        rows = torch.nonzero(agent["batch"] == g).squeeze(-1)
+        focal = rows[agent["category"][rows] == 3]
+        observed = torch.tensor([str(ids[int(r)]) in now for r in rows])
+        assert torch.equal(forecast.focal_embedding[g], queries[focal[0]].float())
+        torch.testing.assert_close(forecast.scene_embedding[g], queries[rows[observed]].mean(0).float(),
+                                   rtol=1e-6, atol=1e-6)
+
+
 def test_lightning_checkpoint_loads_and_gives_identical_outputs(qcnet, real_root, tmp_path) -> None:
     """A Lightning checkpoint of QCNet's parameter layout (``encoder.``/``decoder.`` keys) loads unchanged."""
     import lightning.pytorch as pl

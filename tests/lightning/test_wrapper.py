@@ -58,10 +58,13 @@ def test_test_step_returns_the_forecast_contract(dm: AV2DataModule) -> None:
     assert isinstance(forecast, Forecast) and isinstance(truth, GroundTruth)
     assert forecast.scenario_id == batch["scenario_id"]
     torch.testing.assert_close(forecast.probabilities.sum(-1), torch.ones(4))
-    # trajectories are global: the same as mapping the backbone's agent-frame output
+    # trajectories are global: the same as mapping the backbone's agent-frame output, in float64
+    # (city coordinates have ~1e-3 m float32 steps)
     local = ConstantVelocityForecaster()(batch)["trajectories"]
-    torch.testing.assert_close(forecast.trajectories, to_global(local, batch["origin"], batch["rotation"]).float())
-    torch.testing.assert_close(truth.positions, batch["future"])
+    assert forecast.trajectories.dtype == torch.float64 and truth.positions.dtype == torch.float64
+    torch.testing.assert_close(forecast.trajectories,
+                               to_global(local.double(), batch["origin"].double(), batch["rotation"].double()))
+    torch.testing.assert_close(truth.positions, batch["future"].double())
     assert len(cb.outputs) == 2  # 8 scenarios, batch 4
 
 
@@ -211,7 +214,7 @@ def test_upstream_lightning_module_with_adapter(dm: AV2DataModule) -> None:
     batch = next(iter(dm.test_dataloader()))
     forecast, _, _ = wrapper.forecast(batch)
     assert forecast.trajectories.shape == (4, 3, 60, 2) and forecast.focal_embedding.shape == (4, 8)
-    torch.testing.assert_close(forecast.trajectories[:, 0, 0], batch["origin"].float())
+    torch.testing.assert_close(forecast.trajectories[:, 0, 0], batch["origin"].float().double())
     with pytest.raises(TypeError, match="BackboneAdapter subclass"):
         BackboneWrapper(model, hooks={"focal_embedding": "encoder"}).forecast(batch)
 
