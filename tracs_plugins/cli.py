@@ -16,6 +16,7 @@ __all__ = ["main", "COMMANDS"]
 COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
     ("rules",): ("tracs_plugins.resin.cli", "check and evaluate Resin rule programs"),
     ("rules", "landscape"): ("tracs_plugins.starmap.landscape_cli", "draw P(target) over a scene"),
+    ("rules", "audit"): ("tracs_plugins.audit.cli", "score the recorded futures: do the data comply with the rules?"),
     ("agent",): ("tracs_plugins.agentic.cli", "write Resin rules from regulations with LLMs (coder/judge loop)"),
     ("starmap",): ("tracs_plugins.starmap.cli", "compute and draw Transitional StaR Map relations"),
     ("sim",): ("tracs_plugins.sim.cli", "generate AV2-format scenarios with Eclipse SUMO"),

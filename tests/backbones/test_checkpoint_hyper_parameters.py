@@ -122,8 +122,8 @@ def test_qcnet_shape_mismatch_names_the_first_key_with_both_shapes(tmp_path) -> 
     small = _qcnet(hyper_parameters={"hidden_dim": 64, "num_heads": 4})
     state = tmp_path / "small.pt"
     torch.save(small.state_dict(), state)
-    with pytest.raises(BackboneCheckpointError, match=r"first shape mismatch \S+: checkpoint \(\d+(, \d+)*\) vs "
-                                                      r"model \(\d+(, \d+)*\)"):
+    with pytest.raises(BackboneCheckpointError, match=r"first shape mismatch \S+: checkpoint \(\d+(, \d+)*,?\) vs "
+                                                      r"model \(\d+(, \d+)*,?\)"):
         wrap(_qcnet(), "qcnet", checkpoint_path=str(state))
 
 

@@ -266,9 +266,10 @@ def test_polaris_wo_mamba_agent_embedding_runs_on_cpu_with_the_stand_in():
                              f"{type(exc).__name__}: {exc} "
                              "(timm needs a torchvision matching the installed torch)")
         import torch
-        from backbones.cpu_ops import install_cpu_natten
         from backbones.cpu_ops.natten import NeighborhoodAttention1D
-        assert install_cpu_natten() == "cpu"
+        from backbones.kernels import require_kernels
+        # as the forecaster does: a natten of another API (e.g. 0.21, installed as a test reference) is set aside
+        assert require_kernels("Polaris wo_mamba", "natten", cpu_kernels=True) == "cpu"
         from src.model.layers.agent_embedding import AgentEmbeddingLayer
         torch.manual_seed(0)
         layer = AgentEmbeddingLayer(10, 32, drop_path_rate=0.2)  # as Polaris' ModelForecast builds it

@@ -68,7 +68,7 @@ def test_forecast_contract(source, demo, request) -> None:
     with torch.no_grad():
         forecast, _, out = wrap(demo, "demo", allow_random_weights=True).forecast(batch)
     b = len(batch["scenario_id"])
-    assert forecast.trajectories.shape == (b, 6, 60, 2) and forecast.trajectories.dtype == torch.float32
+    assert forecast.trajectories.shape == (b, 6, 60, 2) and forecast.trajectories.dtype == torch.float64
     torch.testing.assert_close(forecast.probabilities.sum(-1), torch.ones(b))
     assert forecast.focal_embedding.shape == (b, 128) and forecast.scene_embedding.shape == (b, 128)
     assert torch.isfinite(forecast.trajectories).all() and torch.isfinite(forecast.scene_embedding).all()

@@ -102,7 +102,7 @@ def test_forecast_contract(source, polaris, request) -> None:
     finally:
         wrapper._hooks.remove()  # the backbone is shared by this module's tests
     b = len(batch["scenario_id"])
-    assert forecast.trajectories.shape == (b, 6, 60, 2) and forecast.trajectories.dtype == torch.float32
+    assert forecast.trajectories.shape == (b, 6, 60, 2) and forecast.trajectories.dtype == torch.float64
     torch.testing.assert_close(forecast.probabilities.sum(-1), torch.ones(b))
     assert forecast.focal_embedding.shape == (b, 128) and forecast.scene_embedding.shape == (b, 128)
     assert torch.isfinite(forecast.trajectories).all() and torch.isfinite(forecast.scene_embedding).all()
@@ -136,7 +136,7 @@ def test_global_frame_is_the_upstream_submission_conversion(source, branch, pola
     valid = out.other_agents.valid.numpy()
     width = others.shape[1]
     np.testing.assert_allclose(out.other_agents.positions.numpy()[:, :width][valid[:, :width]],
-                               others[valid[:, :width]], rtol=1e-6, atol=1e-4)  # float32 positions
+                               others[valid[:, :width]], rtol=1e-6, atol=1e-4)  # their offsets + centres are summed in float32
     # Polaris' frame is the batch's agent frame (its origin rounded to float32 by their extractor)
     torch.testing.assert_close(data["origin"], batch["origin"].double(), rtol=0, atol=1e-3)
     c, s = torch.cos(data["theta"]), torch.sin(data["theta"])

@@ -27,7 +27,7 @@ from tracs_plugins.reports.figures import new_figure, save_png
 from tracs_plugins.reports.run_data import ReportRun
 from tracs_plugins.reports.style import BETTER, UNCHANGED, WORSE, change_colour, relative_change_pct
 
-__all__ = ["CaseStudy", "FAIL_BELOW", "rule_components", "worst_scenarios", "compute_case", "plot_case"]
+__all__ = ["CaseStudy", "FAIL_BELOW", "draw_scene_map", "rule_components", "worst_scenarios", "compute_case", "plot_case"]
 
 #: A component fails on a candidate when its least compliant state is below this P(C).
 FAIL_BELOW = 0.5
@@ -149,7 +149,7 @@ def compute_case(run: ReportRun, scenario_id: str, trajectories: np.ndarray, met
                      float(r[f"tracs_{metric}"][i]) if has else np.nan)
 
 
-def _draw_map(ax, scene) -> list:  # noqa: ANN001
+def draw_scene_map(ax, scene) -> list:  # noqa: ANN001
     from matplotlib.patches import Patch, Polygon
 
     static = scene.static_map
@@ -190,7 +190,7 @@ def plot_case(case: CaseStudy, path: str | Path, run_name: str, metric: str = "b
     cmap, norm = mpl.colormaps["viridis"], mpl.colors.Normalize(0.0, max(float(score.max()), 1e-9))
     colours = [cmap(norm(s)) for s in score]
 
-    handles = _draw_map(ax_map, case.scene)
+    handles = draw_scene_map(ax_map, case.scene)
     hist = np.asarray(case.scene.focal_history, dtype=np.float64)
     future = np.asarray(case.scene.focal_future, dtype=np.float64)
     ax_map.plot(hist[:, 0], hist[:, 1], color="black", lw=2.0)

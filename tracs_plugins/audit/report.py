@@ -1,0 +1,107 @@
+"""The audit as text (what the CLI prints) and as files (CSV rows, JSON, Markdown, PNG worst cases)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult
+from tracs_plugins.audit.tables import (
+    class_program_table,
+    component_table,
+    confusion_table,
+    markdown,
+    worst_cases,
+)
+from tracs_plugins.files import atomic_write_text
+
+__all__ = ["render", "write_outputs", "summary"]
+
+
+def _header(result: AuditResult) -> str:
+    s = result.settings
+    labelled = "the simulator's labels: yes" if s.get("labelled") else "no simulator labels (e.g. real AV2)"
+    return (f"Audit of the recorded focal futures of {len(result.scenario_ids)} scenarios ({s['root']}, split "
+            f"{s['split']}); other agents: {s['others']}; eps {s['eps']:g}; {labelled}.\n"
+            f"A future is judged non-compliant when its eq. 3 score (geometric mean of P(C) over its "
+            f"states) is below {COMPLIANT_FROM}. Shares below are of the scenarios of each focal class.")
+
+
+def _case_line(case: dict[str, Any]) -> str:
+    state = ", ".join(f"{k}={v:.3g}" for k, v in case["state"].items())
+    failed = ", ".join(case["failed_components"]) or "-"
+    kinds = f" [{';'.join(case['kinds'])}]" if case["kinds"] else ""
+    return (f"  {case['scenario_id']} ({case['agent_class']}, {case['label']}{kinds}): score {case['score']:.3f}, "
+            f"least P(C) {case['p']:.3f} at future step {case['worst_step'] + 1}; failing there: {failed}; "
+            f"state: {state}")
+
+
+def render(result: AuditResult, worst: int = 5) -> str:
+    """Every table, as GitHub Markdown (readable in a terminal)."""
+    parts = [_header(result), "", "## Judged non-compliant, all scenarios", "", markdown(class_program_table(result))]
+    labelled = bool(result.settings.get("labelled"))
+    if labelled:
+        parts += ["", "## Judged non-compliant, scenarios the simulator labels compliant", "",
+                  markdown(class_program_table(result, "compliant"))]
+    for prog in result.programs:
+        parts += ["", f"## {prog.name}: components (share judged non-compliant"
+                  + (", labelled compliant)" if labelled else ")"), "",
+                  markdown(component_table(result, prog.name, "compliant" if labelled else None))]
+    confusion = confusion_table(result)
+    if confusion is not None:
+        parts += ["", "## The simulator's labels vs the rules' verdicts", "",
+                  markdown(confusion.set_index(["program", "label"]).reset_index(), index=False)]
+    for prog in result.programs:
+        cases = worst_cases(result, prog.name, worst)
+        parts += ["", f"## {prog.name}: worst {len(cases)}" + (" labelled compliant" if labelled else ""),
+                  *[_case_line(c) for c in cases]]
+    return "\n".join(parts)
+
+
+def _jsonable(frame: pd.DataFrame | None) -> Any:
+    if frame is None:
+        return None
+    return json.loads(frame.to_json(orient="split", double_precision=6))
+
+
+def summary(result: AuditResult, worst: int = 5) -> dict[str, Any]:
+    """Settings and every table, JSON-ready."""
+    labelled = "compliant" if result.settings.get("labelled") else None
+    return {
+        "settings": result.settings,
+        "num_scenarios": len(result.scenario_ids),
+        "compliant_from": COMPLIANT_FROM,
+        "class_program": _jsonable(class_program_table(result)),
+        "class_program_labelled_compliant": _jsonable(class_program_table(result, "compliant")) if labelled else None,
+        "components": {p.name: _jsonable(component_table(result, p.name, labelled)) for p in result.programs},
+        "confusion": _jsonable(confusion_table(result)),
+        "worst": {p.name: worst_cases(result, p.name, worst) for p in result.programs},
+    }
+
+
+def write_outputs(result: AuditResult, out: Path, worst: int = 5, pictures: int = 3) -> list[Path]:
+    """``audit_rows.csv``, ``audit.json``, ``audit.md`` and ``worst_<program>_<i>.png`` under ``out``."""
+    from tracs_plugins.audit.figures import plot_worst_case
+
+    out.mkdir(parents=True, exist_ok=True)
+    rows = pd.DataFrame(list(result.rows()))
+    written = [out / "audit_rows.csv", out / "audit.json", out / "audit.md"]
+    atomic_write_text(written[0], rows.to_csv(index=False))
+    atomic_write_text(written[1], json.dumps(summary(result, worst), indent=1, default=_default))
+    atomic_write_text(written[2], render(result, worst) + "\n")
+    for prog in result.programs:
+        for i, case in enumerate(worst_cases(result, prog.name, pictures)):
+            written.append(plot_worst_case(result, prog.name, case, out / f"worst_{prog.name}_{i + 1}.png"))
+    return written
+
+
+def _default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
