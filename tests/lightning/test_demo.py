@@ -126,3 +126,46 @@ def test_tiny_demo_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
     assert sorted(compare["metrics"]) == ["guarded", "paper"] and compare["metric_convention"] == "av2"
     assert compare["metrics"]["paper"]["base"] == compare["metrics"]["guarded"]["base"]
     assert "Second program on the same cached test predictions" in printed and "guarded ungated" in printed
+
+
+def test_repeats_run_independent_draws_and_print_intervals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                            capsys) -> None:
+    """``--repeats 3``: three draws with shifted seeds in draw-<i>/, then the changes with intervals."""
+    import numpy as np
+
+    from tracs_plugins.pipeline.results import ScenarioResults
+
+    seeds: list[tuple[int, int, int]] = []
+    calls: list[str] = []
+    _fake_stages(monkeypatch, calls)
+
+    def test_stage(cfg, run_dir, state=None):  # noqa: ANN001, ANN202
+        seeds.append((cfg.seed, cfg.sim.seed, cfg.trust.seed))
+        rng = np.random.default_rng(cfg.seed)
+        n = 30
+        classes = np.repeat(["vehicle", "bus"], n).astype(object)
+        base = rng.gamma(2.0, 1.0, 2 * n)
+        out = run_dir / "test" / "tracs"
+        out.mkdir(parents=True, exist_ok=True)
+        ScenarioResults({"scenario_id": np.array([f"s{i}" for i in range(2 * n)], dtype=object),
+                         "track_id": np.array(["f"] * 2 * n, dtype=object), "agent_class": classes,
+                         "p_base": np.full((2 * n, 6), 1 / 6), "p_symbolic": np.full((2 * n, 6), 1 / 6),
+                         "p_fused": np.full((2 * n, 6), 1 / 6), "min_point_probability": np.ones((2 * n, 6)),
+                         "trust": np.zeros(2 * n), "gate": np.ones(2 * n), "base_bMinADE1": base,
+                         "tracs_bMinADE1": base * 0.95}).write_parquet(out / "results.parquet")
+        return {"output_dir": str(out), "num_scenarios": 2 * n}
+
+    monkeypatch.setattr(demo, "stage_test", test_stage)
+    run = tmp_path / "run"
+    assert demo.main(["--run-dir", str(run), "--no-wandb", "--repeats", "3"]) == 0
+    assert seeds == [(0, 0, 0), (1, 1, 1), (2, 2, 2)]
+    assert calls.count("data") == 3 and all((run / f"draw-{i}" / "demo_state.json").is_file() for i in range(3))
+    printed = capsys.readouterr().out
+    assert "over 3 draws" in printed and "| vehicle | -5.0% [-5.0%, -5.0%]" in printed
+    combined = json.loads((run / "draws" / "draws.json").read_text())["combined"]
+    assert combined["bMinADE1"]["bus"]["n_draws"] == 3
+    assert (run / "draws" / "draws_bMinADE1.png").is_file()
+    calls.clear()
+    assert demo.main(["--run-dir", str(run), "--no-wandb", "--repeats", "3"]) == 0
+    assert calls == []  # every draw finished: nothing runs again
+    assert demo.main(["--run-dir", str(run), "--repeats", "0"]) == 2

@@ -15,6 +15,11 @@ to look at the results again) skips it:
    gated fusion per class for both (no backbone run, no refit; the first program's scores
    are the trust stage's, reused).
 
+With ``--repeats N`` the stages run N times, each draw in ``<run>/draw-<i>/`` with the
+generator's, the backbone fit's and the trust fit's seeds + i, and the relative changes are
+printed with a 95% t interval over the draws and a paired bootstrap interval over each draw's
+scenarios (:mod:`tracs_plugins.reports.draws`; ``<run>/draws/``).
+
 Then it prints Table 1 and where the run's files and pictures are. Everything goes
 into one run folder, ``runs/demo-<timestamp>/`` by default; without ``--run-dir`` the
 newest such folder is resumed (``--new`` starts another).
@@ -60,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-scenarios", type=int, default=None, help="override sim.num_scenarios")
     p.add_argument("--max-epochs", type=int, default=None, help="override fit.max_epochs")
     p.add_argument("--no-wandb", action="store_true", help="CSV logs only")
+    p.add_argument("--repeats", type=int, default=1,
+                   help="independent draws (sim, fit and trust seeds + i), each in <run>/draw-<i>/; then the "
+                        "relative changes with 95%% intervals over draws and over each draw's scenarios")
     return p
 
 
@@ -386,6 +394,58 @@ def _quiet() -> None:
     quiet_libraries()
 
 
+def run_stages(cfg: DemoConfig, run_dir: Path, prefix: str = "") -> DemoState:
+    """Every stage not yet finished in ``run_dir`` (a re-run resumes where it stopped)."""
+    functions: dict[str, Callable[[DemoConfig, Path, DemoState], dict[str, Any]]] = {
+        "data": stage_data, "fit": stage_fit, "predict": stage_predict, "trust": stage_trust, "test": stage_test,
+        "compare": stage_compare,
+    }
+    state = DemoState(run_dir)
+    for i, stage in enumerate(STAGES, start=1):
+        if state.done(stage):
+            print(f"{prefix}[{i}/{len(STAGES)}] {stage}: done earlier, skipped")
+            continue
+        print(f"{prefix}[{i}/{len(STAGES)}] {stage} ...", flush=True)
+        t0 = time.time()
+        try:
+            outputs = functions[stage](cfg, run_dir, state)
+        finally:
+            _finish_wandb()  # one wandb run per stage, not the fit's run reused by test
+        state.finish(stage, outputs, time.time() - t0)
+        print(f"{prefix}[{i}/{len(STAGES)}] {stage}: finished in {time.time() - t0:.0f}s", flush=True)
+    return state
+
+
+def draw_config(cfg: DemoConfig, index: int) -> DemoConfig:
+    """Draw ``index`` of ``--repeats``: the generator's, the backbone fit's and the trust fit's seeds + index."""
+    return dataclasses.replace(cfg, seed=cfg.seed + index, sim=dataclasses.replace(cfg.sim, seed=cfg.sim.seed + index),
+                               trust=dataclasses.replace(cfg.trust, seed=cfg.trust.seed + index))
+
+
+def report_draws(run_dir: Path, draws: list[tuple[Path, DemoState]], started: float) -> str:
+    """Table 1's changes over the draws with intervals (``<run>/draws/``: JSON, Markdown, one PNG per metric)."""
+    from tracs_plugins.pipeline.results import ScenarioResults
+    from tracs_plugins.reports.draws import DRAW_METRICS, combine_draws, draw_changes, draws_table, plot_draws
+
+    per_draw = []
+    for i, (_, state) in enumerate(draws):
+        results = ScenarioResults.read_parquet(Path(state.done("test")["output_dir"]) / "results.parquet")
+        per_draw.append(draw_changes(results, seed=i))
+    combined = combine_draws(per_draw)
+    out = run_dir / "draws"
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "draws.json", json.dumps({"draws": [str(d) for d, _ in draws], "per_draw": per_draw,
+                                                      "combined": combined}, indent=1, default=float) + "\n")
+    table = draws_table(combined)
+    atomic_write_text(out / "draws.md", table + "\n")
+    pictures = [plot_draws(combined, m, out / f"draws_{m}.png") for m in DRAW_METRICS if m in combined]
+    lines = [f"\nTraCS demo over {len(draws)} draws (seeds + 0..{len(draws) - 1}):\n", table,
+             f"\nthis invocation {time.time() - started:.0f}s", f"draws:           {out / 'draws.json'}, {out / 'draws.md'}"]
+    lines += [f"picture:         {p}" for p in pictures]
+    lines += [f"draw {i + 1}:          {d}" for i, (d, _) in enumerate(draws)]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _quiet()
@@ -399,28 +459,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.no_wandb:
         overrides["tracking"] = {"wandb": False}
     try:
+        if args.repeats < 1:
+            raise DemoError(f"--repeats must be at least 1, got {args.repeats}")
         cfg = load_demo_config(args.config, overrides)
         run_dir = choose_run_dir(args)
         run_dir.mkdir(parents=True, exist_ok=True)
-        state = DemoState(run_dir)
-        stages: dict[str, Callable[[DemoConfig, Path, DemoState], dict[str, Any]]] = {
-            "data": stage_data, "fit": stage_fit, "predict": stage_predict, "trust": stage_trust, "test": stage_test,
-            "compare": stage_compare,
-        }
         print(f"tracs demo: run folder {run_dir}")
-        for i, stage in enumerate(STAGES, start=1):
-            if state.done(stage):
-                print(f"[{i}/{len(STAGES)}] {stage}: done earlier, skipped")
-                continue
-            print(f"[{i}/{len(STAGES)}] {stage} ...", flush=True)
-            t0 = time.time()
-            try:
-                outputs = stages[stage](cfg, run_dir, state)
-            finally:
-                _finish_wandb()  # one wandb run per stage, not the fit's run reused by test
-            state.finish(stage, outputs, time.time() - t0)
-            print(f"[{i}/{len(STAGES)}] {stage}: finished in {time.time() - t0:.0f}s", flush=True)
-        print(report(run_dir, state, started))
+        if args.repeats == 1:
+            state = run_stages(cfg, run_dir)
+            print(report(run_dir, state, started))
+            return 0
+        draws = []
+        for i in range(args.repeats):
+            draw_dir = run_dir / f"draw-{i}"
+            draw_dir.mkdir(parents=True, exist_ok=True)
+            print(f"tracs demo: draw {i + 1}/{args.repeats} in {draw_dir}", flush=True)
+            draws.append((draw_dir, run_stages(draw_config(cfg, i), draw_dir, prefix=f"draw {i + 1}/{args.repeats} ")))
+        print(report_draws(run_dir, draws, started))
     except (DemoError, ConfigError) as exc:
         print(f"tracs demo: error: {exc}", file=sys.stderr)
         return 2
