@@ -76,11 +76,8 @@ ROUNDING = {**RTOL, torch.float32: 1e-6, torch.float64: 1e-13}
 
 
 @pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # a shared 2-core machine (see tests/lightning/conftest.py)
+def _one_thread(one_torch_thread):  # noqa: ANN001, ANN202  (tests/backbones/conftest.py)
     yield
-    torch.set_num_threads(threads)
 
 
 def assert_close(actual: torch.Tensor, expected: torch.Tensor, rtol: float) -> None:

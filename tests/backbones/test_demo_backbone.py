@@ -27,11 +27,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # a shared 2-core machine (see tests/lightning/conftest.py)
+def _one_thread(one_torch_thread):  # noqa: ANN001, ANN202  (tests/backbones/conftest.py)
     yield
-    torch.set_num_threads(threads)
 
 
 def _forecaster(seed: int = 0, **kwargs):
