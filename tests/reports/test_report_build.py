@@ -32,7 +32,10 @@ def test_every_figure_is_written_with_its_data(report_runs) -> None:
 
     report = report_runs.report
     keys = [f["key"] for f in report.figures]
-    assert keys[0] == "fig3_tail_risk" and "fig5_class_kde" in keys
+    assert keys[0] == "fig3_tail_risk" and "fig5_class_kde" in keys and "class_intervals" in keys
+    intervals = pd.read_csv(report.out / "class_intervals.csv")  # per run and group: change inside its interval
+    assert set(intervals["run"]) == {"ToyA", "ToyB"} and {"overall", "balanced"} <= set(intervals["group"])
+    assert ((intervals["low"] <= intervals["change_pct"] + 1e-9) & (intervals["change_pct"] <= intervals["high"] + 1e-9)).all()
     assert sum(k.startswith("fig4_case_") for k in keys) == 4  # the same 2 scenarios for each of the 2 runs
     assert {"fig6_ToyA", "fig7_ToyA"} <= set(keys)
     assert report.notes == ["Figs. 6-7 (ToyB): no trust fit folder known; pass --trust DIR"]

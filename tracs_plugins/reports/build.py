@@ -86,6 +86,21 @@ def _fig5(runs: Sequence[ReportRun], out: Path, metric: str) -> dict[str, Any]:
                        "fig5_class_kde_summary.csv."}
 
 
+def _class_intervals(runs: Sequence[ReportRun], out: Path, metric: str, seed: int) -> dict[str, Any]:
+    from tracs_plugins.reports.draws import draw_changes, plot_class_intervals
+
+    changes = {r.name: draw_changes(r.results, [metric], seed=seed) for r in runs}
+    png = plot_class_intervals(changes, metric, out / "class_intervals.png")
+    rows = [{"run": name, "group": g, **v} for name, c in changes.items() for g, v in c.get(metric, {}).items()]
+    save_csv(pd.DataFrame(rows), out / "class_intervals.csv")
+    return {"key": "class_intervals", "title": f"Table 1 per class, with intervals ({metric})", "png": png,
+            "csv": out / "class_intervals.csv",
+            "caption": f"Relative change of {metric} per class and overall, with a 95 % paired bootstrap interval "
+                       "over the run's test scenarios (2,000 resamples, stratified by class; Base and +TraCS of the "
+                       "same resampled scenarios). One draw: for intervals over draws run `tracs demo --repeats N` "
+                       "(its draws/ folder)."}
+
+
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in str(text))
 
@@ -188,6 +203,7 @@ def build_report(
             cases.append((chosen.index(fig.pop("scenario_id")), i, fig))
     report.figures += [fig for _, _, fig in sorted(cases, key=lambda c: c[:2])]  # by scenario, then run
     report.figures.append(_fig5(with_metric, out, metric))
+    report.figures.append(_class_intervals(with_metric, out, metric, seed))
     for run in runs:
         if run.trust_dir is None:
             report.notes.append(f"Figs. 6-7 ({run.name}): no trust fit folder known; pass --trust DIR")

@@ -26,7 +26,8 @@ import numpy as np
 from tracs_plugins.pipeline.results import ScenarioResults
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
-__all__ = ["DRAW_METRICS", "GROUPS", "combine_draws", "draw_changes", "draws_table", "plot_draws"]
+__all__ = ["DRAW_METRICS", "GROUPS", "combine_draws", "draw_changes", "draws_table", "plot_class_intervals",
+           "plot_draws"]
 
 #: Table 1's metrics that re-weighting can move (the k = 6 distances cannot).
 DRAW_METRICS = ("bMinADE1", "bMinFDE1", "minADE1", "minFDE1", "MR1", "bMinADE6")
@@ -166,4 +167,37 @@ def plot_draws(combined: Mapping[str, Mapping[str, Mapping[str, Any]]], metric: 
     ax.set_ylabel(f"{metric}: +TraCS vs Base (%)")
     ax.set_title(f"{metric}: each draw (grey, paired bootstrap 95%) and the mean over draws (blue, t 95%); "
                  "below 0 = better", fontsize=8)
+    return save_png(fig, path)
+
+
+def plot_class_intervals(changes: Mapping[str, Mapping[str, Mapping[str, Mapping[str, float]]]], metric: str,
+                         path: str | Path) -> Path:
+    """Per group, each run's (backbone's) change of ``metric`` with its paired bootstrap 95% interval.
+
+    ``changes``: ``{run name: draw_changes(its results)}``.
+    """
+    from tracs_plugins.reports.figures import new_figure, save_png
+
+    names = [n for n in changes if metric in changes[n]]
+    groups = [g for g in GROUPS if any(g in changes[n][metric] for n in names)]
+    fig, ax = new_figure(figsize=(8, 4))
+    width = 0.6 / max(1, len(names))
+    for j, name in enumerate(names):
+        xs, ys, lo, hi = [], [], [], []
+        for x, g in enumerate(groups):
+            v = changes[name][metric].get(g)
+            if v is None:
+                continue
+            xs.append(x - 0.3 + width * (j + 0.5))
+            ys.append(v["change_pct"])
+            lo.append(v["change_pct"] - v["low"])
+            hi.append(v["high"] - v["change_pct"])
+        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", ms=4, capsize=3, lw=1.2, label=name)
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_xticks(range(len(groups)), groups)
+    ax.set_ylabel(f"{metric}: +TraCS vs Base (%)")
+    ax.set_title(f"{metric} per class: change with its 95% paired bootstrap interval over the test scenarios "
+                 "(below 0 = better)", fontsize=8)
+    if len(names) > 1:
+        ax.legend(fontsize=7)
     return save_png(fig, path)
