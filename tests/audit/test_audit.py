@@ -186,3 +186,21 @@ def test_cli_prints_the_tables_and_writes_the_files(sim_root: Path, real_scenari
     assert len(err) == 1 and "no such data root" in err[0]
     assert main(["rules", "audit", "nope.resin", str(sim_root)]) == 2
     assert "rules file 'nope.resin' does not exist" in capsys.readouterr().err
+
+
+def test_cli_scores_with_the_run_configs_settings(real_scenario_dir: Path, tmp_path: Path) -> None:
+    """``--config``: the callback's StaR Map settings, eps and the data's dt, read as ``tracs trust fit`` reads them."""
+    import yaml
+
+    from tracs_plugins.cli import main
+
+    run_config = tmp_path / "run.yaml"
+    run_config.write_text(yaml.safe_dump({
+        "trainer": {"callbacks": [{"class_path": "tracs_plugins.lightning.callback.TraCSCallback",
+                                   "init_args": {"rules": "all", "starmap": {"num_samples": 8}, "eps": 1e-3}}]},
+        "data": {"dt": 0.1}}))
+    assert main(["rules", "audit", "all", str(real_scenario_dir), "--config", str(run_config),
+                 "--out", str(tmp_path / "a"), "--pictures", "0"]) == 0
+    settings = json.loads((tmp_path / "a" / "audit.json").read_text())["settings"]
+    assert settings["eps"] == 1e-3 and settings["starmap"]["num_samples"] == 8
+    assert main(["rules", "audit", "all", str(real_scenario_dir), "--config", str(tmp_path / "none.yaml")]) == 2
