@@ -193,15 +193,17 @@ class AuditResult:
 
 
 # ---------------------------------------------------------------- the run
-def _stack(per_scene: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def _stack(per_scene: Sequence[Mapping[str, Any]], steps: int) -> dict[str, Any]:
+    """Per-scene ``[1, T]`` source values (scalars broadcast) -> ``[S, 1, T]`` (Normal: mean and std)."""
+    def rows(values: list[Any]) -> np.ndarray:
+        return np.stack([np.broadcast_to(np.asarray(v, dtype=np.float64), (1, steps)) for v in values])
+
     out: dict[str, Any] = {}
     for key, first in per_scene[0].items():
         if isinstance(first, Normal):
-            out[key] = Normal(np.stack([np.asarray(s[key].mean)[0] for s in per_scene])[:, None],
-                              np.stack([np.asarray(s[key].std)[0] for s in per_scene])[:, None])
+            out[key] = Normal(rows([s[key].mean for s in per_scene]), rows([s[key].std for s in per_scene]))
         else:
-            out[key] = np.stack([np.broadcast_to(np.asarray(s[key], dtype=np.float64), first.shape)[0]
-                                 for s in per_scene])[:, None]
+            out[key] = rows([s[key] for s in per_scene])
     return out
 
 
@@ -233,6 +235,7 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
         atoms.update(prog.program.required_atoms)
     scorer = TraCSScorer(programs[0].program, starmap=starmap, eps=eps)
     per_scene, ids, dirs, classes, label, kinds = [], [], [], [], [], []
+    first_future = np.zeros((0, 2))
     iterator: Iterator[Path] = iter(folders)
     if progress is not None:
         iterator = progress(iterator, len(folders))
@@ -242,6 +245,10 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
         if future.size == 0 or not np.isfinite(future).all():
             raise AuditError(f"{folder}: the focal track has no complete recorded future (a test-split scenario?); "
                              "the audit scores recorded futures: use a train or val split")
+        if per_scene and len(future) != len(first_future):
+            raise AuditError(f"{folder}: the focal future has {len(future)} steps but {dirs[0]} has "
+                             f"{len(first_future)}; audit one data set (one time axis) at a time")
+        first_future = future if not per_scene else first_future
         other = truth_other_agents(scene) if others == "truth" else None
         features = scorer.scene_features(scene) if other is None else _features_with(scorer, scene, other)
         per_scene.append(scorer.starmap.sources(features, future[None], atoms))
@@ -251,7 +258,9 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
         lab, kind = label_of(labels.get(str(scene.scenario_id))) if labels else ("unlabelled", [])
         label.append(lab)
         kinds.append(kind)
-    sources = _stack(per_scene)
+    if not per_scene:
+        raise AuditError(f"no scenarios to audit under {root}")
+    sources = _stack(per_scene, len(first_future))
     point = {prog.name: {comp: np.asarray(prog.program.evaluate(sources, comp), dtype=np.float64)[:, 0]
                          for comp in prog.components} for prog in programs}
     flat = {k: (np.asarray(v.mean)[:, 0] if isinstance(v, Normal) else np.asarray(v)[:, 0]) for k, v in sources.items()}
