@@ -204,3 +204,23 @@ def test_cli_scores_with_the_run_configs_settings(real_scenario_dir: Path, tmp_p
     settings = json.loads((tmp_path / "a" / "audit.json").read_text())["settings"]
     assert settings["eps"] == 1e-3 and settings["starmap"]["num_samples"] == 8
     assert main(["rules", "audit", "all", str(real_scenario_dir), "--config", str(tmp_path / "none.yaml")]) == 2
+
+
+def test_known_disagreements_are_named_with_the_measured_share() -> None:
+    """The audit's output says which shipped clause fails compliant agents for a measured cause, with its share."""
+    from tracs_plugins.audit.report import _known, render
+    from tracs_plugins.audit.run import AuditResult
+
+    programs = audit_programs("vehicles")
+    n, t = 10, 60
+    point = {"vehicles": {c: np.ones((n, t)) for c in programs[0].components}}
+    point["vehicles"]["safe_distance"][:3] = 0.0  # 3 of the 8 compliant vehicles fail
+    labels = ["compliant"] * 8 + ["violating"] * 2
+    result = AuditResult([f"s{i}" for i in range(n)], [f"/d/s{i}" for i in range(n)], ["vehicle"] * n, labels,
+                         [[]] * 8 + [["speeding"]] * 2, programs, point, {},
+                         {"labelled": True, "eps": 1e-6, "root": "/d", "split": "test", "others": "truth"})
+    lines = _known(result)
+    assert len(lines) == 1 and "vehicles/safe_distance" in lines[0] and "vehicle 38%" in lines[0]
+    assert "Known disagreements" in render(result, worst=0)
+    result.settings["labelled"] = False
+    assert _known(result) == []  # real AV2: no labels, nothing to reconcile against

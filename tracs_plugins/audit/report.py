@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult
+from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult, compliance_scores
 from tracs_plugins.audit.tables import (
     class_program_table,
     component_table,
@@ -19,7 +19,7 @@ from tracs_plugins.audit.tables import (
 )
 from tracs_plugins.files import atomic_write_text
 
-__all__ = ["render", "write_outputs", "summary"]
+__all__ = ["KNOWN_DISAGREEMENTS", "render", "write_outputs", "summary"]
 
 
 def _header(result: AuditResult) -> str:
@@ -40,6 +40,40 @@ def _case_line(case: dict[str, Any]) -> str:
             f"state: {state}")
 
 
+#: Disagreements between the simulator's labels and a shipped rule whose cause was measured (docs/sim.md,
+#: "Against the rules"): component -> what the audit of the default benchmark found.
+KNOWN_DISAGREEMENTS: dict[str, str] = {
+    "no_sharp_turn": "buses turn at junctions above 0.4 rad/s: SUMO's turn speed sqrt(5.5 m/s^2 * r) gives "
+                     "0.74 rad/s at r = 10 m, and its 5-point junction polylines add heading jumps",
+    "use_bus_lane": "a bus-lane connector inside the junction (joining a general and a bus lane, typed BUS as "
+                    "AV2 does) lies within 5 m before the bus is over the intersection",
+    "cyclist_lane_ok": "a bike-lane connector inside the junction (joining a general and a bike lane, typed "
+                       "BIKE as AV2 does) lies within 5 m before the cyclist is over the intersection",
+    "safe_distance": "a vehicle in the next lane is one lane width (3.2 m) away: 'no vehicle within 5 m in any "
+                     "direction' cannot hold on multi-lane streets",
+}
+
+
+def _known(result: AuditResult) -> list[str]:
+    """The measured causes of the components that fail agents the simulator labels compliant (over 5%)."""
+    if not result.settings.get("labelled"):
+        return []
+    ok = np.asarray(result.labels) == "compliant"
+    classes = np.asarray(result.agent_class)
+    lines = []
+    for prog in result.programs:
+        for comp, why in KNOWN_DISAGREEMENTS.items():
+            if comp not in prog.components:
+                continue
+            fails = compliance_scores(result.point[prog.name][comp], result.eps) < COMPLIANT_FROM
+            shares = {c: float(fails[ok & (classes == c)].mean()) for c in sorted(set(classes[ok]))}
+            worst = [f"{c} {100 * v:.0f}%" for c, v in sorted(shares.items(), key=lambda kv: -kv[1]) if v > 0.05]
+            if worst:
+                lines.append(f"  {prog.name}/{comp} (labelled-compliant agents judged non-compliant: "
+                             f"{', '.join(worst)}): {why}")
+    return lines
+
+
 def render(result: AuditResult, worst: int = 5) -> str:
     """Every table, as GitHub Markdown (readable in a terminal)."""
     parts = [_header(result), "", "## Judged non-compliant, all scenarios", "", markdown(class_program_table(result))]
@@ -55,6 +89,10 @@ def render(result: AuditResult, worst: int = 5) -> str:
     if confusion is not None:
         parts += ["", "## The simulator's labels vs the rules' verdicts", "",
                   markdown(confusion.set_index(["program", "label"]).reset_index(), index=False)]
+    known = _known(result)
+    if known:
+        parts += ["", "## Known disagreements (causes measured on the default benchmark: docs/sim.md, "
+                  "'Against the rules')", *known]
     for prog in result.programs:
         cases = worst_cases(result, prog.name, worst)
         parts += ["", f"## {prog.name}: worst {len(cases)}" + (" labelled compliant" if labelled else ""),
