@@ -163,14 +163,15 @@ class FocalFrameForecaster(nn.Module):
 
     # ---- what a subclass says ---------------------------------------------------------------
     def _check_kernels(self, cpu_kernels: bool) -> str:
-        raise NotImplementedError
+        """Make the model's kernel package importable (:func:`backbones.kernels.require_kernels`); per upstream."""
+        raise NotImplementedError(f"{type(self).__name__} must say which kernels its model imports")
 
     def _model_class(self, mods: Mapping[str, ModuleType]) -> type:
         return mods["src.model.model_forecast"].ModelForecast
 
     def _dataset_arguments(self, root: Path) -> dict[str, Any]:
-        """``Av2Dataset``'s arguments besides ``split``."""
-        raise NotImplementedError
+        """``Av2Dataset``'s arguments besides ``split``; per upstream (their dataset signatures differ)."""
+        raise NotImplementedError(f"{type(self).__name__} must give its upstream's Av2Dataset arguments")
 
     def _dataset_settings(self) -> dict[str, Any]:
         """What of the dataset changes the items (part of the cache key)."""

@@ -39,7 +39,7 @@ from tracs_plugins.metrics.checks import (
     check_shape,
 )
 
-__all__ = ["DEFAULT_EPS", "trajectory_log_scores", "trajectory_scores", "fuse_logits", "fuse", "scores_one_row"]
+__all__ = ["DEFAULT_EPS", "trajectory_compliance", "trajectory_log_scores", "trajectory_scores", "fuse_logits", "fuse", "scores_one_row"]
 
 #: Clamp of P(C) before the log in eq. 3: a fully violated state contributes log(1e-6) ≈ -13.8.
 DEFAULT_EPS = 1e-6
@@ -55,16 +55,8 @@ def _back(t: torch.Tensor, was_numpy: bool) -> Any:
     return t.detach().cpu().numpy() if was_numpy else t
 
 
-def trajectory_log_scores(point_probability: Any, eps: float = DEFAULT_EPS, valid: Any | None = None) -> Any:
-    """Normalised log symbolic scores ``log p_sym`` ``[B, K]`` from P(C) ``[B, K, T]``.
-
-    Args:
-        point_probability: P(C | x_t) per state, in [0, 1] (values up to 1e-6 outside are clipped).
-        eps: clamp ``P >= eps`` before the log (``0 < eps < 1``); sets how hard one
-            violating state pulls the geometric mean down.
-        valid: optional ``[B, K, T]`` (or ``[B, T]``) bool; the mean runs over valid
-            states only (each mode needs at least one).
-    """
+def _mean_log(point_probability: Any, eps: float, valid: Any | None) -> tuple[torch.Tensor, bool]:
+    """``mean_t log max(P, eps)`` ``[B, K]`` (over the valid states), eq. 3 before its normalisation."""
     if not 0.0 < eps < 1.0:
         raise ValueError(f"Expected `eps` to be in (0, 1) but got {eps}")
     p, was_numpy = as_tensor(point_probability, "point_probability")
@@ -89,8 +81,33 @@ def trajectory_log_scores(point_probability: Any, eps: float = DEFAULT_EPS, vali
         if bool((counts == 0).any()):
             raise ValueError("Expected `valid` to mark at least one state per mode but got a mode with none")
         mean_log = (log_p * v).sum(dim=-1) / counts
+    return mean_log, was_numpy
+
+
+def trajectory_log_scores(point_probability: Any, eps: float = DEFAULT_EPS, valid: Any | None = None) -> Any:
+    """Normalised log symbolic scores ``log p_sym`` ``[B, K]`` from P(C) ``[B, K, T]``.
+
+    Args:
+        point_probability: P(C | x_t) per state, in [0, 1] (values up to 1e-6 outside are clipped).
+        eps: clamp ``P >= eps`` before the log (``0 < eps < 1``); sets how hard one
+            violating state pulls the geometric mean down.
+        valid: optional ``[B, K, T]`` (or ``[B, T]``) bool; the mean runs over valid
+            states only (each mode needs at least one).
+    """
+    mean_log, was_numpy = _mean_log(point_probability, eps, valid)
     log_scores = mean_log - torch.logsumexp(mean_log, dim=-1, keepdim=True)
     return _back(log_scores, was_numpy)
+
+
+def trajectory_compliance(point_probability: Any, eps: float = DEFAULT_EPS, valid: Any | None = None) -> Any:
+    """Eq. 3 before the normalisation over modes, ``exp(mean_t log max(P, eps))`` ``[B, K]``.
+
+    The geometric mean of a trajectory's P(C) on its own (a trajectory whose states all have
+    P = 0.5 scores 0.5): how compliant one candidate is, not how it ranks against the others
+    (``tracs rules audit`` judges recorded futures by it). Arguments as :func:`trajectory_log_scores`.
+    """
+    mean_log, was_numpy = _mean_log(point_probability, eps, valid)
+    return _back(mean_log.exp(), was_numpy)
 
 
 def trajectory_scores(point_probability: Any, eps: float = DEFAULT_EPS, valid: Any | None = None) -> Any:

@@ -167,3 +167,16 @@ def test_one_row_fast_path_keeps_the_checked_errors_and_warnings() -> None:
     np.testing.assert_allclose(fused.numpy(), [0.5, 0.5])
     with pytest.raises(ValueError, match="finite"):
         scores_one_row(np.full((2, 3), 0.5), np.array([0.5, 0.5]), float("nan"), DEFAULT_EPS)
+
+
+def test_trajectory_compliance_is_eq3_before_normalising_over_modes() -> None:
+    """The geometric mean of each candidate's own P(C); normalised over modes it is eq. 3; valid states only."""
+    from tracs_plugins.scoring import trajectory_compliance, trajectory_scores
+
+    p = np.array([[[0.5, 0.5, 0.5], [1.0, 0.25, 1.0], [0.0, 1.0, 1.0]]])
+    c = trajectory_compliance(p, eps=1e-6)
+    np.testing.assert_allclose(c, [[0.5, 0.25 ** (1 / 3), 1e-6 ** (1 / 3)]], rtol=1e-12)
+    np.testing.assert_allclose(c / c.sum(-1, keepdims=True), trajectory_scores(p, eps=1e-6), rtol=1e-12)
+    valid = np.array([[True, False, True]])
+    np.testing.assert_allclose(trajectory_compliance(p, valid=valid), [[0.5, 1.0, 1e-3]], rtol=1e-9)
+    assert isinstance(trajectory_compliance(torch.from_numpy(p)), torch.Tensor)

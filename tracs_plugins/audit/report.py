@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult, compliance_scores
+from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult
 from tracs_plugins.audit.tables import (
     class_program_table,
+    class_shares,
     component_table,
     confusion_table,
     markdown,
@@ -59,15 +60,14 @@ def _known(result: AuditResult) -> list[str]:
     if not result.settings.get("labelled"):
         return []
     ok = np.asarray(result.labels) == "compliant"
-    classes = np.asarray(result.agent_class)
     lines = []
     for prog in result.programs:
         for comp, why in KNOWN_DISAGREEMENTS.items():
             if comp not in prog.components:
                 continue
-            fails = compliance_scores(result.point[prog.name][comp], result.eps) < COMPLIANT_FROM
-            shares = {c: float(fails[ok & (classes == c)].mean()) for c in sorted(set(classes[ok]))}
-            worst = [f"{c} {100 * v:.0f}%" for c, v in sorted(shares.items(), key=lambda kv: -kv[1]) if v > 0.05]
+            shares = class_shares(result, result.scores(prog.name, comp) < COMPLIANT_FROM, ok)
+            over = {c: v for c, v in shares.items() if v > 0.05}  # NaN (no compliant agent of c) drops out
+            worst = [f"{c} {100 * v:.0f}%" for c, v in sorted(over.items(), key=lambda kv: -kv[1])]
             if worst:
                 lines.append(f"  {prog.name}/{comp} (labelled-compliant agents judged non-compliant: "
                              f"{', '.join(worst)}): {why}")

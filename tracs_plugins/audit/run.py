@@ -28,7 +28,7 @@ import numpy as np
 
 from tracs_plugins.audit.components import AuditProgram, audit_programs
 from tracs_plugins.constants import AV2_HISTORY_STEPS
-from tracs_plugins.scoring import DEFAULT_EPS
+from tracs_plugins.scoring import DEFAULT_EPS, trajectory_compliance
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
@@ -49,13 +49,10 @@ class AuditError(ValueError):
 
 
 def compliance_scores(point_probability: np.ndarray, eps: float = DEFAULT_EPS) -> np.ndarray:
-    """``[..., T]`` P(C) -> ``[...]`` eq. 3's score before the normalisation over modes.
-
-    ``exp(mean_t log max(P, eps))``: the geometric mean, what eq. 3 normalises; one state at
-    P = 0 pulls the score down by ``eps ** (1/T)``.
-    """
-    p = np.clip(np.asarray(point_probability, dtype=np.float64), eps, 1.0)
-    return np.exp(np.log(p).mean(axis=-1))
+    """``[S, T]`` P(C) of one candidate per scenario -> ``[S]`` eq. 3's score before the normalisation over
+    modes (:func:`tracs_plugins.scoring.trajectory_compliance`, the callback's eq. 3 code path)."""
+    point = np.asarray(point_probability, dtype=np.float64)
+    return trajectory_compliance(point.reshape(-1, 1, point.shape[-1]), eps).reshape(point.shape[:-1])
 
 
 # ---------------------------------------------------------------- the data

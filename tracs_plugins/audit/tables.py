@@ -11,14 +11,25 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult, compliance_scores
+from tracs_plugins.audit.run import COMPLIANT_FROM, AuditResult
 from tracs_plugins.sources import Normal
 
-__all__ = ["class_program_table", "component_table", "confusion_table", "worst_cases", "markdown"]
+__all__ = ["class_program_table", "class_shares", "component_table", "confusion_table", "worst_cases", "markdown"]
 
 
 def _classes(result: AuditResult) -> list[str]:
     return sorted(set(result.agent_class))
+
+
+def _kept(result: AuditResult, labelled: str | None) -> np.ndarray:
+    return np.ones(len(result.scenario_ids), bool) if labelled is None else np.asarray(result.labels) == labelled
+
+
+def class_shares(result: AuditResult, fails: np.ndarray, keep: np.ndarray) -> dict[str, float]:
+    """Per focal class, the share of the kept scenarios in ``fails`` (NaN for a class with none kept)."""
+    classes = np.asarray(result.agent_class)
+    return {c: float(fails[keep & (classes == c)].mean()) if (keep & (classes == c)).any() else np.nan
+            for c in _classes(result)}
 
 
 def class_program_table(result: AuditResult, labelled: str | None = None) -> pd.DataFrame:
@@ -26,28 +37,19 @@ def class_program_table(result: AuditResult, labelled: str | None = None) -> pd.
 
     ``labelled="compliant"`` keeps only the scenarios the simulator labels compliant.
     """
-    keep = np.ones(len(result.scenario_ids), bool) if labelled is None else np.asarray(result.labels) == labelled
-    classes = np.asarray(result.agent_class)
-    table: dict[str, dict[str, float]] = {}
-    for prog in result.programs:
-        fails = result.scores(prog.name) < COMPLIANT_FROM
-        table[prog.name] = {c: float(fails[keep & (classes == c)].mean()) if (keep & (classes == c)).any() else np.nan
-                            for c in _classes(result)}
+    keep = _kept(result, labelled)
+    table = {p.name: class_shares(result, result.scores(p.name) < COMPLIANT_FROM, keep) for p in result.programs}
     out = pd.DataFrame(table).T
+    classes = np.asarray(result.agent_class)
     out.loc["n"] = [int((keep & (classes == c)).sum()) for c in out.columns]
     return out
 
 
 def component_table(result: AuditResult, program: str, labelled: str | None = None) -> pd.DataFrame:
     """Share judged non-compliant per component of ``program`` (rows) and class (columns)."""
-    prog = result.program(program)
-    keep = np.ones(len(result.scenario_ids), bool) if labelled is None else np.asarray(result.labels) == labelled
-    classes = np.asarray(result.agent_class)
-    table = {}
-    for comp in prog.components:
-        fails = compliance_scores(result.point[program][comp], result.eps) < COMPLIANT_FROM
-        table[comp] = {c: float(fails[keep & (classes == c)].mean()) if (keep & (classes == c)).any() else np.nan
-                       for c in _classes(result)}
+    keep = _kept(result, labelled)
+    table = {comp: class_shares(result, result.scores(program, comp) < COMPLIANT_FROM, keep)
+             for comp in result.program(program).components}
     return pd.DataFrame(table).T
 
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.reports.style import relative_change_pct
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["DRAW_METRICS", "GROUPS", "combine_draws", "draw_changes", "draws_table", "plot_class_intervals",
@@ -32,11 +33,6 @@ __all__ = ["DRAW_METRICS", "GROUPS", "combine_draws", "draw_changes", "draws_tab
 #: Table 1's metrics that re-weighting can move (the k = 6 distances cannot).
 DRAW_METRICS = ("bMinADE1", "bMinFDE1", "minADE1", "minFDE1", "MR1", "bMinADE6")
 GROUPS = ("overall", "balanced", *AGENT_CLASSES)
-
-
-def _change(base: np.ndarray, tracs: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(base != 0, 100.0 * (tracs - base) / base, np.nan)
 
 
 def draw_changes(results: ScenarioResults, metrics: Sequence[str] = DRAW_METRICS, n_boot: int = 2000,
@@ -79,8 +75,8 @@ def draw_changes(results: ScenarioResults, metrics: Sequence[str] = DRAW_METRICS
         for g in GROUPS:
             if g not in point:
                 continue
-            changes = _change(*boot[g])
-            groups[g] = {"change_pct": float(_change(np.array(point[g][0]), np.array(point[g][1]))),
+            changes = relative_change_pct(*boot[g])
+            groups[g] = {"change_pct": float(relative_change_pct(np.array(point[g][0]), np.array(point[g][1]))),
                          "low": float(np.nanquantile(changes, alpha)), "high": float(np.nanquantile(changes, 1 - alpha)),
                          "base": point[g][0], "tracs": point[g][1],
                          "n": float(n if g in ("overall", "balanced") else len(rows[g]))}
