@@ -224,3 +224,32 @@ def test_known_disagreements_are_named_with_the_measured_share() -> None:
     assert "Known disagreements" in render(result, worst=0)
     result.settings["labelled"] = False
     assert _known(result) == []  # real AV2: no labels, nothing to reconcile against
+
+
+def test_agent_selection_filters_the_recorded_others(sim_root: Path, capsys) -> None:
+    """Truth others pass through the callback's AgentSelection; the CLI's default is the authors' filter."""
+    from tracs_plugins.cli import main
+    from tracs_plugins.other_agents import AUTHORS_SELECTION, AgentSelection
+
+    every = run_audit("vehicles", sim_root, split="test", limit=8)
+    nobody = run_audit("vehicles", sim_root, split="test", limit=8, agent_selection=AgentSelection(max_distance=0.0))
+    authors = run_audit("vehicles", sim_root, split="test", limit=8, agent_selection=AUTHORS_SELECTION)
+    far = nobody.sources["distance(vehicle)"]
+    assert (far > 100).all()  # nobody selected: no vehicle anywhere near
+    assert authors.settings["agent_selection"]["min_speed"] == 0.25 and every.settings["agent_selection"] is None
+    assert main(["rules", "audit", "vehicles", str(sim_root), "--limit", "2"]) == 0
+    assert "(moving > 0.25 m/s, within 25 m, at most 15)" in capsys.readouterr().out
+    assert main(["rules", "audit", "vehicles", str(sim_root), "--limit", "2", "--agent-selection", "all"]) == 0
+    assert "truth (every agent)" in capsys.readouterr().out
+
+
+def test_violations_seen_in_the_scored_future_get_rows_of_their_own(sim_root: Path) -> None:
+    manifest = json.loads((sim_root / "manifest.json").read_text())["scenarios"]
+    result = run_audit("all", sim_root, split="test")
+    assert result.future_kinds == [manifest[s]["focal_observed_future"] for s in result.scenario_ids]
+    for s in result.scenario_ids:  # the future is part of the window the label covers
+        assert set(manifest[s]["focal_observed_future"]) <= set(manifest[s]["focal_observed"])
+    confusion = confusion_table(result)
+    for kind in {k for ks in result.future_kinds for k in ks}:
+        row = confusion[(confusion["program"] == "all") & (confusion["label"] == f"{kind} in the future")].iloc[0]
+        assert row["n"] == sum(kind in ks for ks in result.future_kinds)

@@ -29,6 +29,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", action="append", default=[],
                    help="a run config (tracs test's) or trust config whose StaR Map settings, eps and history steps "
                         "to use (repeatable; as `tracs trust fit --config`)")
+    p.add_argument("--agent-selection", choices=["config", "authors", "all"], default="config",
+                   help="which other agents' recorded futures the interaction relations read: the --config's "
+                        "agent_selection (default; without --config: the authors' filter), the TraCS authors' "
+                        "filter (moving > 0.25 m/s, within 25 m, at most 15), or every agent")
     p.add_argument("--eps", type=float, default=None, help="eq. 3's clamp (default: the config's, else 1e-6)")
     p.add_argument("--limit", type=int, default=None, help="audit only the first N scenarios")
     p.add_argument("--worst", type=int, default=5, help="worst cases listed per program (default 5)")
@@ -44,7 +48,8 @@ def _settings(configs: list[str]) -> dict:
     from tracs_plugins.pipeline.run_config import read_run_config
 
     spec = read_run_config(configs).spec()  # the one ScoringSpec constructor: dt follows the data
-    return {"starmap": spec.starmap, "eps": spec.eps, "num_history_steps": spec.num_history_steps}
+    return {"starmap": spec.starmap, "eps": spec.eps, "num_history_steps": spec.num_history_steps,
+            "agent_selection": spec.agent_selection}
 
 
 def _progress(iterator, total):  # noqa: ANN001, ANN202
@@ -65,6 +70,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = _settings(args.config)
         if args.eps is not None:
             settings["eps"] = args.eps
+        from tracs_plugins.other_agents import AUTHORS_SELECTION
+
+        if args.agent_selection == "authors" or (args.agent_selection == "config" and not args.config):
+            settings["agent_selection"] = AUTHORS_SELECTION
+        elif args.agent_selection == "all":
+            settings["agent_selection"] = None
         settings = {k: v for k, v in settings.items() if v is not None}
         result = run_audit(args.rules, args.data_root, split=args.split, others=args.others, limit=args.limit,
                            progress=_progress, **settings)

@@ -26,8 +26,12 @@ __all__ = ["KNOWN_DISAGREEMENTS", "render", "write_outputs", "summary"]
 def _header(result: AuditResult) -> str:
     s = result.settings
     labelled = "the simulator's labels: yes" if s.get("labelled") else "no simulator labels (e.g. real AV2)"
+    sel = s.get("agent_selection")
+    selection = "" if s["others"] != "truth" else (
+        " (every agent)" if not sel else
+        f" (moving > {sel['min_speed']:g} m/s, within {sel['max_distance']:g} m, at most {sel['max_agents']})")
     return (f"Audit of the recorded focal futures of {len(result.scenario_ids)} scenarios ({s['root']}, split "
-            f"{s['split']}); other agents: {s['others']}; eps {s['eps']:g}; {labelled}.\n"
+            f"{s['split']}); other agents: {s['others']}{selection}; eps {s['eps']:g}; {labelled}.\n"
             f"A future is judged non-compliant when its eq. 3 score (geometric mean of P(C) over its "
             f"states) is below {COMPLIANT_FROM}. Shares below are of the scenarios of each focal class.")
 
@@ -44,14 +48,19 @@ def _case_line(case: dict[str, Any]) -> str:
 #: Disagreements between the simulator's labels and a shipped rule whose cause was measured (docs/sim.md,
 #: "Against the rules"): component -> what the audit of the default benchmark found.
 KNOWN_DISAGREEMENTS: dict[str, str] = {
-    "no_sharp_turn": "buses turn at junctions above 0.4 rad/s: SUMO's turn speed sqrt(5.5 m/s^2 * r) gives "
-                     "0.74 rad/s at r = 10 m, and its 5-point junction polylines add heading jumps",
+    "no_sharp_turn": "a 12 m bus body turning 90 degrees inside a junction: even at SUMO's comfortable turn "
+                     "speed (sqrt(2 m/s^2 * r), 10 m corners) the body's yaw rate passes 0.4 rad/s for 0.3 s or "
+                     "more in some turns (0.4 rad/s is a 3.9 s quarter turn)",
+    "no_hard_accel": "a bus body leaving a tight turn: its centre cuts the corner and then regains the front's "
+                     "speed, above 5 (km/h)/s for a few steps although SUMO's bus accelerates at 1.2 m/s^2 "
+                     "(4.3 (km/h)/s)",
     "use_bus_lane": "a bus-lane connector inside the junction (joining a general and a bus lane, typed BUS as "
                     "AV2 does) lies within 5 m before the bus is over the intersection",
     "cyclist_lane_ok": "a bike-lane connector inside the junction (joining a general and a bike lane, typed "
-                       "BIKE as AV2 does) lies within 5 m before the cyclist is over the intersection",
-    "safe_distance": "a vehicle in the next lane is one lane width (3.2 m) away: 'no vehicle within 5 m in any "
-                     "direction' cannot hold on multi-lane streets",
+                       "BIKE as AV2 does) lies within 5 m before the cyclist is over the intersection, or just "
+                       "behind it after",
+    "safe_distance": "a moving vehicle in the next lane is one lane width (3.2 m) away: 'no vehicle within 5 m "
+                     "in any direction' cannot hold beside multi-lane traffic",
 }
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -143,6 +143,8 @@ class AuditResult:
     Attributes:
         scenario_ids, scenario_dirs, agent_class: per scenario.
         labels, kinds: the simulator's label per scenario and its violation kinds.
+        future_kinds: the kinds the simulator's checker observed within the scored future
+            (``focal_observed_future``; empty lists for data sets written before it).
         programs: the audited programs, in order.
         point: ``{program: {component: [S, T] P(C)}}``.
         sources: atom key -> ``[S, T]`` values the StaR Map gave (Density: its mean).
@@ -158,6 +160,7 @@ class AuditResult:
     point: dict[str, dict[str, np.ndarray]]
     sources: dict[str, np.ndarray]
     settings: dict[str, Any] = field(default_factory=dict)
+    future_kinds: list[list[str]] = field(default_factory=list)
 
     @property
     def eps(self) -> float:
@@ -206,7 +209,7 @@ def _stack(per_scene: Sequence[Mapping[str, Any]], steps: int) -> dict[str, Any]
 
 def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = "test",
               starmap: Any = None, eps: float = DEFAULT_EPS, num_history_steps: int = AV2_HISTORY_STEPS,
-              others: Others = "truth", limit: int | None = None,
+              others: Others = "truth", limit: int | None = None, agent_selection: Any = None,
               progress: Callable[[Iterator[Any], int], Iterator[Any]] | None = None) -> AuditResult:
     """Audit ``rules`` on the recorded futures of ``root``'s scenarios (see the module doc).
 
@@ -216,6 +219,10 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
         starmap: StaR Map settings (a ``StarMapConfig`` or a mapping; None: the defaults).
         eps: eq. 3's clamp, as the callback's.
         others: ``"truth"`` (recorded futures) or ``"extrapolate"`` (constant velocity).
+        agent_selection: an :class:`~tracs_plugins.other_agents.AgentSelection` applied to the
+            recorded futures (``others="truth"``) as the callback applies it to a backbone's
+            other-agent predictions (e.g. the authors' filter: only agents moving faster than
+            0.25 m/s, within 25 m of the focal future, at most 15); None: every agent.
         limit: audit only the first ``limit`` scenarios.
         progress: wraps the scenario iterator (e.g. rich's ``track``).
     """
@@ -232,6 +239,7 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
         atoms.update(prog.program.required_atoms)
     scorer = TraCSScorer(programs[0].program, starmap=starmap, eps=eps)
     per_scene, ids, dirs, classes, label, kinds = [], [], [], [], [], []
+    future_kinds: list[list[str]] = []
     first_future = np.zeros((0, 2))
     iterator: Iterator[Path] = iter(folders)
     if progress is not None:
@@ -247,14 +255,18 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
                              f"{len(first_future)}; audit one data set (one time axis) at a time")
         first_future = future if not per_scene else first_future
         other = truth_other_agents(scene) if others == "truth" else None
+        if other is not None and agent_selection is not None:
+            other = _selected(other, future, agent_selection)
         features = scorer.scene_features(scene) if other is None else _features_with(scorer, scene, other)
         per_scene.append(scorer.starmap.sources(features, future[None], atoms))
         ids.append(str(scene.scenario_id))
         dirs.append(str(folder))
         classes.append(scene.focal_class or "other")
-        lab, kind = label_of(labels.get(str(scene.scenario_id))) if labels else ("unlabelled", [])
+        entry = labels.get(str(scene.scenario_id)) if labels else None
+        lab, kind = label_of(entry) if labels else ("unlabelled", [])
         label.append(lab)
         kinds.append(kind)
+        future_kinds.append([str(k) for k in (entry or {}).get("focal_observed_future") or []])
     if not per_scene:
         raise AuditError(f"no scenarios to audit under {root}")
     sources = _stack(per_scene, len(first_future))
@@ -263,8 +275,19 @@ def run_audit(rules: str | Sequence[str], root: str | Path, split: str | None = 
     flat = {k: (np.asarray(v.mean)[:, 0] if isinstance(v, Normal) else np.asarray(v)[:, 0]) for k, v in sources.items()}
     settings = {"rules": [p.path for p in programs], "root": str(root), "split": split, "eps": float(eps),
                 "starmap": None if scorer.starmap_config is None else scorer.starmap_config.to_dict(),
-                "num_history_steps": int(num_history_steps), "others": others, "labelled": bool(labels)}
-    return AuditResult(ids, dirs, classes, label, kinds, programs, point, flat, settings)
+                "num_history_steps": int(num_history_steps), "others": others, "labelled": bool(labels),
+                "agent_selection": None if agent_selection is None else asdict(agent_selection)}
+    return AuditResult(ids, dirs, classes, label, kinds, programs, point, flat, settings, future_kinds)
+
+
+def _selected(other: Any, future: np.ndarray, selection: Any) -> Any:
+    """``other`` filtered by ``selection`` against the recorded focal future (the one candidate)."""
+    import torch
+
+    from tracs_plugins.other_agents import select_other_agents
+
+    candidate = torch.from_numpy(np.asarray(future, dtype=np.float64)[None, None])
+    return select_other_agents(other, candidate, torch.ones((1, 1), dtype=torch.float64), selection)
 
 
 def _features_with(scorer: Any, scene: Any, other: Any) -> Any:

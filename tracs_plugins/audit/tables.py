@@ -57,12 +57,17 @@ def confusion_table(result: AuditResult) -> pd.DataFrame | None:
     """Per program and label (compliant / each violation kind): n, judged non-compliant (count, share).
 
     None without the simulator's labels. A scenario with several kinds counts under each.
+    "violating: X" is the label (injected, or observed anywhere in the 11 s window); "X in
+    the future" those whose violation the simulator's checker saw within the scored future,
+    the only part a rule can judge.
     """
     if not result.settings.get("labelled"):
         return None
     groups: dict[str, np.ndarray] = {"compliant": np.asarray(result.labels) == "compliant"}
     for kind in sorted({k for ks in result.kinds for k in ks}):
         groups[f"violating: {kind}"] = np.array([kind in ks for ks in result.kinds])
+    for kind in sorted({k for ks in result.future_kinds for k in ks}):
+        groups[f"{kind} in the future"] = np.array([kind in ks for ks in result.future_kinds])
     rows = []
     for prog in result.programs:
         fails = result.scores(prog.name) < COMPLIANT_FROM

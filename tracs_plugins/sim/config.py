@@ -91,6 +91,17 @@ class NetworkConfig:
         sidewalk_fraction / bike_lane_fraction / bus_lane_fraction: share of edges that get one.
         solid_line_fraction: share of multi-lane edges where changing between general lanes is forbidden.
         traffic_light_fraction: share of junctions (3+ legs) controlled by traffic lights.
+        internal_link_detail: points of each junction-internal lane's curve (netconvert's
+            ``--junctions.internal-link-detail``; SUMO's default 5 makes a 90-degree turn four
+            straight pieces, and a vehicle's heading jumps at each corner; 100 keeps the corners
+            below one per 0.1 s step at turning speeds).
+        junction_radius_m: curb radius of the junction corners (netconvert's
+            ``--default.junctions.radius``; SUMO's default is 4 m, tighter than urban design
+            for bus routes, about 9-15 m; 10 here).
+        turn_lateral_accel_ms2: the average lateral acceleration that sets the speed limit of
+            a junction-internal lane, ``sqrt(a * r)`` (netconvert's ``--junctions.limit-turn-speed``;
+            SUMO's default is 5.5 m/s^2, a brisk car's; 2.0 here, a comfortable turn, which a bus
+            at r = 10 m takes at about 0.41 rad/s).
         midblock_crossing_fraction: share of the straight streets with sidewalks, at least
             ``midblock_min_length_m`` long, that get an unmarked mid-block crossing (only built
             when ``violations.jaywalking_midblock > 0``; only jaywalkers are routed over it).
@@ -119,9 +130,16 @@ class NetworkConfig:
     traffic_light_fraction: float = 0.6
     midblock_crossing_fraction: float = 0.5
     midblock_min_length_m: float = 60.0
+    internal_link_detail: int = 100
+    junction_radius_m: float = 10.0
+    turn_lateral_accel_ms2: float = 2.0
 
     def __post_init__(self) -> None:
         _coerce(self)
+        _positive("network.turn_lateral_accel_ms2", self.turn_lateral_accel_ms2)
+        _positive("network.junction_radius_m", self.junction_radius_m)
+        if int(self.internal_link_detail) < 2:
+            raise SimConfigError(f"Expected `network.internal_link_detail` >= 2 but got {self.internal_link_detail}")
         self.kinds = tuple(self.kinds)
         bad = [k for k in self.kinds if k not in NETWORK_KINDS]
         if bad or not self.kinds:
@@ -156,6 +174,8 @@ class DemandConfig:
         mix: relative share of each class among inserted agents (normalised).
         duration_s: simulated seconds per episode after the warm-up.
         warmup_s: seconds simulated before any window may start (the network fills up).
+        lane_change_duration_s: how long a lane change takes (SUMO's ``--lanechange.duration``);
+            0 is SUMO's own default, a jump of one lane width within one step.
     """
 
     agents_per_minute: float = 150.0
@@ -164,9 +184,11 @@ class DemandConfig:
     )
     duration_s: float = 180.0
     warmup_s: float = 40.0
+    lane_change_duration_s: float = 3.0
 
     def __post_init__(self) -> None:
         _coerce(self)
+        _positive("demand.lane_change_duration_s", self.lane_change_duration_s, strict=False)
         _positive("demand.agents_per_minute", self.agents_per_minute)
         _positive("demand.duration_s", self.duration_s)
         _positive("demand.warmup_s", self.warmup_s, strict=False)

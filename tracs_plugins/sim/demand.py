@@ -16,7 +16,7 @@ Non-compliance uses SUMO's own mechanisms (see docs/sim.md):
   then continue on a person trip; every other pedestrian is routed by ``duarouter`` on the
   network without mid-block crossings (``midblock.py``), so only jaywalkers use them.
 * ``pedestrian_speeding``: joggers, desired walking speed around ``JOGGER_SPEED_MS``
-  (2.5 m/s); every other pedestrian walks at most ``PEDESTRIAN_MAX_SPEED_MS`` (4.9 km/h,
+  (2.5 m/s); every other pedestrian walks at most ``PEDESTRIAN_MAX_SPEED_MS`` (4.7 km/h,
   below the shipped pedestrian rule's 5 km/h).
 
 Pedestrian speeds: SUMO (1.28) walks a person at ``min(maxSpeed, desiredMaxSpeed * speedFactor)``
@@ -28,6 +28,7 @@ Each agent breaks at most one rule; the rates of one class must sum to at most 1
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -41,7 +42,7 @@ from tracs_plugins.sim.midblock import route_persons
 from tracs_plugins.sim.netmodel import RoadNetwork
 
 __all__ = ["Agent", "plan_demand", "write_routes", "SUMO_CLASS", "ID_PREFIX", "check_rates",
-           "PEDESTRIAN_MAX_SPEED_MS", "JOGGER_SPEED_MS"]
+           "PEDESTRIAN_MAX_SPEED_MS", "JOGGER_SPEED_MS", "LENGTH_M"]
 
 #: Focal class -> SUMO vClass of compliant agents.
 SUMO_CLASS = {"vehicle": "passenger", "bus": "bus", "cyclist": "bicycle", "motorcyclist": "motorcycle",
@@ -56,10 +57,12 @@ _BASE = {
     "motorcyclist": 'length="2.2" width="0.9" accel="3.5" decel="6.0" maxSpeed="40" sigma="0.5" minGap="1.5"',
     "pedestrian": 'length="0.3" width="0.6"',
 }
+#: Length per class (m), as the vTypes state it: where SUMO's front position is moved to the centre.
+LENGTH_M = {cls: float(re.search(r'length="([0-9.]+)"', attrs).group(1)) for cls, attrs in _BASE.items()}  # type: ignore[union-attr]
 _COMPLIANT_SPEED = 'speedFactor="normc(0.92,0.05,0.75,1.0)"'
-#: Hard cap of compliant pedestrians' walking speed (m/s): 4.9 km/h, under the rule's 5 km/h
+#: Hard cap of compliant pedestrians' walking speed (m/s): 4.7 km/h, under the rule's 5 km/h
 #: (1.389 m/s) with room for the lateral (stripe-change) jitter of positions at 10 Hz.
-PEDESTRIAN_MAX_SPEED_MS = 1.36
+PEDESTRIAN_MAX_SPEED_MS = 1.30
 #: Compliant walking speeds: desired 1.25 m/s (4.5 km/h, typical adult) x normc(1, 0.08), capped.
 _COMPLIANT_WALK = f'desiredMaxSpeed="1.25" speedFactor="normc(1.0,0.08,0.7,1.2)" maxSpeed="{PEDESTRIAN_MAX_SPEED_MS}"'
 #: ``pedestrian_speeding`` (joggers): desired 2.5 m/s x normc(1, 0.12, 0.75, 1.3): 1.9-3.25 m/s (6.8-11.7 km/h).

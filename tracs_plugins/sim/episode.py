@@ -13,14 +13,14 @@ import numpy as np
 
 from tracs_plugins.sim.checks import check_network
 from tracs_plugins.sim.config import VIOLATIONS, SimConfig, WindowConfig
-from tracs_plugins.sim.demand import plan_demand, write_routes
+from tracs_plugins.sim.demand import LENGTH_M, plan_demand, write_routes
 from tracs_plugins.sim.mapconv import AV2Map
 from tracs_plugins.sim.midblock import COMPLIANT_NET
 from tracs_plugins.sim.netmodel import read_network
 from tracs_plugins.sim.network import build_network
 from tracs_plugins.sim.observed import MEASURED, LocationTable, observed_violations
 from tracs_plugins.sim.scenario import build_scenario, is_complete, scenario_table, write_scenario
-from tracs_plugins.sim.simulate import read_fcd, run_sumo
+from tracs_plugins.sim.simulate import fronts_to_centres, read_fcd, run_sumo
 from tracs_plugins.sim.windows import (
     EGO_TRACK_ID,
     Window,
@@ -76,10 +76,12 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
         routes = write_routes(work / "routes.rou.xml", agents, cfg.violations,
                               compliant if compliant.is_file() else None, spec.seed)
         end_s = cfg.demand.warmup_s + cfg.demand.duration_s
-        run_sumo(work / "net.net.xml", routes, work / "fcd.parquet", end_s, cfg.window.dt, spec.seed)
+        run_sumo(work / "net.net.xml", routes, work / "fcd.parquet", end_s, cfg.window.dt, spec.seed,
+                 cfg.demand.lane_change_duration_s)
         traj = read_fcd(work / "fcd.parquet", cfg.window.dt)
     plan = {a.id: a for a in agents}
     agent_class = np.array([plan[i].cls for i in traj.agent_ids], dtype=object)
+    traj = fronts_to_centres(traj, np.array([0.5 * LENGTH_M[c] for c in agent_class]))
     violation = np.array([plan[i].violation for i in traj.agent_ids], dtype=object)
     table = LocationTable.build(net, traj.locations, traj.num_steps, traj.dt)
     first_step = int(round(cfg.demand.warmup_s / cfg.window.dt))
@@ -101,6 +103,8 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
             payload = make(traj, window, kept, cats, agent_class, cfg.window, sid, cfg.city_name, track_ids)
             write_scenario(directory, sid, payload, av2_map, map_bbox(traj, window, kept, steps, cfg.window))
         observed = observed_violations(traj, table, kept, agent_class, steps)
+        future = slice(window.start + cfg.window.history_steps, window.start + cfg.window.num_steps)
+        in_future = observed_violations(traj, table, np.array([window.focal]), agent_class, future)
         ids = np.array([str(i) for i in traj.agent_ids], dtype=object)
         ids[kept] = track_ids
         scenarios[sid] = {
@@ -111,6 +115,7 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
             "focal_class": window.cls,
             "focal_violation": violation[window.focal] or None,
             "focal_observed": observed.get(window.focal, []),
+            "focal_observed_future": in_future.get(window.focal, []),  # within the scored future only
             "start_time_s": round(window.start * cfg.window.dt, 1),
             "tracks_by_type": dict(Counter(agent_class[kept].tolist())),
             "tracks_by_category": {

@@ -177,5 +177,8 @@ def _netconvert(nodes: Path, edges: Path, out: Path, extra: list[str], cfg: Netw
         "--crossings.guess", "--walkingareas", "--default.crossing-width", str(cfg.crossing_width_m),
         "--tls.default-type", "static", "--tls.crossing-min.time", "6",
         "--no-turnarounds.except-deadend", "--junctions.corner-detail", "5",
+        "--junctions.internal-link-detail", str(cfg.internal_link_detail),
+        "--junctions.limit-turn-speed", f"{cfg.turn_lateral_accel_ms2:g}",
+        "--default.junctions.radius", f"{cfg.junction_radius_m:g}",
         "--offset.disable-normalization", "--seed", str(seed), "--no-warnings",
     ])

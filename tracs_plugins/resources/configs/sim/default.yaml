@@ -19,11 +19,15 @@ network:
   traffic_light_fraction: 0.6
   midblock_crossing_fraction: 0.5  # straight streets with sidewalks >= midblock_min_length_m that get an
   midblock_min_length_m: 60        # unmarked mid-block crossing (only jaywalking_midblock pedestrians use it)
+  junction_radius_m: 10          # junction corner (curb) radius; SUMO's default is 4 m
+  internal_link_detail: 100      # points per junction-internal lane curve; SUMO's default is 5
+  turn_lateral_accel_ms2: 2.0    # turn speed sqrt(a * r) inside junctions; SUMO's default is 5.5
 demand:
   agents_per_minute: 150
   mix: {vehicle: 0.34, bus: 0.12, cyclist: 0.16, motorcyclist: 0.13, pedestrian: 0.25}
   duration_s: 180
   warmup_s: 40
+  lane_change_duration_s: 3.0  # continuous lane changes; 0 = SUMO's default jump within one step
 violations:                    # share of the applicable agents; each agent breaks at most one rule
   speeding: 0.1                # vehicles, motorcyclists
   speeding_factor: 1.3
