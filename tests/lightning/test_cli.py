@@ -82,8 +82,12 @@ def test_fit_with_yaml_callback_list_then_predict(synthetic_root: Path, tmp_path
         (lambda c, p: c["data"].update(root=str(p / "nowhere")), "does not exist"),
         (lambda c, p: c["model"]["hooks"].update(focal_embedding="focal_head"), "closest module names"),
         (lambda c, p: c["model"].update(checkpoint_path=str(p / "cv.ckpt")), "does not fit"),
+        (lambda c, p: (p / "broken.resin").write_text("landscape if speed <= .\nlandscape -> target(\"/l\").\n")
+         and c.setdefault("trainer", {}).update(callbacks=[
+             {"class_path": "tracs_plugins.lightning.callback.TraCSCallback",
+              "init_args": {"rules": str(p / "broken.resin")}}]), "broken.resin:1"),
     ],
-    ids=["wrong-root", "unknown-hook", "wrong-checkpoint"],
+    ids=["wrong-root", "unknown-hook", "wrong-checkpoint", "broken-rules"],
 )
 def test_bad_input_fails_early_with_a_clear_message(synthetic_root: Path, tmp_path: Path, capsys, change,
                                                     message: str) -> None:

@@ -199,3 +199,14 @@ def test_default_yaml_is_the_paper_config():
     assert TrustConfig.from_yaml(path) == TrustConfig()
     with pytest.raises(ValueError, match="unknown key 'learning_rate'.*valid keys: .*lr"):
         TrustConfig.from_dict({"learning_rate": 1.0})
+
+
+def test_a_missing_data_root_is_refused_before_cached_scores_are_reused(synth, tmp_path, capsys):
+    d = synth.split(8, seed=4)
+    cache = synth.write_cache(tmp_path / "c", d)
+    sym = synth.write_symbolic(tmp_path / "s.pt", d)
+    rc = main(["fit", "--val-cache", str(cache), "--test-cache", str(cache), "--symbolic-val", str(sym),
+               "--symbolic-test", str(sym), "--data-root", str(tmp_path / "nonexistent"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "nonexistent is no folder" in err[0]
+    assert not (tmp_path / "o").exists()  # nothing started

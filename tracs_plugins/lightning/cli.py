@@ -248,10 +248,13 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     from tracs_plugins.adapters import BackboneCheckpointError, BackboneSetupError, HookPathError
     from tracs_plugins.cache import CacheError
     from tracs_plugins.lightning.datamodule import DataRootError
+    from tracs_plugins.resin import ResinError
     from tracs_plugins.scene import SceneError
+    from tracs_plugins.starmap.errors import StarMapError
+    from tracs_plugins.trust.features import TrustInputError
 
     return (ConfigError, CacheError, BackboneCheckpointError, BackboneSetupError, DataRootError, HookPathError,
-            SceneError, FileNotFoundError)
+            SceneError, FileNotFoundError, ResinError, StarMapError, TrustInputError)
 
 
 def main(argv: list[str]) -> int:

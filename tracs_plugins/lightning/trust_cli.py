@@ -118,9 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     quiet_libraries()
     os.environ.setdefault("WANDB_MODE", "offline")
     from tracs_plugins.cache import CacheError
+    from tracs_plugins.resin import ResinError
+    from tracs_plugins.starmap.errors import StarMapError
     from tracs_plugins.trust.features import TrustInputError
 
     try:
+        if args.data_root is not None and not args.data_root.is_dir():  # before any cached score is reused
+            raise FileNotFoundError(f"--data-root {args.data_root} is no folder; give the AV2-layout data root "
+                                    "(<root>/<split>/<scenario_id>/) the caches were predicted from")
         runs, trust = _split_configs(args.config)
         if args.command == "fit":
             from tracs_plugins.lightning.trust_fit import run_fit
@@ -143,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"theta = {evaluation.theta:.2f}; bMinADE1 overall Base {base['bMinADE1/overall']:.4f} -> "
                   f"+TraCS {gated['bMinADE1/overall']:.4f}")
             print(f"results: {args.out / 'eval_results.md'}")
-    except (TrustInputError, CacheError, ValueError, FileNotFoundError) as exc:
+    except (TrustInputError, CacheError, ResinError, StarMapError, ValueError, FileNotFoundError) as exc:
         print(f"tracs trust {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     return 0
