@@ -98,9 +98,12 @@ def test_write_that_never_converges_writes_no_program(server, fake_key: str, tmp
             *FAST,
         ]
     )
-    assert (
-        code == 1 and not out.exists() and "no candidate accepted in 2 iterations" in capsys.readouterr().err
-    )
+    err = capsys.readouterr().err
+    assert code == 1 and not out.exists() and "no candidate accepted in 2 iterations" in err
+    candidate = tmp_path / "ped.candidate.resin"
+    assert f"the best candidate (iteration 2) is kept at {candidate}" in err
+    text = candidate.read_text()
+    assert "# not accepted: does not compile" in text and SYNTAX_ERROR.strip() in text
 
 
 def test_benchmark_killed_midway_resumes_without_redoing_finished_runs(fake_key: str, tmp_path: Path) -> None:

@@ -127,3 +127,33 @@ def test_trim_history_keeps_head_and_tail() -> None:
     assert trim_history(msgs, 1) == msgs[:2] + msgs[-2:]
     assert trim_history(msgs, 0) == msgs[:2]
     assert trim_history(msgs, 99) == msgs
+
+
+SPEED_ONLY = """\
+slow if not is_pedestrian.
+slow if speed <= 5.
+landscape if slow.
+landscape -> target("/landscape").
+"""
+
+
+def test_an_ignored_mention_the_judge_passed_is_a_warning_not_a_revision(server, clients, tmp_path: Path) -> None:
+    server.script("coder", [answer(SPEED_ONLY)])
+    server.script("judge", [verdict(True)])
+    coder, judge = clients()
+    run = write_rules(REGULATION, coder, judge, trace_path=tmp_path / "t.trace.json")
+    assert run.accepted and len(run.iterations) == 1 and run.program == SPEED_ONLY
+    first = run.iterations[0]
+    assert not first["probe"]["ok"] and not first["probe"]["degenerate"]
+    assert first["warnings"] and any("drivable area" in w for w in first["warnings"])
+    assert load_trace(tmp_path / "t.trace.json")["warnings"] == first["warnings"]
+
+
+def test_when_the_budget_is_spent_the_best_candidate_is_recorded(server, clients, tmp_path: Path) -> None:
+    server.script("coder", [answer(SYNTAX_ERROR), answer(INVERTED), answer(SYNTAX_ERROR)])
+    server.script("judge", [verdict(False, "no")] * 3)
+    coder, judge = clients()
+    run = write_rules(REGULATION, coder, judge, max_iterations=3, trace_path=tmp_path / "t.trace.json")
+    best = run.trace["best_candidate"]
+    assert not run.accepted and best["iteration"] == 2 and best["program"] == INVERTED  # the one that compiled
+    assert best["not_accepted_because"] == ["judge: no"]

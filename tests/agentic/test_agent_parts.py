@@ -105,3 +105,31 @@ def test_retry_policy_is_bounded_and_honours_retry_after() -> None:
     assert p.delay(0, 3.0, rng) == 3.0 and p.delay(0, 100.0, rng) == 8.0
     with pytest.raises(ValueError, match="Expected"):
         RetryPolicy(timeout=0)
+
+
+@pytest.mark.parametrize("text, named, not_named", [
+    ("Cyclists must not ride faster than 20 km/h within 10 m of a pedestrian crossing.",
+     {"crossing", "cyclist", "speed"}, {"pedestrian"}),
+    ("Pedestrians must use the pedestrian crossing.", {"crossing", "pedestrian"}, set()),
+    ("Buses must use the bus lane where one exists.", {"bus lane", "bus"}, set()),
+    ("No car may drive in a bus lane or a bike lane.", {"bus lane", "bike lane"}, {"bus", "cyclist"}),
+    ("Vehicles must stay on the drivable area and never cross a solid line at an intersection.",
+     {"drivable area", "solid line", "intersection"}, set()),
+])
+def test_multi_word_names_are_read_before_their_words(text, named, not_named) -> None:
+    groups = mentioned_groups(text)
+    assert named <= set(groups), groups
+    assert not (not_named & set(groups)), groups
+    assert groups.get("crossing", {"distance(crossing)"}) >= {"distance(crossing)"}
+
+
+def test_a_correct_program_for_a_held_out_regulation_passes_the_probe() -> None:
+    """The regulation that made the loop reject a right program: 'pedestrian crossing' is no pedestrian."""
+    text = "Cyclists must not ride faster than 20 km/h within 10 m of a pedestrian crossing."
+    program = compile_program(
+        'distance(crossing) <- source("/star_map/distance/crossing", Density).\n'
+        'speed <- source("/sensors/speed", Number).\n'
+        "ok if not is_cyclist.\nok if distance(crossing) >= 10.\nok if speed <= 20.\n"
+        'ok -> target("/landscape").\n')
+    result = probe(program, text)
+    assert result.ok, result.findings

@@ -105,11 +105,22 @@ def _write(args: argparse.Namespace) -> int:
     n = len(run.iterations)
     if run.accepted and run.program is not None:
         atomic_write_text(out, run.program)
+        warnings = run.trace.get("warnings") or []
         print(f"{out}: accepted at iteration {n}/{args.max_iterations} (trace: {trace_path})")
+        for warning in warnings:
+            print(f"  warning (semantic probe; the judge passed it and it compiled): {warning}")
         return 0
     why = run.error or f"no candidate accepted in {n} iterations"
+    best = run.trace.get("best_candidate")
+    kept = ""
+    if best is not None:
+        candidate = out.with_name(out.name.removesuffix(".resin") + ".candidate.resin")
+        header = "".join(f"# not accepted: {' '.join(str(r).split())}\n" for r in best["not_accepted_because"])
+        atomic_write_text(candidate, f"# best candidate (iteration {best['iteration']}) of `tracs agent write`\n"
+                          + header + best["program"].rstrip() + "\n")
+        kept = f"; the best candidate (iteration {best['iteration']}) is kept at {candidate} with its findings"
     print(
-        f"tracs agent write: {why}; nothing written to {out} (see `tracs agent show {trace_path}`)",
+        f"tracs agent write: {why}; nothing written to {out}{kept} (see `tracs agent show {trace_path}`)",
         file=sys.stderr,
     )
     return 1

@@ -25,7 +25,7 @@ from .text import extract_program
 from .trace import TRACE_FORMAT, save_trace
 from .verifier import format_diagnostics, verify
 
-__all__ = ["AgentRun", "trim_history", "write_rules"]
+__all__ = ["AgentRun", "best_candidate", "trim_history", "write_rules"]
 
 
 @dataclass
@@ -80,6 +80,29 @@ def _totals(trace: dict[str, Any], started: float) -> dict[str, Any]:
     }
 
 
+def best_candidate(iterations: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The candidate to keep when none was accepted: compiled before not, judge PASS before FAIL,
+    fewer probe findings before more, later before earlier; with why it was not accepted."""
+    def rank(r: dict[str, Any]) -> tuple:
+        compiled = bool(r.get("verifier") and r["verifier"].get("compiled"))
+        passed = bool(r.get("judge") and r["judge"].get("verdict"))
+        findings = len(r["probe"]["findings"]) if r.get("probe") else 99
+        return (compiled, passed, -findings, r["iteration"])
+
+    kept = [r for r in iterations if (r.get("program") or "").strip()]
+    if not kept:
+        return None
+    best = max(kept, key=rank)
+    why: list[str] = []
+    if not (best.get("verifier") and best["verifier"].get("compiled")):
+        why.append("does not compile")
+    if not (best.get("judge") and best["judge"].get("verdict")):
+        why.append(f"judge: {best['judge']['critique']}" if best.get("judge") else "not judged")
+    if best.get("probe") and not best["probe"]["ok"]:
+        why += [f"probe: {f}" for f in best["probe"]["findings"]]
+    return {"iteration": best["iteration"], "program": best["program"], "not_accepted_because": why}
+
+
 def write_rules(
     regulation_text: str,
     coder: ChatClient,
@@ -132,6 +155,8 @@ def write_rules(
         "accepted": False,
         "accepted_iteration": None,
         "final_program": None,
+        "best_candidate": None,
+        "warnings": [],
         "error": None,
         "totals": {},
     }
@@ -204,6 +229,12 @@ def write_rules(
                 save()
                 return AgentRun(False, None, trace)
         probe_ok = record["probe"] is not None and record["probe"]["ok"]
+        if (not probe_ok and record["probe"] is not None and not record["probe"].get("degenerate")
+                and record["judge"]["verdict"] and verdict.compiled):
+            # the probe reads words, the judge reads the rule: an ignored mention both the judge
+            # and the compiler contradict is a warning, not another revision
+            record["warnings"] = list(record["probe"]["findings"])
+            probe_ok = True
         record["accepted"] = bool(record["judge"]["verdict"] and verdict.compiled and probe_ok)
         if not record["accepted"]:
             parts: list[tuple[str, str]] = []
@@ -229,7 +260,8 @@ def write_rules(
         trace["iterations"].append(record)
         if record["accepted"]:
             accepted_program = program
-            trace.update(accepted=True, accepted_iteration=number, final_program=program)
+            trace.update(accepted=True, accepted_iteration=number, final_program=program,
+                         warnings=record.get("warnings", []))
         if on_iteration is not None:
             on_iteration(record)
         if accepted_program is not None:
@@ -237,6 +269,7 @@ def write_rules(
         save()
     if accepted_program is None:
         trace["final_program"] = trace["iterations"][-1]["program"] if trace["iterations"] else None
+        trace["best_candidate"] = best_candidate(trace["iterations"])
     trace.update(status="finished", finished=_now())
     save()
     return AgentRun(accepted_program is not None, accepted_program, trace)

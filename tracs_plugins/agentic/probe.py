@@ -42,6 +42,10 @@ class ProbeResult:
     Attributes:
         ok: no degenerate target, no ignored mention.
         findings: one sentence per problem, as the coder reads it.
+        degenerate: a target is constant (tautology, contradiction, or independent of the
+            state); ignored mentions alone are not (the loop reports those as a warning when
+            the judge passed and the program compiled: the probe reads words, the judge reads
+            the rule).
         samples: points evaluated.
         target_range: per target, (min, max) of P(target) over the samples.
         seconds: wall time.
@@ -52,6 +56,7 @@ class ProbeResult:
     samples: int
     target_range: dict[str, tuple[float, float]] = field(default_factory=dict)
     seconds: float = 0.0
+    degenerate: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -60,17 +65,31 @@ class ProbeResult:
             "samples": self.samples,
             "target_range": {k: list(v) for k, v in self.target_range.items()},
             "seconds": self.seconds,
+            "degenerate": self.degenerate,
         }
+
+
+#: Multi-word names of map features, read before any single word (longest first), so that
+#: "pedestrian crossing" is the crossing, never the pedestrian class, and "bus lane" the lane.
+_COMPOUNDS: dict[str, str] = {
+    r"pedestrian crossings?": "crossing", r"zebra crossings?": "crossing", r"crosswalks?": "crossing",
+    r"(?:bike|bicycle|cycle|cycling) lanes?": "bike_lane", r"bus lanes?": "bus_lane",
+    r"drivable areas?": "drivable_area", r"solid (?:lines?|markings?)": "solid_line",
+    r"dashed (?:lines?|markings?)": "dashed_line", r"intersections?": "intersection",
+    r"junctions?": "intersection",
+}
 
 
 def _phrases(feature: str) -> list[str]:
     base = feature.replace("_", " ")
     if feature == "crossing":
-        return ["crossing", "crosswalk", "zebra"]
+        return ["crossing", "zebra"]
     if feature == "drivable_area":
-        return ["drivable area"]
+        return []  # only as the compound "drivable area"
     if feature in ("focal_lane", "vehicle", "vehicle_lane") or feature.endswith("centerline"):
         return []  # "vehicle" and "lane" are too generic to demand a dependency
+    if feature in ("bus_lane", "bike_lane", "solid_line", "dashed_line", "intersection"):
+        return []  # compounds only
     if feature == "cyclist":
         return ["cyclist", "bicycl"]
     if feature == "bus":
@@ -78,21 +97,33 @@ def _phrases(feature: str) -> list[str]:
     return [base]
 
 
+def _group(feature: str) -> set[str]:
+    atoms = {voc.atom_key(rel, feature) for rel in voc.RELATIONS}
+    if f"is_{feature}" in voc.CONTEXT_ATOMS:
+        atoms.add(f"is_{feature}")
+    return atoms
+
+
 def mentioned_groups(regulation: str) -> dict[str, set[str]]:
     """What the regulation names -> the atoms of which the target should depend on at least one.
 
-    Conservative on purpose (generic words such as "vehicle" or "lane" demand nothing): a false
-    finding would make the loop reject a correct program.
+    The vocabulary's multi-word names are read first and taken out of the text (longest first:
+    "pedestrian crossing", "bike lane", "bus lane", "drivable area", "solid line", ...), then the
+    single words, so a word inside a feature's name is never read as a class. Conservative on
+    purpose (generic words such as "vehicle" or "lane" demand nothing): a false finding would
+    make the loop reject a correct program.
     """
     text = regulation.lower()
     groups: dict[str, set[str]] = {}
+    for pattern in sorted(_COMPOUNDS, key=len, reverse=True):
+        feature = _COMPOUNDS[pattern]
+        if re.search(r"\b" + pattern + r"\b", text):
+            groups[feature.replace("_", " ")] = _group(feature)
+            text = re.sub(r"\b" + pattern + r"\b", " ", text)
     for feature in voc.FEATURE_TYPES:
         for phrase in _phrases(feature):
             if re.search(r"\b" + phrase, text):
-                atoms = {voc.atom_key(rel, feature) for rel in voc.RELATIONS}
-                if f"is_{feature}" in voc.CONTEXT_ATOMS:
-                    atoms.add(f"is_{feature}")
-                groups[feature.replace("_", " ")] = atoms
+                groups[feature.replace("_", " ")] = _group(feature)
                 break
     if re.search(r"\bspeed|km/h(?!\s*(per second|/\s*s))|\bmph\b|faster|slower|exceed", text):
         groups["speed"] = {"speed"}
@@ -166,6 +197,7 @@ def probe(
             q = np.asarray(program.evaluate(other, target), dtype=float).reshape(-1)
             if np.max(np.abs(q - p)) > tolerance:
                 dependent.add(key)
+    degenerate = bool(findings)
     if not findings:
         for phrase, atoms in mentioned_groups(regulation).items():
             if not atoms & dependent:
@@ -176,4 +208,4 @@ def probe(
                     f"the regulation mentions '{phrase}' but the result does not depend on any "
                     f"atom for it ({shown}): a rule for it is missing or has no effect"
                 )
-    return ProbeResult(not findings, findings, samples, ranges, time.perf_counter() - start)
+    return ProbeResult(not findings, findings, samples, ranges, time.perf_counter() - start, degenerate)

@@ -65,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-scenarios", type=int, default=None, help="override sim.num_scenarios")
     p.add_argument("--max-epochs", type=int, default=None, help="override fit.max_epochs")
     p.add_argument("--no-wandb", action="store_true", help="CSV logs only")
+    p.add_argument("--backbone", choices=["reference", "qcnet"], default="reference",
+                   help="reference: the built-in model, trained by our wrapper; qcnet: QCNet from $TRACS_QCNET_ROOT, "
+                        "trained with its own LightningModule (loss, optimiser, schedule) at a CPU size "
+                        "(tracs_plugins.lightning.qcnet_training), everything after from its checkpoint file")
     p.add_argument("--repeats", type=int, default=1,
                    help="independent draws (sim, fit and trust seeds + i), each in <run>/draw-<i>/; then the "
                         "relative changes with 95%% intervals over draws and over each draw's scenarios")
@@ -161,10 +165,44 @@ def backbone_spec(cfg: DemoConfig) -> dict[str, Any]:
 def _wrapper(cfg: DemoConfig, **kw: Any) -> Any:
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
+    if cfg.backbone["class_path"] == QCNET_CLASS:
+        from backbones.qcnet import QCNetAdapter
+
+        kw.setdefault("adapter", QCNetAdapter())
     return BackboneWrapper(backbone=backbone_spec(cfg), hooks=dict(cfg.hooks), **kw)
 
 
+QCNET_CLASS = "backbones.qcnet.QCNetForecaster"
+
+
+def with_qcnet(cfg: DemoConfig) -> DemoConfig:
+    """``cfg`` with QCNet (from ``$TRACS_QCNET_ROOT``) as the backbone, its hooks, and a batch of 4 scenes."""
+    from backbones.qcnet import HOOKS
+
+    return dataclasses.replace(cfg, backbone={"class_path": QCNET_CLASS, "init_args": {}}, hooks=dict(HOOKS),
+                               fit=dataclasses.replace(cfg.fit, batch_size=min(cfg.fit.batch_size, 4)))
+
+
+def backbone_name(cfg: DemoConfig) -> str:
+    return "QCNet" if cfg.backbone["class_path"] == QCNET_CLASS else "Reference"
+
+
+def stage_fit_qcnet(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    """QCNet's own training code on the generated train/val splits; the upstream-format checkpoint file."""
+    from tracs_plugins.lightning.qcnet_training import train_qcnet
+
+    configure_threads(0, cfg.fit.torch_threads)
+    axis = time_axis(cfg)
+    out = train_qcnet(state.done("data")["root"], run_dir / "fit", max_epochs=cfg.fit.max_epochs,
+                      batch_size=cfg.fit.batch_size, seed=cfg.seed, num_history_steps=axis["num_history_steps"],
+                      num_future_steps=axis["num_future_steps"])
+    return {"checkpoint": out["checkpoint"], "last": out["last"], "metrics_csv": out["metrics_csv"],
+            "num_parameters": out["num_parameters"]}
+
+
 def stage_fit(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    if cfg.backbone["class_path"] == QCNET_CLASS:
+        return stage_fit_qcnet(cfg, run_dir, state)
     import lightning.pytorch as pl
     from lightning.pytorch.callbacks import ModelCheckpoint
 
@@ -233,7 +271,7 @@ def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, An
     out_dir = run_dir / "test" / "tracs"
     callback = TraCSCallback(rules=list(settings.rules), starmap=settings.starmap,
                              trust_checkpoint=state.done("trust")["checkpoint"], output_dir=str(out_dir),
-                             backbone_name="Reference", scoring_workers=settings.scoring_workers,
+                             backbone_name=backbone_name(cfg), scoring_workers=settings.scoring_workers,
                              write_submission=settings.write_submission,
                              metric_convention=settings.metric_convention, agent_selection=cfg.trust.selection)
     model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
@@ -462,6 +500,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.repeats < 1:
             raise DemoError(f"--repeats must be at least 1, got {args.repeats}")
         cfg = load_demo_config(args.config, overrides)
+        if args.backbone == "qcnet":
+            cfg = with_qcnet(cfg)
         run_dir = choose_run_dir(args)
         run_dir.mkdir(parents=True, exist_ok=True)
         print(f"tracs demo: run folder {run_dir}")

@@ -89,13 +89,16 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
     windows = select_windows(candidates, spec.quota, cfg.window, rng)
     split_dir = root / spec.split
     scenarios: dict[str, dict[str, Any]] = {}
+    without_ego = 0
     for k, window in enumerate(windows):
         sid = scenario_id(cfg.seed, spec.index, k)
         kept, cats = track_categories(traj, window, cfg.window)
         track_ids = np.array([str(traj.agent_ids[a]) for a in kept.tolist()], dtype=object)
         ego = choose_ego(traj, window, kept, agent_class, cfg.window)
-        if ego >= 0:  # AV2's ego vehicle: always "AV", unscored
-            track_ids[ego], cats[ego] = EGO_TRACK_ID, 1
+        if ego < 0:  # every AV2 scenario holds its recording vehicle; upstream code indexes "AV"
+            without_ego += 1
+            continue
+        track_ids[ego], cats[ego] = EGO_TRACK_ID, 1  # AV2's ego vehicle: always "AV", unscored
         steps = slice(window.start, window.start + cfg.window.num_steps)
         directory = split_dir / sid
         if not is_complete(directory, sid):
@@ -137,6 +140,10 @@ def run_episode(cfg: SimConfig, spec: EpisodeSpec, work_parent: Path | None = No
             entry["injected_observed"] = int((injected & hit).sum())
             entry["compliant_observed"] = int((applicable & ~injected & hit).sum())
         rates[name] = entry
+    if without_ego:
+        logger.warning("episode %d (%s): %d scenario(s) skipped: no vehicle observed at the last history step "
+                       "near the focal agent to be the ego track 'AV' that AV2 scenarios always hold",
+                       spec.index, spec.kind, without_ego)
     if len(windows) < spec.quota:
         logger.warning("episode %d (%s): %d of %d scenarios (too few fully observed focal candidates)",
                        spec.index, spec.kind, len(windows), spec.quota)
