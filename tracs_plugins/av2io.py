@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["SceneError", "ScenarioTable", "MapFile", "find_scenario_files", "read_scenario_table", "read_map_file"]
 
 #: Per-state columns of an AV2 scenario parquet.
@@ -40,7 +42,7 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
 MAP_KEYS: frozenset[str] = frozenset({"lane_segments", "drivable_areas", "pedestrian_crossings"})
 
 
-class SceneError(ValueError):
+class SceneError(TracsError, ValueError):
     """A scenario folder that cannot be loaded; the message names the file and the fix."""
 
 

@@ -32,6 +32,7 @@ from typing import Any
 import torch
 
 from tracs_plugins.contracts import Forecast, GroundTruth, OtherAgentsForecast
+from tracs_plugins.errors import TracsError
 from tracs_plugins.files import atomic_write_bytes, atomic_write_text
 
 __all__ = [
@@ -71,7 +72,7 @@ OTHER_AGENT_KEYS: tuple[str, ...] = (
 )
 
 
-class CacheError(ValueError):
+class CacheError(TracsError, ValueError):
     """A cache folder or chunk that cannot be used; the message names the file and the fix."""
 
 

@@ -8,6 +8,7 @@ check`` fast (no torch/Lightning import) while ``tracs fit`` gets the full Light
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 __all__ = ["main", "COMMANDS"]
@@ -38,12 +39,16 @@ def _usage() -> str:
     for key, (_, text) in COMMANDS.items():
         lines.append(f"  {' '.join(key):<18} {text}")
     lines.append("")
-    lines.append("Run `tracs COMMAND --help` for the options of a command.")
+    lines.append("Run `tracs COMMAND --help` for the options of a command. A mistake in what you give is one")
+    lines.append("line and exit status 2; `tracs --debug COMMAND ...` (or TRACS_DEBUG=1) shows the traceback.")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "--debug" in argv:  # tracebacks instead of one line, for every command (= TRACS_DEBUG=1)
+        argv.remove("--debug")
+        os.environ["TRACS_DEBUG"] = "1"
     if not argv or argv[0] in {"-h", "--help", "help"}:
         print(_usage())
         return 0
@@ -63,7 +68,15 @@ def main(argv: list[str] | None = None) -> int:
     module = importlib.import_module(COMMANDS[key][0])
     if key[0] in _LIGHTNING:
         rest = [key[0], *rest]
-    result = module.main(rest)
+    from tracs_plugins.errors import TracsError, debug_enabled, one_line
+
+    try:
+        result = module.main(rest)
+    except TracsError as exc:  # any command: a user's mistake is one line and exit 2
+        if debug_enabled():
+            raise
+        print(f"tracs {' '.join(key)}: error: {one_line(exc)}", file=sys.stderr)
+        return 2
     return int(result or 0)
 
 

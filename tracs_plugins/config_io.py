@@ -26,13 +26,15 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["ConfigError", "closest_names", "read_yaml_mapping", "load_config", "load_config_file", "unknown_keys",
            "type_error_reason"]
 
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(TracsError, ValueError):
     """A setting that cannot be used: one line with the file, the key path and the fix.
 
     Attributes:

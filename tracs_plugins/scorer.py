@@ -26,6 +26,7 @@ import torch
 
 from tracs_plugins.config_io import load_config
 from tracs_plugins.contracts import Forecast
+from tracs_plugins.errors import TracsError
 from tracs_plugins.other_agents import AgentSelection, select_other_agents
 from tracs_plugins.resin import CompiledProgram, load_rules
 from tracs_plugins.scoring import DEFAULT_EPS, fuse, trajectory_scores
@@ -37,7 +38,7 @@ __all__ = ["Scores", "TraCSScorer", "ScorerError"]
 log = logging.getLogger(__name__)
 
 
-class ScorerError(ValueError):
+class ScorerError(TracsError, ValueError):
     """Scenes and forecast that do not fit together, or a program/StaR Map that misbehaves."""
 
 

@@ -203,6 +203,16 @@ def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, monke
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert runs, f"no offline wandb run under {tmp_path / 'wandb'}"
     assert any(p.suffix == ".wandb" for p in runs[0].iterdir())
+    # the run's settings are the trackers' hyper-parameters, and Table 1 is logged as a table
+    import yaml
+
+    hparams = yaml.load(next((tmp_path / "logs" / "csv").rglob("hparams.yaml")).read_text(),
+                        Loader=yaml.UnsafeLoader)  # our own file; the wrapper's hparams hold tuples
+    assert hparams["tracs.rules"] and hparams["tracs.eps"] == cb.eps and "tracs.starmap.num_samples" in hparams
+    assert hparams["tracs.backbone"] and hparams["tracs.metric_convention"] == cb.metric_convention
+    record = next(p for p in runs[0].iterdir() if p.suffix == ".wandb").read_bytes()  # offline: config in the log
+    assert b"tracs.starmap.num_samples" in record and b"tracs.backbone" in record
+    assert list(runs[0].rglob("*table1*.table.json")), "Table 1 was not logged as a wandb table"
 
 
 def test_bad_configuration_fails_before_any_work(tmp_path: Path) -> None:

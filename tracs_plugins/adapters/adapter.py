@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from tracs_plugins.contracts import OtherAgentsForecast
+from tracs_plugins.errors import TracsError
 from tracs_plugins.frames import to_global
 
 __all__ = ["AdapterOutput", "BackboneAdapter", "BackboneSetupError", "Frame"]
@@ -28,7 +29,7 @@ __all__ = ["AdapterOutput", "BackboneAdapter", "BackboneSetupError", "Frame"]
 Frame = Literal["agent", "global"]
 
 
-class BackboneSetupError(RuntimeError):
+class BackboneSetupError(TracsError, RuntimeError):
     """A backbone cannot be built here: a checkout, package or build it needs is missing.
 
     The message says what to install or set; the CLI prints it as one line (exit 2).

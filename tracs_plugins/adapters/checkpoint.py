@@ -15,6 +15,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["BackboneCheckpointError", "MissingWeightsError", "RANDOM_WEIGHTS", "adopt_checkpoint_settings",
            "checkpoint_hyper_parameters", "extract_backbone_state", "load_backbone_weights", "read_checkpoint"]
 
@@ -26,7 +28,7 @@ logger = logging.getLogger(__name__)
 _PREFIXES = ("backbone.", "model.", "module.", "net.")
 
 
-class BackboneCheckpointError(RuntimeError):
+class BackboneCheckpointError(TracsError, RuntimeError):
     """A checkpoint that does not fit the configured backbone."""
 
 

@@ -18,10 +18,12 @@ import torch
 from torch import nn
 from torch.utils.hooks import RemovableHandle
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["INPUT_SUFFIX", "HookPathError", "LatentHooks", "resolve_module"]
 
 
-class HookPathError(AttributeError):
+class HookPathError(TracsError, AttributeError):
     """A hook path that names no submodule of the backbone; lists the closest names.
 
     Attributes:

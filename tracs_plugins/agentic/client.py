@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["ChatClient", "ChatReply", "ClientError", "ClientSettings", "RetryPolicy", "public_url"]
 
 log = logging.getLogger(__name__)
@@ -28,7 +30,7 @@ log = logging.getLogger(__name__)
 _NO_KEY = "not-set"
 
 
-class ClientError(RuntimeError):
+class ClientError(TracsError, RuntimeError):
     """A request failed for good (retries spent, or a 4xx that retrying cannot fix)."""
 
 

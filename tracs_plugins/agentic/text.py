@@ -11,6 +11,8 @@ import json
 import re
 from typing import Any
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["JudgeParseError", "extract_program", "parse_verdict", "strip_reasoning"]
 
 _THINK = re.compile(r"<(think|thinking|reasoning)>.*?</\1>", re.DOTALL | re.IGNORECASE)
@@ -18,7 +20,7 @@ _OPEN_THINK = re.compile(r"<(think|thinking|reasoning)>.*", re.DOTALL | re.IGNOR
 _FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[ \t]*\n(.*?)(?:```|\Z)", re.DOTALL)
 
 
-class JudgeParseError(ValueError):
+class JudgeParseError(TracsError, ValueError):
     """The judge's answer holds no readable verdict."""
 
 

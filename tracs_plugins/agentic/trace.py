@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from tracs_plugins.errors import TracsError
 from tracs_plugins.files import atomic_write_text
 
 __all__ = [
@@ -27,7 +28,7 @@ __all__ = [
 TRACE_FORMAT = "tracs-agent-trace/1"
 
 
-class TraceError(ValueError):
+class TraceError(TracsError, ValueError):
     """A trace file that cannot be read."""
 
 

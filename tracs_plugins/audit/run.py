@@ -28,6 +28,7 @@ import numpy as np
 
 from tracs_plugins.audit.components import AuditProgram, audit_programs
 from tracs_plugins.constants import AV2_HISTORY_STEPS
+from tracs_plugins.errors import TracsError
 from tracs_plugins.scoring import DEFAULT_EPS, trajectory_compliance
 from tracs_plugins.sources import Normal
 from tracs_plugins.vocabulary import AGENT_CLASSES
@@ -44,7 +45,7 @@ ABSENT_OFFSET_M = 1.0e6
 Others = Literal["truth", "extrapolate"]
 
 
-class AuditError(ValueError):
+class AuditError(TracsError, ValueError):
     """A data root without scenarios, a split that is not there, a scenario without a future."""
 
 

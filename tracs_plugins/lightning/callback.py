@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import Future
 from dataclasses import asdict
 from pathlib import Path
@@ -320,6 +320,9 @@ class TraCSCallback(Callback):
                 predictions=predictions if self.write_submission else None,
             )
             _log_images(trainer.loggers, written.get("plots", []))
+            _log_run(trainer.loggers, {"backbone": self.backbone_name or type(pl_module).__name__,
+                                       "backbone_hparams": dict(getattr(pl_module, "hparams", {}) or {}), **info},
+                     written.get("table1", []))
             if self.report and results.metric_names:
                 from tracs_plugins.reports.build import report_from_callback
 
@@ -427,6 +430,33 @@ class TraCSCallback(Callback):
             return Path(self.output_dir)
         base = trainer.log_dir or trainer.default_root_dir
         return Path(base) / "tracs"
+
+
+def _flat(prefix: str, value: Any, out: dict[str, Any]) -> dict[str, Any]:
+    if isinstance(value, Mapping):
+        for key, item in value.items():
+            _flat(f"{prefix}.{key}" if prefix else str(key), item, out)
+    else:
+        out[prefix] = value if isinstance(value, (int, float, str, bool)) or value is None else str(value)
+    return out
+
+
+def _log_run(loggers: Sequence[Any], config: Mapping[str, Any], table_files: Sequence[Path]) -> None:
+    """The run's settings as the loggers' hyper-parameters (``tracs.*``: backbone, rules, StaR Map, eps,
+    agent selection, theta, ...), so tracker runs can be grouped, filtered and compared; and Table 1 as a
+    table where a logger takes tables (wandb)."""
+    flat = _flat("tracs", config, {})
+    table = next((p for p in table_files if Path(p).suffix == ".csv"), None)
+    for lg in loggers:
+        try:
+            lg.log_hyperparams(flat)
+        except Exception as exc:  # noqa: BLE001 - a tracker's refusal must not lose the run's files
+            logger.warning("logger %s did not take the run's settings: %s", type(lg).__name__, exc)
+        if table is not None and hasattr(lg, "log_table"):
+            import pandas as pd
+
+            frame = pd.read_csv(table).astype(str)
+            lg.log_table(key="tracs/table1", columns=list(frame.columns), data=frame.values.tolist())
 
 
 def _log_images(loggers: Sequence[Any], images: Sequence[Path]) -> None:

@@ -247,14 +247,13 @@ def _config_error(message: str, args: list[str], cli: TracsCLI) -> ConfigError:
 def _known_errors() -> tuple[type[BaseException], ...]:
     from tracs_plugins.adapters import BackboneCheckpointError, BackboneSetupError, HookPathError
     from tracs_plugins.cache import CacheError
+    from tracs_plugins.errors import TracsError
     from tracs_plugins.lightning.datamodule import DataRootError
-    from tracs_plugins.resin import ResinError
     from tracs_plugins.scene import SceneError
-    from tracs_plugins.starmap.errors import StarMapError
-    from tracs_plugins.trust.features import TrustInputError
 
-    return (ConfigError, CacheError, BackboneCheckpointError, BackboneSetupError, DataRootError, HookPathError,
-            SceneError, FileNotFoundError, ResinError, StarMapError, TrustInputError)
+    # every project error derives from TracsError; the named ones are listed for readers
+    return (TracsError, ConfigError, CacheError, BackboneCheckpointError, BackboneSetupError, DataRootError,
+            HookPathError, SceneError, FileNotFoundError)
 
 
 def main(argv: list[str]) -> int:
@@ -277,7 +276,9 @@ def main(argv: list[str]) -> int:
     except SystemExit as exc:  # --help, or jsonargparse reporting a bad command line
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     except _known_errors() as exc:
-        if os.environ.get("TRACS_DEBUG"):
+        from tracs_plugins.errors import debug_enabled
+
+        if debug_enabled():
             raise
         print(f"tracs {command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

@@ -20,6 +20,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
+from tracs_plugins.errors import TracsError
 from tracs_plugins.pipeline.dataset import AV2ScenarioDataset, ChunkKey, collate_scenarios
 from tracs_plugins.pipeline.features import FeatureConfig
 from tracs_plugins.scene import Scene, SceneError, find_scenario_files, load_scene
@@ -35,7 +36,7 @@ SPLITS: tuple[str, ...] = ("train", "val", "test")
 Subset = int | float | list[str] | None
 
 
-class DataRootError(FileNotFoundError):
+class DataRootError(TracsError, FileNotFoundError):
     """A data root without the AV2 layout; the message lists what was found instead."""
 
 

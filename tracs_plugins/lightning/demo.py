@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from tracs_plugins.config_io import ConfigError
+from tracs_plugins.errors import TracsError
 from tracs_plugins.files import atomic_write_text
 from tracs_plugins.lightning.demo_config import DemoConfig, load_demo_config
 from tracs_plugins.runtime import configure_threads, quiet_libraries
@@ -51,7 +52,7 @@ logger = logging.getLogger(__name__)
 STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test", "compare")
 
 
-class DemoError(RuntimeError):
+class DemoError(TracsError, RuntimeError):
     """A demo stage that cannot run; the message names the stage and what to do."""
 
 

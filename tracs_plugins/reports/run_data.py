@@ -18,12 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from tracs_plugins.errors import TracsError
 from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
 
 __all__ = ["ReportError", "ReportRun", "load_run", "load_case_inputs", "load_forecasts"]
 
 
-class ReportError(ValueError):
+class ReportError(TracsError, ValueError):
     """A run folder that does not hold what the report needs; the message names the file and the fix."""
 
 
@@ -86,6 +87,29 @@ def _name_from_table(results_dir: Path) -> str | None:
     return str(names[0]) if len(names) == 1 else None
 
 
+def locate_recorded(recorded: str | Path, anchor: Path) -> Path:
+    """A path a run recorded, found from any working directory.
+
+    Runs record paths as they were given (``runs/demo-x/data``: relative to where the run was
+    started). Absolute, or existing from here: as it is. Otherwise, when the path runs through
+    the folder ``anchor`` (or one above it) was created as, the rest of it under that folder
+    now; else relative to ``anchor``'s parent folders, nearest first.
+    """
+    path = Path(recorded)
+    if path.is_absolute() or path.exists():
+        return path
+    for base in (anchor, *anchor.parents):
+        if base.name in path.parts:
+            rest = path.parts[len(path.parts) - 1 - path.parts[::-1].index(base.name) + 1:]
+            candidate = base.joinpath(*rest)
+            if candidate.exists():
+                return candidate
+    for base in (anchor, *anchor.parents):
+        if (base / path).exists():
+            return base / path
+    return path
+
+
 def load_run(
     spec: str | Path,
     name: str | None = None,
@@ -124,7 +148,9 @@ def load_run(
         state = _read_json(state_file).get("stages", {}) if state_file.is_file() else {}
         root = (state.get("data") or {}).get("root")
         if root:
-            run.data_root = Path(root)
+            run.data_root = locate_recorded(root, demo_root.resolve())
+            if not run.data_root.exists() and (demo_root / "data").is_dir():  # the demo writes it there
+                run.data_root = demo_root / "data"
         cache = demo_root / "cache" / run.split
         if (cache / "manifest.json").is_file():
             run.cache_dir = cache
@@ -133,7 +159,7 @@ def load_run(
     if data_root is not None:
         run.data_root = Path(data_root)
     elif run.data_root is None and info.get("data_root"):
-        run.data_root = Path(str(info["data_root"]))
+        run.data_root = locate_recorded(str(info["data_root"]), results_dir.resolve())
     return run
 
 

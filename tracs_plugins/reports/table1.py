@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tracs_plugins.errors import TracsError
 from tracs_plugins.files import atomic_write_text
 
 __all__ = [
@@ -72,7 +73,7 @@ _LATEX_HEADER = r"""% Table 1 (TraCS). Needs \usepackage{booktabs,multirow,xcolo
 """
 
 
-class Table1Error(ValueError):
+class Table1Error(TracsError, ValueError):
     """A results file or mapping that does not fit the schema; the message names it."""
 
 

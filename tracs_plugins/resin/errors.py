@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from tracs_plugins.errors import TracsError
+
 __all__ = [
     "Diagnostic",
     "ResinError",
@@ -52,7 +54,7 @@ class Diagnostic:
         return self.format()
 
 
-class ResinError(Exception):
+class ResinError(TracsError):
     """Base class of every error the engine raises on bad programs or inputs.
 
     Attributes mirror the first diagnostic (``line``, ``column``, ``hint``, ``path``);

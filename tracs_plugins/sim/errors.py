@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from tracs_plugins.config_io import ConfigError
+from tracs_plugins.errors import TracsError
 
 __all__ = ["SimError", "SumoNotFoundError", "NetworkError", "DemandError", "SimConfigError", "SumoRunError"]
 
 
-class SimError(ValueError):
+class SimError(TracsError, ValueError):
     """Base class of every error raised by :mod:`tracs_plugins.sim`."""
 
 

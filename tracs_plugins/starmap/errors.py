@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from tracs_plugins.errors import TracsError
+
 __all__ = ["StarMapError"]
 
 
-class StarMapError(ValueError):
+class StarMapError(TracsError, ValueError):
     """Input the StaR Map cannot use; the message names the field and what to do."""

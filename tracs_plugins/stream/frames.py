@@ -23,6 +23,7 @@ import torch
 
 from tracs_plugins.constants import AV2_DT, AV2_FUTURE_STEPS, AV2_HISTORY_STEPS
 from tracs_plugins.contracts import Forecast, class_index
+from tracs_plugins.errors import TracsError
 from tracs_plugins.scene import Scene
 from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
 
@@ -39,7 +40,7 @@ __all__ = [
 ]
 
 
-class StreamError(ValueError):
+class StreamError(TracsError, ValueError):
     """A frame that does not fit the stream (order, shapes, missing focal agent)."""
 
 

@@ -26,6 +26,7 @@ import math
 
 import torch
 
+from tracs_plugins.errors import TracsError
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = [
@@ -47,7 +48,7 @@ NUM_MODES = 6
 PROB_FLOOR = 1e-12
 
 
-class TrustInputError(ValueError):
+class TrustInputError(TracsError, ValueError):
     """Inputs the trust head cannot use; the message names the field and the fix."""
 
 
