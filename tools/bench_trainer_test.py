@@ -7,7 +7,9 @@ evaluate the backbone alone), once with the callback of that run's test stage (r
 settings, its trust gate, ``scoring_workers``). A first pass without callbacks warms both
 (QCNet's preprocessing cache, the data module's feature cache, first use of every code path),
 so the two timed passes differ only by the callback; the callback itself starts cold in its
-pass (map caches, compiled rules, scoring processes), as it does for a user.
+pass (map caches, compiled rules, scoring processes), as it does for a user. Each pass has
+the threads a user's run would have: without the callback torch takes every core; with it,
+the cores the scoring processes leave (``runtime.configure_threads``, as the demo's test stage).
 
     .venv-upstream/bin/python tools/bench_trainer_test.py --run-dir runs/demo-<timestamp> [--workers 0]
 
@@ -56,16 +58,19 @@ def main(argv: list[str] | None = None) -> int:
     cfg = with_qcnet(load_demo_config(None, {}))
     settings = cfg.test.callback
     workers = settings.scoring_workers if args.workers is None else args.workers
-    configure_threads(workers, cfg.test.torch_threads)
     model = _wrapper(cfg, checkpoint_path=state.done("fit")["checkpoint"])
     dm = _datamodule(cfg, state, args.run_dir, args.batch_size)
     dm.setup("test")
     n = len(dm.test_dataloader().dataset)
 
+    # without the callback a user's torch takes every core; with it, what the demo's test stage sets
+    # beside its scoring processes (runtime.configure_threads): each pass as a user would run it
+    threads_without = configure_threads(0, None)
     _trainer([]).test(model, datamodule=dm, verbose=False)  # warm-up: preprocessing, features, code paths
     t0 = time.perf_counter()
     _trainer([]).test(model, datamodule=dm, verbose=False)
     without = time.perf_counter() - t0
+    threads_with = configure_threads(workers, cfg.test.torch_threads)
     with tempfile.TemporaryDirectory() as out:
         callback = TraCSCallback(rules=list(settings.rules), starmap=settings.starmap,
                                  trust_checkpoint=state.done("trust")["checkpoint"], output_dir=out,
@@ -76,10 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         with_cb = time.perf_counter() - t0
         scored = int(callback.metrics.get("count/overall", 0))
     print(json.dumps({"scenarios": n, "scored": scored, "scoring_workers": workers, "batch_size": args.batch_size,
+                      "torch_threads_without": threads_without, "torch_threads_with": threads_with,
                       "without_callback_ms_per_scenario": round(1000 * without / n, 1),
                       "with_callback_ms_per_scenario": round(1000 * with_cb / n, 1)}))
-    print(f"trainer.test on QCNet, {n} test scenarios, scoring workers {workers}: without callback "
-          f"{1000 * without / n:.1f} ms/scenario, with TraCSCallback {1000 * with_cb / n:.1f} ms/scenario")
+    print(f"trainer.test on QCNet, {n} test scenarios: without callback ({threads_without} torch threads) "
+          f"{1000 * without / n:.1f} ms/scenario, with TraCSCallback ({workers} scoring workers, {threads_with} "
+          f"torch threads) {1000 * with_cb / n:.1f} ms/scenario")
     print(f"ratio (with / without): {with_cb / without:.2f}x")
     return 0
 

@@ -20,7 +20,7 @@ cut off resumes at its last finished epoch.
 The size (:data:`CPU_SIZE`): the README's QCNet (7.7 M parameters) takes ~6.5 s per SUMO
 scenario for forward + backward + AdamW on 2 CPU cores; hidden 64 with one map, agent and
 decoder layer ~1.1 s; the same with radii 25-50 m and a time span of 5 ~0.5 s. The demo trains
-the last, the only one of the three that fits an epoch of 1,600 scenarios into ~15 minutes.
+the last: one epoch of its 1,200 training scenarios and 400 validation ones took 919 s here.
 """
 
 from __future__ import annotations
