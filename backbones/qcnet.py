@@ -216,6 +216,19 @@ class QCNetForecaster(nn.Module):
         if hp != self.hyper_parameters:
             self._build(hp)
 
+    @staticmethod
+    def train_upstream(data_root: str | Path, out_dir: str | Path, max_epochs: int, batch_size: int = 4,
+                       seed: int = 0, num_history_steps: int = AV2_HISTORY_STEPS,
+                       num_future_steps: int = AV2_FUTURE_STEPS) -> dict[str, Any]:
+        """Train QCNet with the checkout's own LightningModule; the checkpoint files (``backbones.qcnet_training``).
+
+        The hook ``tracs demo`` calls for a backbone that trains with its upstream's code.
+        """
+        from backbones.qcnet_training import train_qcnet
+
+        return train_qcnet(data_root, out_dir, max_epochs, batch_size=batch_size, seed=seed,
+                           num_history_steps=num_history_steps, num_future_steps=num_future_steps)
+
     # ---- the model -----------------------------------------------------------------------
     def forward(self, data: Any) -> dict[str, torch.Tensor]:
         """``QCNet.forward``: the decoder reads the encoder's map and agent encodings."""

@@ -32,7 +32,7 @@ def data_root(tmp_path_factory):
 
 def test_upstream_training_writes_its_checkpoint_resumes_and_feeds_the_wrapper(data_root, tmp_path,
                                                                                one_torch_thread) -> None:
-    from tracs_plugins.lightning.qcnet_training import CPU_SIZE, train_qcnet
+    from backbones.qcnet_training import CPU_SIZE, train_qcnet
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
     out = train_qcnet(data_root, tmp_path / "fit", max_epochs=1, batch_size=4, limit_train_batches=1)

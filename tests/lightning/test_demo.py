@@ -169,3 +169,17 @@ def test_repeats_run_independent_draws_and_print_intervals(tmp_path: Path, monke
     assert demo.main(["--run-dir", str(run), "--no-wandb", "--repeats", "3"]) == 0
     assert calls == []  # every draw finished: nothing runs again
     assert demo.main(["--run-dir", str(run), "--repeats", "0"]) == 2
+
+
+def test_qcnet_is_named_by_class_path_with_its_own_hooks() -> None:
+    """The demo names QCNet as a config would (the library never imports backbones/); its hooks are the adapter's."""
+    from backbones.qcnet import HOOKS, QCNetAdapter, QCNetForecaster
+    from tracs_plugins.lightning.demo import QCNET_ADAPTER, QCNET_CLASS, QCNET_HOOKS, with_qcnet
+    from tracs_plugins.lightning.demo_config import load_demo_config
+    from tracs_plugins.lightning.wrapper import backbone_class
+
+    assert QCNET_HOOKS == HOOKS
+    assert backbone_class(QCNET_CLASS) is QCNetForecaster and backbone_class(QCNET_ADAPTER) is QCNetAdapter
+    assert callable(QCNetForecaster.train_upstream)
+    cfg = with_qcnet(load_demo_config(None, {}))
+    assert cfg.backbone == {"class_path": QCNET_CLASS, "init_args": {}} and cfg.fit.batch_size <= 4

@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backbone", choices=["reference", "qcnet"], default="reference",
                    help="reference: the built-in model, trained by our wrapper; qcnet: QCNet from $TRACS_QCNET_ROOT, "
                         "trained with its own LightningModule (loss, optimiser, schedule) at a CPU size "
-                        "(tracs_plugins.lightning.qcnet_training), everything after from its checkpoint file")
+                        "(backbones/qcnet_training.py), everything after from its checkpoint file")
     p.add_argument("--repeats", type=int, default=1,
                    help="independent draws (sim, fit and trust seeds + i), each in <run>/draw-<i>/; then the "
                         "relative changes with 95%% intervals over draws and over each draw's scenarios")
@@ -167,20 +167,22 @@ def _wrapper(cfg: DemoConfig, **kw: Any) -> Any:
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
     if cfg.backbone["class_path"] == QCNET_CLASS:
-        from backbones.qcnet import QCNetAdapter
+        from tracs_plugins.lightning.wrapper import backbone_class
 
-        kw.setdefault("adapter", QCNetAdapter())
+        kw.setdefault("adapter", backbone_class(QCNET_ADAPTER)())  # by class path, as a config names it
     return BackboneWrapper(backbone=backbone_spec(cfg), hooks=dict(cfg.hooks), **kw)
 
 
+#: QCNet, named by class path as a config names it (the library never imports ``backbones/``).
 QCNET_CLASS = "backbones.qcnet.QCNetForecaster"
+QCNET_ADAPTER = "backbones.qcnet.QCNetAdapter"
+#: ``backbones.qcnet.HOOKS`` (tests/lightning/test_demo.py checks they are the same).
+QCNET_HOOKS = {"focal_embedding": "decoder.to_pi:input", "scene_embedding": "decoder.to_pi:input"}
 
 
 def with_qcnet(cfg: DemoConfig) -> DemoConfig:
     """``cfg`` with QCNet (from ``$TRACS_QCNET_ROOT``) as the backbone, its hooks, and a batch of 4 scenes."""
-    from backbones.qcnet import HOOKS
-
-    return dataclasses.replace(cfg, backbone={"class_path": QCNET_CLASS, "init_args": {}}, hooks=dict(HOOKS),
+    return dataclasses.replace(cfg, backbone={"class_path": QCNET_CLASS, "init_args": {}}, hooks=dict(QCNET_HOOKS),
                                fit=dataclasses.replace(cfg.fit, batch_size=min(cfg.fit.batch_size, 4)))
 
 
@@ -188,22 +190,24 @@ def backbone_name(cfg: DemoConfig) -> str:
     return "QCNet" if cfg.backbone["class_path"] == QCNET_CLASS else "Reference"
 
 
-def stage_fit_qcnet(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
-    """QCNet's own training code on the generated train/val splits; the upstream-format checkpoint file."""
-    from tracs_plugins.lightning.qcnet_training import train_qcnet
+def stage_fit_upstream(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
+    """The backbone's own upstream training code (its class's ``train_upstream``) on the generated
+    train/val splits; the upstream-format checkpoint file."""
+    from tracs_plugins.lightning.wrapper import backbone_class
 
     configure_threads(0, cfg.fit.torch_threads)
     axis = time_axis(cfg)
-    out = train_qcnet(state.done("data")["root"], run_dir / "fit", max_epochs=cfg.fit.max_epochs,
-                      batch_size=cfg.fit.batch_size, seed=cfg.seed, num_history_steps=axis["num_history_steps"],
-                      num_future_steps=axis["num_future_steps"])
+    train = backbone_class(cfg.backbone["class_path"]).train_upstream
+    out = train(state.done("data")["root"], run_dir / "fit", max_epochs=cfg.fit.max_epochs,
+                batch_size=cfg.fit.batch_size, seed=cfg.seed, num_history_steps=axis["num_history_steps"],
+                num_future_steps=axis["num_future_steps"])
     return {"checkpoint": out["checkpoint"], "last": out["last"], "metrics_csv": out["metrics_csv"],
             "num_parameters": out["num_parameters"]}
 
 
 def stage_fit(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     if cfg.backbone["class_path"] == QCNET_CLASS:
-        return stage_fit_qcnet(cfg, run_dir, state)
+        return stage_fit_upstream(cfg, run_dir, state)
     import lightning.pytorch as pl
     from lightning.pytorch.callbacks import ModelCheckpoint
 

@@ -58,6 +58,11 @@ def _backbone_class(class_path: str) -> type:
         raise ImportError(f"backbone class {class_path!r} cannot be imported ({exc})") from exc
 
 
+def backbone_class(class_path: str) -> type:
+    """The class a config's ``class_path`` names (a backbone, its adapter), imported on demand."""
+    return _backbone_class(class_path)
+
+
 def backbone_arguments(class_path: str) -> set[str]:
     """Names of the arguments the backbone class takes (to pass the data's time axis on)."""
     return set(inspect.signature(_backbone_class(class_path)).parameters) - {"self", "args", "kwargs"}

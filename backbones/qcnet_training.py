@@ -1,5 +1,9 @@
 """QCNet trained with its own training code on AV2-layout folders (``tracs demo --backbone qcnet``).
 
+It lives beside the rest of the QCNet glue (``backbones/qcnet.py``), not in the library: the
+library reaches it only through the backbone class (:meth:`QCNetForecaster.train_upstream`),
+and it uses ``pytorch_lightning`` because the upstream's LightningModule does.
+
 What runs is the upstream's: the ``predictors.QCNet`` LightningModule of the user's checkout
 (its losses, ``configure_optimizers``: AdamW with its decay groups and a cosine schedule over
 ``T_max`` epochs, its ``training_step`` / ``validation_step`` and their metrics), its
