@@ -16,7 +16,7 @@ from tracs_plugins.vocabulary import SourceKind
 
 from .errors import Diagnostic, DiagnosticSink, ResinCheckError
 from .graphs import shortest_path, strongly_connected
-from .syntax import Atom, Clause, Comparison, Literal, Program, Span
+from .syntax import Atom, Clause, Comparison, Literal, Program, Span, Term
 
 __all__ = ["BoundSource", "CheckedProgram", "check_program", "analyse", "DEFAULT_TARGET", "DEFAULT_TOPIC"]
 
@@ -33,6 +33,7 @@ class BoundSource:
     kind: SourceKind
     topic: str
     explicit: bool  # declared by a source line (else bound from the vocabulary)
+    signature: tuple[str, int] = ("", 0)  # (name, arity) of the atom, for variable arguments
 
 
 @dataclass
@@ -42,7 +43,7 @@ class CheckedProgram:
     program: Program
     sources: dict[str, BoundSource]  # ground source atoms by key (explicit + vocabulary)
     targets: list[tuple[str, str]]  # (atom key, topic)
-    relation_variables: set[str]  # vocabulary relations used with a variable argument
+    relation_variables: set[str]  # relations (vocabulary or declared) used with a variable argument
     diagnostics: list[Diagnostic] = field(default_factory=list)
 
     def source_kind(self, key: str) -> SourceKind | None:
@@ -65,6 +66,7 @@ class _Checker:
         self.program = program
         self.sink = DiagnosticSink(program.path)
         self.explicit: dict[str, tuple[SourceKind, str, Span]] = {}
+        self.explicit_atoms: dict[str, Atom] = {}
         self.heads: dict[tuple[str, int], list[Atom]] = {}
         self.used_sources: dict[str, BoundSource] = {}
         self.relation_variables: set[str] = set()
@@ -101,11 +103,13 @@ class _Checker:
                           f"{entry.kind.value}", decl.span,
                           f"the StaR Map provides {entry.kind.value} values for this atom", "kind-override")
             self.explicit[key] = (decl.kind, decl.topic, decl.span)
+            self.explicit_atoms[key] = decl.atom
         for clause in self.program.clauses:
             self.heads.setdefault(clause.head.signature, []).append(clause.head)
             head = clause.head
             if head.key in self.explicit or (head.is_ground and voc.lookup(head.key) is not None) or (
-                    head.name in voc.RELATIONS and len(head.args) == 1):
+                    head.name in voc.RELATIONS and len(head.args) == 1) or any(
+                    _unifies(a, head) for a in self.explicit_atoms.values() if a.signature == head.signature):
                 self.err(f"'{head.key}' is a source atom and cannot be the head of a rule", head.span,
                          f"sources get their values from the StaR Map or sensors; derive a new name such as "
                          f"'my_{head.name}'", "source-as-head")
@@ -115,12 +119,22 @@ class _Checker:
         if key in self.explicit:
             kind, topic, _ = self.explicit[key]
             self.used_explicit.add(key)
-            self.used_sources[key] = BoundSource(key, kind, topic, True)
+            self.used_sources[key] = BoundSource(key, kind, topic, True, self.explicit_atoms[key].signature)
             return kind
         entry = voc.lookup(key)
         assert entry is not None
-        self.used_sources.setdefault(key, BoundSource(key, entry.kind, entry.topic, False))
+        self.used_sources.setdefault(key, BoundSource(key, entry.kind, entry.topic, False,
+                                                      (entry.name, 0 if entry.argument is None else 1)))
         return entry.kind
+
+    def source_candidates(self, atom: Atom) -> list[str]:
+        """Ground source atoms (declared, then vocabulary) a non-ground body atom can match."""
+        keys = [k for k, a in self.explicit_atoms.items() if a.signature == atom.signature and _unifies(a, atom)]
+        if atom.name in voc.RELATIONS and len(atom.args) == 1:
+            keys += [voc.atom_key(atom.name, f) for f in voc.FEATURE_TYPES
+                     if voc.atom_key(atom.name, f) not in self.explicit and _unifies(Atom(atom.name, (Term(f),),
+                                                                                         atom.span), atom)]
+        return keys
 
     def classify(self, atom: Atom) -> str | None:
         """'boolean' or 'numeric' for a defined atom; None (after an error) otherwise."""
@@ -128,7 +142,9 @@ class _Checker:
         if atom.is_ground and key in self.explicit:
             return "numeric" if self.bind_source(key, atom.span).is_numeric else "boolean"
         if atom.signature in self.heads:
-            if atom.is_ground and not any(_unifies(h, atom) for h in self.heads[atom.signature]):
+            if not atom.is_ground and self.source_candidates(atom):
+                return self.classify_variable_atom(atom, self.source_candidates(atom))
+            if not any(_unifies(h, atom) for h in self.heads[atom.signature]):
                 heads = ", ".join(sorted({h.key for h in self.heads[atom.signature]}))
                 self.err(f"atom '{key}' matches no rule head", atom.span,
                          f"rules define {heads}", "undefined-atom")
@@ -136,11 +152,29 @@ class _Checker:
             return "boolean"
         if atom.is_ground and voc.lookup(key) is not None:
             return "numeric" if self.bind_source(key, atom.span).is_numeric else "boolean"
-        if not atom.is_ground and atom.name in voc.RELATIONS and len(atom.args) == 1:
-            self.relation_variables.add(atom.name)
-            return "numeric" if voc.RELATIONS[atom.name].is_numeric else "boolean"
+        if not atom.is_ground:
+            candidates = self.source_candidates(atom)
+            if candidates:
+                return self.classify_variable_atom(atom, candidates)
         self.err(f"undefined atom '{key}'", atom.span, self.undefined_hint(atom), "undefined-atom")
         return None
+
+    def classify_variable_atom(self, atom: Atom, candidates: list[str]) -> str | None:
+        """A body atom with variables ranges over every ground source atom it unifies with
+        (and over the rule heads of its name): all must be numeric, or all boolean."""
+        kinds = {key: self.bind_source(key, atom.span) for key in candidates}
+        self.relation_variables.add(atom.name)
+        numeric = sorted(k for k, kind in kinds.items() if kind.is_numeric)
+        boolean = sorted(k for k, kind in kinds.items() if not kind.is_numeric)
+        if atom.signature in self.heads:
+            boolean.append(f"the rule heads {atom.name}/{len(atom.args)}")
+        if numeric and boolean:
+            self.err(f"'{atom.key}' ranges over numeric atoms ({', '.join(numeric[:3])}) and boolean ones "
+                     f"({', '.join(boolean[:3])})", atom.span,
+                     "a variable argument must range over atoms of one kind: rename the numeric or the boolean "
+                     "sources", "mixed-kinds")
+            return None
+        return "numeric" if numeric else "boolean"
 
     def undefined_hint(self, atom: Atom) -> str:
         known = list(voc.vocabulary()) + list(self.explicit)

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from tracs_plugins import vocabulary as voc
-
 from .checker import CheckedProgram
 from .errors import Diagnostic, ResinGroundingError
 from .syntax import Clause, Comparison
@@ -94,17 +92,51 @@ def _clause_variables(clause: Clause) -> list[str]:
     return names
 
 
+def _matches(key: str, atom) -> bool:
+    """Whether the ground atom text ``key`` can be an instance of ``atom`` (same signature)."""
+    if not atom.args:
+        return key == atom.name
+    args = _split_args(key[len(atom.name) + 1:-1])
+    return len(args) == len(atom.args) and all(t.is_variable or t.text == a for t, a in zip(atom.args, args,
+                                                                                               strict=True))
+
+
+def _split_args(text: str) -> list[str]:
+    """Top-level comma split of an argument list (strings may hold commas)."""
+    out, depth, quoted, start = [], 0, False, 0
+    i = 0
+    while i < len(text):
+        ch = text[i]
+        if quoted:
+            if ch == "\\":
+                i += 1
+            elif ch == '"':
+                quoted = False
+        elif ch == '"':
+            quoted = True
+        elif ch == "(":
+            depth += 1
+        elif ch == ")":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append(text[start:i])
+            start = i + 1
+        i += 1
+    out.append(text[start:])
+    return out
+
+
 def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], dict[int, float]]:
     """The ASP text clingo grounds, the comparison table and the clause probabilities."""
     table: dict[tuple[str, float], int] = {}
     lines: list[str] = []
     probabilities: dict[int, float] = {}
-    rel_cmps: dict[str, set[int]] = {}
+    var_cmps: list[tuple[Comparison, int]] = []  # comparisons on atoms with variables
     for index, clause in enumerate(checked.program.clauses):
         body = [_literal(item, table) for item in clause.body]
         for item in clause.body:
             if isinstance(item, Comparison) and not item.atom.is_ground:
-                rel_cmps.setdefault(item.atom.name, set()).add(_cmp_index(table, item))
+                var_cmps.append((item, _cmp_index(table, item)))
         if clause.probability is None:
             lines.append(clause.head.key + (" :- " + ", ".join(body) if body else "") + ".")
         else:
@@ -121,16 +153,12 @@ def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], di
         for item in clause.body:
             if isinstance(item, Comparison) and item.atom.is_ground:
                 choices.append(f"__cmp({item.atom.key},{_cmp_index(table, item)})")
-    for relation in sorted(checked.relation_variables):
-        for feature in voc.FEATURE_TYPES:
-            key = voc.atom_key(relation, feature)
-            kind = checked.source_kind(key)
-            if kind is None:
-                continue
-            if kind.is_numeric:
-                choices.extend(f"__cmp({key},{k})" for k in sorted(rel_cmps.get(relation, ())))
-            else:
-                choices.append(key)
+    # A comparison on an atom with variables ranges over every numeric source it unifies
+    # with (declared or vocabulary, bound by the checker); clingo picks the instances.
+    for item, k in var_cmps:
+        for key, bound in checked.sources.items():
+            if bound.kind.is_numeric and bound.signature == item.atom.signature and _matches(key, item.atom):
+                choices.append(f"__cmp({key},{k})")
     lines.extend("{ " + c + " }." for c in dict.fromkeys(choices))
     comparisons = [pair for pair, _ in sorted(table.items(), key=lambda kv: kv[1])]
     return "\n".join(lines) + "\n", comparisons, probabilities
@@ -156,5 +184,32 @@ def ground_program(checked: CheckedProgram, limits: GroundingLimits | None = Non
         detail = "; ".join(m.strip() for m in messages) or str(exc)
         raise ResinGroundingError(Diagnostic(f"clingo could not ground the program: {detail}", path=path,
                                              code="clingo")) from exc
+    _warn_unreached(checked, ground)
     return ground
+
+
+def _warn_unreached(checked: CheckedProgram, ground: GroundProgram) -> None:
+    """Warn about declared sources that a body atom names but no ground rule uses.
+
+    ``near(X) if critical(X) and distance(X) < 20.`` with ``distance(hospital)`` declared
+    but no ``critical(hospital)`` fact grounds no rule on ``distance(hospital)``: that
+    source can never matter. pyresin runs such programs too, so it is a warning
+    (``unreached-source``), not an error.
+    """
+    used: set[str] = set()
+    for _head, body in ground.rules + ground.choices:
+        for lit in body:
+            symbol = ground.symbols.get(abs(lit))
+            if symbol is None:
+                continue
+            used.add(str(symbol.arguments[0]) if symbol.name == "__cmp" else str(symbol))
+    declared = {d.atom.key: d for d in checked.program.sources}
+    for key, bound in checked.sources.items():
+        decl = declared.get(key)
+        if bound.explicit and decl is not None and key not in used and key not in ground.facts:
+            checked.diagnostics.append(Diagnostic(
+                f"source '{key}' is declared and named by a rule, but no grounding of the rules uses it",
+                decl.span.line, decl.span.column,
+                "the variables of the rules that could use it never take its arguments: check the facts that "
+                "bind them", decl.span.path or checked.program.path, "warning", "unreached-source"))
 
