@@ -36,9 +36,10 @@ class SourceKind(str, Enum):  # noqa: UP042 (StrEnum would change str() of membe
     """How a source's values enter the distribution semantics."""
 
     PROBABILITY = "Probability"  # Bernoulli(p): a boolean atom true with probability p
-    DENSITY = "Density"  # Normal(mean, std): a numeric atom, comparisons via the CDF
+    DENSITY = "Density"  # a distribution (Normal, LogNormal, ...): a numeric atom, comparisons via the CDF
     NUMBER = "Number"  # deterministic number: comparisons are 0/1
     BOOLEAN = "Boolean"  # deterministic truth value (0/1); fractional values act as Bernoulli
+    CATEGORICAL = "Categorical"  # one of several category atoms, {a, b} <- source(...): exactly one is true
 
     @property
     def is_numeric(self) -> bool:

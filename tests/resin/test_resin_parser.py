@@ -45,7 +45,7 @@ def test_statement_forms_and_locations() -> None:
     ("a if speed < .", (1, 14), "expected a number"),
     ("a <- P(1.5).", (1, 8), "outside [0, 1]"),
     ("a if X.", (1, 6), "capitalised words are variables"),
-    ("a if b == 3.", (1, 8), "comparisons are"),
+    ("a if b = 3.", (1, 8), "comparisons are"),
     ("speed <-5.", (1, 9), "speed < -5"),
     ("_a if b.", (1, 1), "lowercase"),
 ])

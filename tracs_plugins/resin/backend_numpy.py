@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
-from tracs_plugins.sources import Normal
+from tracs_plugins.sources import Normal, is_distribution
 
 from .circuit import Tape
 
@@ -48,6 +48,19 @@ def _normal_cdf(out: np.ndarray, mean: Any, std: Any, threshold: float) -> None:
         ndtr(out, out=out)
 
 
+def _moments(value: Any, key: str) -> tuple[Any, Any]:
+    """(mean, std) of one side of an atom-vs-atom comparison: a Normal, or a number (std 0)."""
+    if isinstance(value, Normal):
+        return value.mean, value.std
+    if is_distribution(value):
+        from .errors import ResinEvaluationError
+
+        raise ResinEvaluationError(f"atom '{key}' is compared with another atom: give it as Normal(mean, std) "
+                                   f"(the closed form P(X < Y) is for Normals), not {type(value).__name__}",
+                                   code="wrong-source-form")
+    return value, 0.0
+
+
 def run_tape(tape: Tape, env: Mapping[str, Any], registers: Sequence[np.ndarray], n: int) -> list[Any]:
     """Run ``tape`` for ``n`` points; ``env`` maps atom keys to chunk arrays (or scalars / Normal).
 
@@ -59,10 +72,18 @@ def run_tape(tape: Tape, env: Mapping[str, Any], registers: Sequence[np.ndarray]
     with np.errstate(divide="ignore", invalid="ignore"):
         for ins in tape.code:
             out = slots[ins.out]
-            if ins.op == "cum":
+            if ins.op == "pair":
+                _, key, other, inclusive = ins.leaf  # type: ignore[misc]
+                (ma, sa), (mb, sb) = _moments(env[key], key), _moments(env[other], other)
+                # P(a < b) = P(a - b < 0) for independent Normals (a Number is a point mass)
+                _normal_cdf(out, np.subtract(ma, mb), np.sqrt(np.square(sa) + np.square(sb)), 0.0)
+                (np.fmin(out, 1.0, out=out) if inclusive else np.fmax(out, 0.0, out=out))
+            elif ins.op == "cum":
                 _, key, threshold, inclusive = ins.leaf  # type: ignore[misc]
                 value = env[key]
-                if isinstance(value, Normal):
+                if is_distribution(value) and not isinstance(value, Normal):
+                    out[...] = value.cdf(threshold, inclusive)
+                elif isinstance(value, Normal):
                     # P(x < t) = P(x <= t) = Phi((t - mean) / std); std == 0 is a point mass whose
                     # 0/0 at x == t becomes NaN: fmax/fmin resolve it to the strict/inclusive step.
                     _normal_cdf(out, value.mean, value.std, threshold)

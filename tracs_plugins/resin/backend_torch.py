@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from tracs_plugins.sources import Normal
+from tracs_plugins.sources import Normal, is_distribution
 
 from .circuit import Tape
 
@@ -31,17 +31,38 @@ def _cdf(value: Normal, threshold: float, inclusive: bool) -> torch.Tensor:
     return torch.where(positive, phi, step.to(phi.dtype))
 
 
+def _moments(value: Any, key: str) -> tuple[torch.Tensor, torch.Tensor]:
+    if isinstance(value, Normal):
+        return value.mean, value.std
+    if is_distribution(value):
+        from .errors import ResinEvaluationError
+
+        raise ResinEvaluationError(f"atom '{key}' is compared with another atom: give it as Normal(mean, std) "
+                                   f"(the closed form P(X < Y) is for Normals), not {type(value).__name__}",
+                                   code="wrong-source-form")
+    value = torch.as_tensor(value)
+    return value.to(torch.float64) if not value.is_floating_point() else value, torch.zeros_like(
+        value, dtype=value.dtype if value.is_floating_point() else torch.float64)
+
+
 def run_tape(tape: Tape, env: Mapping[str, Any], dtype: torch.dtype) -> list[Any]:
     """Run ``tape`` on whole tensors (broadcasting as torch does); returns the output values."""
     slots: list[Any] = [None] * tape.n_registers
     slots.extend(env[key] for key in tape.inputs)
     slots.extend(tape.constants)
     for ins in tape.code:
-        if ins.op == "cum":
+        if ins.op == "pair":
+            _, key, other, inclusive = ins.leaf  # type: ignore[misc]
+            (ma, sa), (mb, sb) = _moments(env[key], key), _moments(env[other], other)
+            # P(a < b) = P(a - b < 0) for independent Normals (a Number is a point mass)
+            slots[ins.out] = _cdf(Normal(ma - mb, torch.sqrt(sa * sa + sb * sb)), 0.0, inclusive)
+        elif ins.op == "cum":
             _, key, threshold, inclusive = ins.leaf  # type: ignore[misc]
             value = env[key]
             if isinstance(value, Normal):
                 slots[ins.out] = _cdf(value, threshold, inclusive)
+            elif is_distribution(value):
+                slots[ins.out] = value.cdf(threshold, inclusive).to(dtype)
             else:
                 slots[ins.out] = ((value <= threshold) if inclusive else (value < threshold)).to(dtype)
         elif ins.op == "mul":

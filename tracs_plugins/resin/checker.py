@@ -34,6 +34,7 @@ class BoundSource:
     topic: str
     explicit: bool  # declared by a source line (else bound from the vocabulary)
     signature: tuple[str, int] = ("", 0)  # (name, arity) of the atom, for variable arguments
+    categories: tuple[str, ...] = ()  # a Categorical source's category atoms (this one among them)
 
 
 @dataclass
@@ -67,6 +68,8 @@ class _Checker:
         self.sink = DiagnosticSink(program.path)
         self.explicit: dict[str, tuple[SourceKind, str, Span]] = {}
         self.explicit_atoms: dict[str, Atom] = {}
+        self.groups: dict[str, tuple[str, ...]] = {}  # category atom -> its source's categories
+        self.context_facts: set[str] = set()  # context atoms written as facts: 'is_pedestrian.'
         self.heads: dict[tuple[str, int], list[Atom]] = {}
         self.used_sources: dict[str, BoundSource] = {}
         self.relation_variables: set[str] = set()
@@ -82,45 +85,67 @@ class _Checker:
     # -- declarations ----------------------------------------------------------------
     def collect(self) -> None:
         for decl in self.program.sources:
-            key = decl.atom.key
-            if not decl.atom.is_ground:
-                self.err(f"source atom '{key}' has variables", decl.span,
-                         "declare one source line per ground atom, e.g. over(crossing)", "non-ground-source")
-                continue
-            if not _TOPIC.match(decl.topic):
-                self.err(f"malformed topic '{decl.topic}'", decl.topic_span,
-                         "topics look like \"/star_map/over/crossing\": '/'-separated names of letters, "
-                         "digits, '_', '-', '.'", "malformed-topic")
-            if key in self.explicit:
-                kind, topic, span = self.explicit[key]
-                if (kind, topic) != (decl.kind, decl.topic):
-                    self.err(f"source '{key}' declared twice with different topic or type (first at line "
-                             f"{span.line})", decl.span, "keep one source line per atom", "duplicate-source")
-                continue
-            entry = voc.lookup(key)
-            if entry is not None and entry.kind != decl.kind:
-                self.warn(f"source type {decl.kind.value} of '{key}' differs from the vocabulary's "
-                          f"{entry.kind.value}", decl.span,
-                          f"the StaR Map provides {entry.kind.value} values for this atom", "kind-override")
-            self.explicit[key] = (decl.kind, decl.topic, decl.span)
-            self.explicit_atoms[key] = decl.atom
+            for atom in decl.categories or (decl.atom,):
+                self.declare(decl, atom)
+            if decl.categories:
+                keys = tuple(a.key for a in decl.categories)
+                if len(set(keys)) != len(keys):
+                    self.err(f"a category is listed twice in {{{', '.join(keys)}}}", decl.span,
+                             "list each category once", "duplicate-source")
+                for key in keys:
+                    self.groups.setdefault(key, keys)
+        self.context_facts = {c.head.key for c in self.program.clauses
+                              if c.head.key in voc.CONTEXT_ATOMS and not c.body and c.probability is None
+                              and c.head.key not in self.explicit}
         for clause in self.program.clauses:
             self.heads.setdefault(clause.head.signature, []).append(clause.head)
             head = clause.head
+            if head.key in self.context_facts:
+                continue  # 'is_pedestrian.': the program states its agent class (see classify)
             if head.key in self.explicit or (head.is_ground and voc.lookup(head.key) is not None) or (
                     head.name in voc.RELATIONS and len(head.args) == 1) or any(
                     _unifies(a, head) for a in self.explicit_atoms.values() if a.signature == head.signature):
-                self.err(f"'{head.key}' is a source atom and cannot be the head of a rule", head.span,
-                         f"sources get their values from the StaR Map or sensors; derive a new name such as "
-                         f"'my_{head.name}'", "source-as-head")
+                hint = (f"sources get their values from the StaR Map or sensors; derive a new name such as "
+                        f"'my_{head.name}'")
+                if head.key in voc.CONTEXT_ATOMS:
+                    hint = f"a context atom may only be stated as a fact: '{head.key}.'"
+                self.err(f"'{head.key}' is a source atom and cannot be the head of a rule", head.span, hint,
+                         "source-as-head")
+
+    def declare(self, decl, atom: Atom) -> None:
+        key = atom.key
+        if not atom.is_ground:
+            self.err(f"source atom '{key}' has variables", decl.span,
+                     "declare one source line per ground atom, e.g. over(crossing)", "non-ground-source")
+            return
+        if not _TOPIC.match(decl.topic):
+            self.err(f"malformed topic '{decl.topic}'", decl.topic_span,
+                     "topics look like \"/star_map/over/crossing\": '/'-separated names of letters, "
+                     "digits, '_', '-', '.'", "malformed-topic")
+        if key in self.explicit:
+            kind, topic, span = self.explicit[key]
+            if (kind, topic) != (decl.kind, decl.topic) or decl.categories:
+                self.err(f"source '{key}' declared twice with different topic or type (first at line "
+                         f"{span.line})", decl.span, "keep one source line per atom", "duplicate-source")
+            return
+        entry = voc.lookup(key)
+        if entry is not None and entry.kind != decl.kind:
+            self.warn(f"source type {decl.kind.value} of '{key}' differs from the vocabulary's "
+                      f"{entry.kind.value}", decl.span,
+                      f"the StaR Map provides {entry.kind.value} values for this atom", "kind-override")
+        self.explicit[key] = (decl.kind, decl.topic, decl.span)
+        self.explicit_atoms[key] = atom
 
     # -- atoms -----------------------------------------------------------------------
     def bind_source(self, key: str, span: Span) -> SourceKind:
         if key in self.explicit:
-            kind, topic, _ = self.explicit[key]
-            self.used_explicit.add(key)
-            self.used_sources[key] = BoundSource(key, kind, topic, True, self.explicit_atoms[key].signature)
-            return kind
+            for member in self.groups.get(key, (key,)):  # a category binds its whole source
+                kind, topic, _ = self.explicit[member]
+                self.used_explicit.add(member)
+                self.used_sources[member] = BoundSource(member, kind, topic, True,
+                                                        self.explicit_atoms[member].signature,
+                                                        self.groups.get(member, ()))
+            return self.explicit[key][0]
         entry = voc.lookup(key)
         assert entry is not None
         self.used_sources.setdefault(key, BoundSource(key, entry.kind, entry.topic, False,
@@ -150,6 +175,8 @@ class _Checker:
                          f"rules define {heads}", "undefined-atom")
                 return None
             return "boolean"
+        if atom.is_ground and key in self.context_facts.union(voc.CONTEXT_ATOMS) and self.context_facts:
+            return "boolean"  # with 'is_<class>.' facts the others are false, as in pyresin
         if atom.is_ground and voc.lookup(key) is not None:
             return "numeric" if self.bind_source(key, atom.span).is_numeric else "boolean"
         if not atom.is_ground:
@@ -193,13 +220,15 @@ class _Checker:
     def check_clause(self, clause: Clause) -> None:
         bound: set[str] = set()
         for item in clause.body:
-            kind = self.classify(item.atom)
             if isinstance(item, Comparison):
-                if kind == "boolean":
-                    self.err(f"comparison on boolean atom '{item.atom.key}'", item.span,
-                             f"use it as a literal: '{item.atom.key}' or 'not {item.atom.key}'",
-                             "comparison-on-boolean")
-            elif kind == "numeric":
+                for atom in item.atoms:
+                    if self.classify(atom) == "boolean":
+                        self.err(f"comparison on boolean atom '{atom.key}'", item.span,
+                                 f"use it as a literal: '{atom.key}' or 'not {atom.key}'", "comparison-on-boolean")
+                if not item.negated:
+                    bound.update(item.variables)
+                continue
+            if self.classify(item.atom) == "numeric":
                 self.err(f"numeric atom '{item.atom.key}' used as a boolean", item.span,
                          f"compare it with a number, e.g. '{item.atom.key} < 5'", "numeric-as-boolean")
             if not item.negated:
@@ -218,7 +247,8 @@ class _Checker:
                 yield var, clause.head.span, "the head"
         for item in clause.body:
             if item.negated:
-                for var in item.atom.variables:
+                names = item.variables if isinstance(item, Comparison) else item.atom.variables
+                for var in names:
                     if var not in seen:
                         seen.add(var)
                         yield var, item.span, "a negated literal"

@@ -20,6 +20,7 @@ from .mdd import FALSE, TRUE
 __all__ = ["Expressions", "Tape", "Instruction"]
 
 # Expression nodes: ("const", v) | ("prob", key) | ("cum", key, threshold, inclusive)
+#                   | ("pair", key, other, inclusive)  (P(key < other), or <= if inclusive)
 #                   | ("add", a, b) | ("sub", a, b) | ("mul", a, b)
 
 
@@ -116,6 +117,8 @@ class DiagramArithmetic:
         if var.role == "interval":
             threshold, inclusive = var.cuts[cut]
             return self.exprs.leaf(("cum", var.key, threshold, inclusive))
+        if var.role == "pair":
+            return self.exprs.leaf(("pair", var.key, var.other, bool(cut)))
         return self.exprs.leaf(("prob", var.key))
 
     def cost(self, e: int) -> int:
@@ -125,7 +128,7 @@ class DiagramArithmetic:
             node = self.exprs.nodes[e]
             if node[0] in ("const", "prob"):
                 found = 0
-            elif node[0] == "cum":
+            elif node[0] in ("cum", "pair"):
                 found = 1
             else:
                 found = 1 + self.cost(node[1]) + self.cost(node[2])
@@ -139,6 +142,19 @@ class DiagramArithmetic:
         for r in range(len(runs) - 1):
             d = e.sub(form[runs[r][1]], form[runs[r + 1][1]])
             acc = e.add_scaled(acc, self.weight_leaf(var, runs[r][0]), d)
+        return acc
+
+    def categorical(self, var: int, kids: tuple[int, ...], form: dict[int, int]) -> int:
+        """``sum_i P(category i) * child_i``, one product per distinct child (zero children dropped)."""
+        e = self.exprs
+        categories = self.diagram.variables[var].categories
+        weights: dict[int, int] = {}
+        for i, child in enumerate(kids):
+            leaf = e.leaf(("prob", categories[i]))
+            weights[form[child]] = e.add(weights[form[child]], leaf) if form[child] in weights else leaf
+        acc = e.zero
+        for child, weight in weights.items():
+            acc = e.add(acc, e.mul(weight, child))
         return acc
 
     def expr(self, root: int) -> int:
@@ -156,7 +172,15 @@ class DiagramArithmetic:
                 continue
             var = mdd.var[n]
             kids = mdd.children[n]
-            if self.diagram.variables[var].role == "interval":
+            role = self.diagram.variables[var].role
+            if role == "categorical":
+                fp = self.categorical(var, kids, self.pos)
+                fq = self.categorical(var, kids, self.neg)
+                alt_p, alt_q = e.sub(e.one, fq), e.sub(e.one, fp)
+                self.pos[n] = fp if self.cost(fp) <= self.cost(alt_p) else alt_p
+                self.neg[n] = fq if self.cost(fq) <= self.cost(alt_q) else alt_q
+                continue
+            if role in ("interval", "pair"):
                 runs: list[tuple[int, int]] = []  # (last interval of the run, child)
                 for i, child in enumerate(kids):
                     if runs and runs[-1][1] == child:
@@ -177,11 +201,11 @@ class DiagramArithmetic:
 class Instruction:
     """``out = op(a, b)``; operands are slot numbers (registers, then leaves, then constants)."""
 
-    op: str  # "add" | "sub" | "mul" | "cum"
+    op: str  # "add" | "sub" | "mul" | "cum" | "pair"
     out: int
     a: int
     b: int
-    leaf: tuple | None = None  # for "cum": ("cum", key, threshold, inclusive)
+    leaf: tuple | None = None  # for "cum": ("cum", key, threshold, inclusive); "pair": ("pair", a, b, inclusive)
 
 
 @dataclass
@@ -210,10 +234,10 @@ class Tape:
         )
         inputs: list[str] = []
         constants: list[float] = []
-        computed = [n for n in order if nodes[n][0] in ("add", "sub", "mul", "cum")]
+        computed = [n for n in order if nodes[n][0] in ("add", "sub", "mul", "cum", "pair")]
         last_use: dict[int, int] = {}
         for step, n in enumerate(computed):
-            if nodes[n][0] != "cum":
+            if nodes[n][0] not in ("cum", "pair"):
                 last_use[nodes[n][1]] = step
                 last_use[nodes[n][2]] = step
         for n in roots:
@@ -233,7 +257,7 @@ class Tape:
         pending: list[tuple[str, int, object, object, tuple | None]] = []
         for step, n in enumerate(computed):
             node = nodes[n]
-            args = () if node[0] == "cum" else (node[1], node[2])
+            args = () if node[0] in ("cum", "pair") else (node[1], node[2])
             for a in dict.fromkeys(args):  # free dead operands before allocating: in-place reuse is safe elementwise
                 if a in reg_of and last_use.get(a) == step and a not in roots:
                     free.append(reg_of[a])
@@ -244,7 +268,7 @@ class Tape:
                 n_registers += 1
             reg_of[n] = reg
             pending.append((node[0], reg, args[0] if args else None, args[1] if args else None,
-                            node if node[0] == "cum" else None))
+                            node if node[0] in ("cum", "pair") else None))
 
         def slot(n: object) -> int:
             if n is None:

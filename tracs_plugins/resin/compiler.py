@@ -31,18 +31,38 @@ class Variable:
     ``role`` is ``"boolean"`` (a Probability/Boolean source, two values: false, true),
     ``"context"`` (a context atom such as ``is_bus``; like boolean, but evaluators may
     specialise on it), ``"interval"`` (a numeric source; value ``v`` = the ``v``-th
-    interval between ``cuts``) or ``"clause"`` (one ground probabilistic clause, constant p).
+    interval between ``cuts``), ``"categorical"`` (a Categorical source; value ``i`` =
+    category ``categories[i]`` is the true one), ``"pair"`` (two numeric atoms ``key`` and
+    ``other``; values: key < other, key == other, key > other) or ``"clause"`` (one ground
+    probabilistic clause, constant p).
     """
 
     role: str
-    key: str  # atom key of the source (or clause symbol)
+    key: str  # atom key of the source (or clause symbol; a categorical's first category)
     kind: SourceKind | None = None
     cuts: tuple[tuple[float, bool], ...] = ()  # sorted (threshold, inclusive): below means x<t / x<=t
     probability: float | None = None
+    categories: tuple[str, ...] = ()  # role "categorical": the category atoms in value order
+    other: str | None = None  # role "pair": the right-hand atom
 
     @property
     def arity(self) -> int:
-        return len(self.cuts) + 1 if self.role == "interval" else 2
+        if self.role == "interval":
+            return len(self.cuts) + 1
+        if self.role == "categorical":
+            return len(self.categories)
+        return 3 if self.role == "pair" else 2
+
+    @property
+    def atoms(self) -> tuple[str, ...]:
+        """The source atoms whose values this variable's distribution reads."""
+        if self.role == "clause":
+            return ()
+        if self.role == "categorical":
+            return self.categories
+        if self.role == "pair":
+            return (self.key, self.other)  # type: ignore[return-value]
+        return (self.key,)
 
 
 @dataclass
@@ -60,21 +80,41 @@ class CompiledDiagram:
         needed = self.mdd.support(*self.roots.values()) if self.roots else set()
         out: dict[str, SourceKind] = {}
         for index in sorted(needed):
-            var = self.variables[index]
-            if var.role != "clause":
-                out[var.key] = self.sources[var.key]
+            for key in self.variables[index].atoms:
+                out[key] = self.sources[key]
         return out
 
 
-def _cut_of(op: str, threshold: float) -> tuple[tuple[float, bool], bool]:
-    """(cut, below): ``x < t`` is below the exclusive cut at t; ``x > t`` is above the inclusive one."""
+def _cuts_of(op: str, threshold: float) -> tuple[tuple[float, bool], ...]:
+    """The cuts ``x OP t`` needs: ``x < t`` is below the exclusive cut at t, ``x <= t`` below the
+    inclusive one; ``==`` / ``!=`` need both (the point t lies between them)."""
+    if op in ("<", ">="):
+        return ((threshold, False),)
+    if op in ("<=", ">"):
+        return ((threshold, True),)
+    return ((threshold, False), (threshold, True))
+
+
+def _cut_values(op: str, threshold: float, cuts: tuple[tuple[float, bool], ...]) -> frozenset[int]:
+    """The interval values (between ``cuts``) where ``x OP threshold`` holds."""
+    lo, hi = cuts.index((threshold, False)) if (threshold, False) in cuts else None, \
+        cuts.index((threshold, True)) if (threshold, True) in cuts else None
+    n = len(cuts) + 1
     if op == "<":
-        return (threshold, False), True
+        return frozenset(range(0, lo + 1))  # type: ignore[operator]
     if op == ">=":
-        return (threshold, False), False
+        return frozenset(range(lo + 1, n))  # type: ignore[operator]
     if op == "<=":
-        return (threshold, True), True
-    return (threshold, True), False  # ">"
+        return frozenset(range(0, hi + 1))  # type: ignore[operator]
+    if op == ">":
+        return frozenset(range(hi + 1, n))  # type: ignore[operator]
+    point = frozenset(range(lo + 1, hi + 1))  # type: ignore[operator]
+    return point if op == "==" else frozenset(range(n)) - point
+
+
+#: Values of a pair variable (0: a < b, 1: a == b, 2: a > b) where ``a OP b`` holds.
+_PAIR_VALUES = {"<": {0}, "<=": {0, 1}, "==": {1}, "!=": {0, 2}, ">=": {1, 2}, ">": {2}}
+_PAIR_FLIP = {"<": ">", "<=": ">=", ">": "<", ">=": "<=", "==": "==", "!=": "!="}
 
 
 class _Compiler:
@@ -98,8 +138,9 @@ class _Compiler:
         for symbol in ground.symbols.values():
             if symbol.name == "__cmp":
                 op, threshold = ground.comparisons[symbol.arguments[1].number]
-                self.cuts.setdefault(str(symbol.arguments[0]), set()).add(_cut_of(op, threshold)[0])
+                self.cuts.setdefault(str(symbol.arguments[0]), set()).update(_cuts_of(op, threshold))
         self.value: dict[int, int] = {}
+        self.pair_uses: dict[str, set[tuple[str, str]]] = {}
 
     def kind(self, key: str) -> SourceKind:
         kind = self.checked.source_kind(key)
@@ -115,9 +156,13 @@ class _Compiler:
                 hint="fewer sources or probabilistic clause instances, or raise GroundingLimits.max_variables"))
         index = self.mdd.add_variable(var.arity)
         self.variables.append(var)
-        self.var_of[var.key] = index
-        if var.role != "clause":
-            self.sources[var.key] = var.kind  # type: ignore[assignment]
+        if var.role == "pair":
+            self.var_of[f"{var.key} <> {var.other}"] = index
+        else:
+            for key in var.categories or (var.key,):
+                self.var_of[key] = index
+        for key in var.atoms:
+            self.sources[key] = self.kind(key)
         return index
 
     def source_variable(self, key: str) -> int:
@@ -128,19 +173,61 @@ class _Compiler:
         if kind.is_numeric:
             cuts = tuple(sorted(self.cuts.get(key, ())))
             return self.new_variable(Variable("interval", key, kind, cuts))
+        if kind is SourceKind.CATEGORICAL:
+            bound = self.checked.sources[key]
+            return self.new_variable(Variable("categorical", bound.categories[0], kind,
+                                              categories=bound.categories))
         role = "context" if key in voc.CONTEXT_ATOMS else "boolean"
         return self.new_variable(Variable(role, key, kind))
+
+    def pair_variable(self, a: str, b: str) -> int:
+        """The three-valued variable comparing numeric atoms ``a`` < ``b`` (text order).
+
+        It is independent of every other variable only if neither atom is random elsewhere:
+        a Density atom in a pair may take part in no other comparison (threshold or pair);
+        a Number is deterministic, so it may. Anything else is refused, not approximated.
+        """
+        index = self.var_of.get(f"{a} <> {b}")
+        if index is not None:
+            return index
+        return self.new_variable(Variable("pair", a, SourceKind.DENSITY if SourceKind.DENSITY in (
+            self.kind(a), self.kind(b)) else SourceKind.NUMBER, other=b))
+
+    def check_pairs(self) -> None:
+        uses: dict[str, int] = {}
+        for var in self.variables:
+            for key in var.atoms if var.role in ("pair", "interval") else ():
+                if self.kind(key) is SourceKind.DENSITY and (var.role == "pair" or var.cuts):
+                    uses[key] = uses.get(key, 0) + 1
+        for var in self.variables:
+            if var.role != "pair":
+                continue
+            for key in var.atoms:
+                if uses.get(key, 0) > 1:
+                    raise ResinGroundingError(Diagnostic(
+                        f"Density atom '{key}' is compared with another atom and also elsewhere: the "
+                        f"comparisons would be correlated", path=self.checked.program.path,
+                        code="correlated-comparison",
+                        hint="compare a Density atom with one other atom and nothing else, or make it a Number"))
 
     def choice_literal(self, symbol) -> int:
         """The diagram of a choice atom, given the meaning of its symbol."""
         if symbol.name == "__cmp":
             key = str(symbol.arguments[0])
             op, threshold = self.ground.comparisons[symbol.arguments[1].number]
-            cut, below = _cut_of(op, threshold)
             var = self.source_variable(key)
-            j = self.variables[var].cuts.index(cut)
-            values = range(0, j + 1) if below else range(j + 1, len(self.variables[var].cuts) + 1)
-            return self.mdd.literal(var, frozenset(values))
+            return self.mdd.literal(var, _cut_values(op, threshold, self.variables[var].cuts))
+        if symbol.name == "__pair":
+            a, b = str(symbol.arguments[0]), str(symbol.arguments[1])
+            op = self.ground.pair_ops[symbol.arguments[2].number]
+            if a == b:  # x OP x
+                return TRUE if op in ("<=", ">=", "==") else FALSE
+            if b < a:
+                a, b, op = b, a, _PAIR_FLIP[op]
+            return self.mdd.literal(self.pair_variable(a, b), _PAIR_VALUES[op])
+        if self.kind(str(symbol)) is SourceKind.CATEGORICAL:
+            var = self.source_variable(str(symbol))
+            return self.mdd.literal(var, {self.variables[var].categories.index(str(symbol))})
         if symbol.name == "__pc":
             key = str(symbol)
             var = self.var_of.get(key)
@@ -236,6 +323,7 @@ class _Compiler:
                     roots[key] = self.atom(by_text[key])
                 else:
                     roots[key] = FALSE
+        self.check_pairs()
         return CompiledDiagram(self.mdd, self.variables, roots, dict(self.checked.targets), dict(self.sources))
 
 

@@ -6,7 +6,7 @@ from typing import Any
 
 import torch
 
-from tracs_plugins.sources import Normal
+from tracs_plugins.sources import DISTRIBUTIONS, Exponential, LogNormal, Normal, Uniform
 from tracs_plugins.vocabulary import SourceKind
 
 from .backend_torch import run_tape
@@ -19,12 +19,12 @@ def evaluate_torch(evaluator, target: str, values: dict[str, Any], validate: boo
                    threads: int | None) -> torch.Tensor:
     """Tensors in, tensor out. CPU tensors that need no gradient take the chunked NumPy path
     on the same memory (zero-copy both ways), which is faster on CPU than whole-tensor ops."""
-    leaves = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))]
+    leaves = [x for v in values.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
     tensors = [x for x in leaves if isinstance(x, torch.Tensor)]
     device = tensors[0].device
     if all(t.device.type == "cpu" and not t.requires_grad for t in tensors) and (
             torch.is_grad_enabled() is False or not any(t.requires_grad for t in tensors)):
-        as_np = {k: Normal(_np(v.mean), _np(v.std)) if isinstance(v, Normal) else _np(v) for k, v in values.items()}
+        as_np = {k: type(v)(*(_np(x) for x in v)) if isinstance(v, DISTRIBUTIONS) else _np(v) for k, v in values.items()}
         return torch.from_numpy(evaluator.evaluate_numpy(target, as_np, validate, chunk_size, threads))
     floats = [x.dtype for x in tensors if x.is_floating_point()]
     dtype = torch.float64 if torch.float64 in floats else (floats[0] if floats else torch.get_default_dtype())
@@ -38,11 +38,11 @@ def evaluate_torch(evaluator, target: str, values: dict[str, Any], validate: boo
     env: dict[str, Any] = {}
     for key, v in values.items():
         kind = evaluator.diagram.sources[key]
-        if isinstance(v, Normal):
-            env[key] = Normal(conv(v.mean, True), conv(v.std, True))
+        if isinstance(v, DISTRIBUTIONS):
+            env[key] = type(v)(*(conv(x, True) for x in v))
         else:
             env[key] = conv(v, kind is SourceKind.NUMBER)
-    flat = [x for v in env.values() for x in (v if isinstance(v, Normal) else (v,))]
+    flat = [x for v in env.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
     try:
         shape = torch.broadcast_shapes(*(x.shape for x in flat))
     except RuntimeError as exc:
@@ -82,13 +82,31 @@ def _codes(env: dict[str, Any], ctx_keys: list[str], shape) -> tuple[Any, tuple[
     return codes, present
 
 
+def _distribution_problem(value: Any) -> str | None:
+    def finite(x: torch.Tensor) -> bool:
+        return bool(torch.all(torch.isfinite(x)))
+
+    if isinstance(value, Normal):
+        if not finite(value.mean) or not bool(torch.all(value.std >= 0)):
+            return "Normal parameters must be finite with std >= 0"
+    elif isinstance(value, LogNormal):
+        if not finite(value.mu) or not bool(torch.all(value.sigma >= 0)):
+            return "LogNormal parameters must be finite with sigma >= 0"
+    elif isinstance(value, Exponential):
+        if not finite(value.rate) or not bool(torch.all(value.rate > 0)):
+            return "Exponential rates must be finite and > 0"
+    elif isinstance(value, Uniform):
+        if not finite(value.low) or not finite(value.high) or not bool(torch.all(value.high >= value.low)):
+            return "Uniform bounds must be finite with low <= high"
+    return None
+
+
 def _validate(evaluator, env: dict[str, Any]) -> None:
     for key, value in env.items():
         kind = evaluator.diagram.sources[key]
         bad = None
         if kind is SourceKind.DENSITY:
-            if not bool(torch.all(torch.isfinite(value.mean))) or not bool(torch.all(value.std >= 0)):
-                bad = "Normal parameters must be finite with std >= 0"
+            bad = _distribution_problem(value)
         elif kind is SourceKind.NUMBER:
             if value.is_floating_point() and bool(torch.any(torch.isnan(value))):
                 bad = "numbers must not be NaN"
@@ -98,3 +116,14 @@ def _validate(evaluator, env: dict[str, Any]) -> None:
             raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {bad}", path=evaluator.path,
                                                   code="invalid-values",
                                                   hint="check the StaR Map output for this atom, or pass validate=False"))
+    from .evaluator import CATEGORICAL_TOLERANCE
+
+    for categories in evaluator.categorical_groups(env):
+        total = sum(env[c].detach().to(torch.float64) for c in categories)
+        worst = float(torch.max(torch.abs(total - 1.0))) if total.numel() else 0.0
+        if not worst <= CATEGORICAL_TOLERANCE:
+            raise ResinEvaluationError(Diagnostic(
+                f"the probabilities of the Categorical source {{{', '.join(categories)}}} must sum to 1 at every "
+                f"point (largest deviation {worst:.3g}, tolerance {CATEGORICAL_TOLERANCE:g})", path=evaluator.path,
+                code="categorical-sum",
+                hint="give one array per category atom, exactly one category being true: normalise them"))

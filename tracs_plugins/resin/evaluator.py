@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from tracs_plugins.sources import Normal
+from tracs_plugins.sources import DISTRIBUTIONS, Exponential, LogNormal, Normal, Uniform
 from tracs_plugins.vocabulary import SourceKind
 
 from .circuit import DiagramArithmetic, Expressions, Tape
@@ -31,6 +31,10 @@ from .grounder import GroundingLimits
 __all__ = ["Evaluator", "DEFAULT_CHUNK"]
 
 DEFAULT_CHUNK = 1 << 16
+#: Largest |sum of a Categorical source's probabilities - 1| accepted at a point.
+CATEGORICAL_TOLERANCE = 1e-6
+_FORM = {SourceKind.DENSITY: ": give Normal(mean, std) or another distribution",
+         SourceKind.CATEGORICAL: ": one probability array per category"}
 _GENERAL = -1  # plan key for "no specialisation"
 
 
@@ -55,8 +59,7 @@ class Evaluator:
         self.context: dict[str, list[int]] = {}  # target -> context variables it depends on
         for target, root in diagram.roots.items():
             support = sorted(diagram.mdd.support(root))
-            self.required[target] = {diagram.variables[v].key: diagram.sources[diagram.variables[v].key]
-                                     for v in support if diagram.variables[v].role != "clause"}
+            self.required[target] = {key: diagram.sources[key] for v in support for key in diagram.variables[v].atoms}
             self.context[target] = [v for v in support if diagram.variables[v].role == "context"]
 
     # -- plans -------------------------------------------------------------------------
@@ -107,8 +110,7 @@ class Evaluator:
         required = self.required[target]
         missing = [k for k in required if k not in sources]
         if missing:
-            listed = ", ".join(f"'{k}' ({required[k].value}{': give Normal(mean, std)' if required[k] is SourceKind.DENSITY else ''})"
-                               for k in missing)
+            listed = ", ".join(f"'{k}' ({required[k].value}{_FORM.get(required[k], '')})" for k in missing)
             raise ResinEvaluationError(Diagnostic(
                 f"missing values for {len(missing)} required atom(s) of target '{target}': {listed}",
                 path=self.path, code="missing-atoms",
@@ -116,21 +118,21 @@ class Evaluator:
         out: dict[str, Any] = {}
         for key, kind in required.items():
             value = sources[key]
-            is_normal = isinstance(value, Normal)
+            is_dist = isinstance(value, DISTRIBUTIONS)
             if kind is SourceKind.DENSITY:
-                if not is_normal:
+                if not is_dist:
                     raise ResinEvaluationError(Diagnostic(
-                        f"atom '{key}' is a Density source and needs Normal(mean, std), got {type(value).__name__}",
-                        path=self.path, code="wrong-source-form",
+                        f"atom '{key}' is a Density source and needs Normal(mean, std) (or LogNormal, Exponential, "
+                        f"Uniform), got {type(value).__name__}", path=self.path, code="wrong-source-form",
                         hint="from tracs_plugins.sources import Normal; pass Normal(mean_array, std_array) "
-                             "(std 0 for an exact value)"))
-                out[key] = Normal(*value)
+                             "(std 0 for an exact value), or LogNormal, Exponential, Uniform"))
+                out[key] = type(value)(*value)
             else:
-                if is_normal:
+                if is_dist:
                     raise ResinEvaluationError(Diagnostic(
-                        f"atom '{key}' is a {kind.value} source and needs an array, got a Normal",
+                        f"atom '{key}' is a {kind.value} source and needs an array, got a {type(value).__name__}",
                         path=self.path, code="wrong-source-form",
-                        hint="only Density sources take Normal(mean, std)"))
+                        hint="only Density sources take distributions"))
                 out[key] = value
         return out
 
@@ -138,8 +140,8 @@ class Evaluator:
     def evaluate(self, target: str, sources: Mapping[str, Any], validate: bool = True,
                  chunk_size: int = DEFAULT_CHUNK, threads: int | None = None) -> Any:
         values = self.check_inputs(target, sources)
-        leaves = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))]
-        given = [x for v in sources.values() for x in (v if isinstance(v, Normal) else (v,))]
+        leaves = [x for v in values.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
+        given = [x for v in sources.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
         if not any(_is_torch(x) for x in leaves) and any(_is_torch(x) for x in given):
             # torch in -> torch out even when the target needs none of the tensors given
             import torch
@@ -169,16 +171,16 @@ class Evaluator:
 
     def evaluate_numpy(self, target: str, values: dict[str, Any], validate: bool, chunk_size: int,
                        threads: int | None) -> np.ndarray:
-        typed = [x for v in values.values() for x in (v if isinstance(v, Normal) else (v,))
+        typed = [x for v in values.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))
                  if isinstance(x, np.ndarray | np.generic) and np.issubdtype(x.dtype, np.floating)]
         arrays: dict[str, Any] = {}
         for key, v in values.items():
-            arrays[key] = Normal(np.asarray(v.mean), np.asarray(v.std)) if isinstance(v, Normal) else np.asarray(v)
-        leaves = [x for v in arrays.values() for x in (v if isinstance(v, Normal) else (v,))]
+            arrays[key] = type(v)(*(np.asarray(x) for x in v)) if isinstance(v, DISTRIBUTIONS) else np.asarray(v)
+        leaves = [x for v in arrays.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
         try:
             shape = np.broadcast_shapes(*(x.shape for x in leaves)) if leaves else ()
         except ValueError as exc:
-            shapes = ", ".join(f"'{k}': {tuple(np.shape(v.mean if isinstance(v, Normal) else v))}"
+            shapes = ", ".join(f"'{k}': {tuple(np.shape(v[0] if isinstance(v, DISTRIBUTIONS) else v))}"
                                for k, v in arrays.items())
             raise ResinEvaluationError(Diagnostic(f"source arrays do not broadcast to one shape ({shapes})",
                                                   path=self.path, code="shape",
@@ -194,7 +196,8 @@ class Evaluator:
                 return x.reshape(-1)
             return np.broadcast_to(x, shape).reshape(-1)
 
-        env = {k: Normal(flat(v.mean), flat(v.std)) if isinstance(v, Normal) else flat(v) for k, v in arrays.items()}
+        env = {k: type(v)(*(flat(x) for x in v)) if isinstance(v, DISTRIBUTIONS) else flat(v)
+               for k, v in arrays.items()}
         out = np.empty(n, dtype=dtype)
         if n == 0:
             return out.reshape(shape)
@@ -268,9 +271,9 @@ class Evaluator:
         for key, value in env.items():
             kind = self.diagram.sources[key]
             if kind is SourceKind.DENSITY:
-                mean, std = value
-                if not (np.isfinite(mean.min()) and np.isfinite(mean.max()) and std.min() >= 0):
-                    self._bad(key, "Normal parameters must be finite with std >= 0")
+                problem = _distribution_problem(value)
+                if problem:
+                    self._bad(key, problem)
             elif kind is SourceKind.NUMBER:
                 if np.isnan(value.min()):
                     self._bad(key, "numbers must not be NaN")
@@ -278,6 +281,19 @@ class Evaluator:
                 lo, hi = value.min(), value.max()
                 if not (lo >= 0 and hi <= 1):
                     self._bad(key, f"probabilities must lie in [0, 1] (got min {lo:g}, max {hi:g})")
+        for categories in self.categorical_groups(env):
+            total = sum(np.asarray(env[c], dtype=np.float64) for c in categories)
+            worst = float(np.max(np.abs(total - 1.0))) if np.size(total) else 0.0
+            if not worst <= CATEGORICAL_TOLERANCE:
+                raise ResinEvaluationError(Diagnostic(
+                    f"the probabilities of the Categorical source {{{', '.join(categories)}}} must sum to 1 at every "
+                    f"point (largest deviation {worst:.3g}, tolerance {CATEGORICAL_TOLERANCE:g})", path=self.path,
+                    code="categorical-sum",
+                    hint="give one array per category atom, exactly one category being true: normalise them"))
+
+    def categorical_groups(self, env: Mapping[str, Any]) -> list[tuple[str, ...]]:
+        """The categories of every Categorical variable whose values ``env`` holds."""
+        return [v.categories for v in self.diagram.variables if v.role == "categorical" and v.categories[0] in env]
 
     def _bad(self, key: str, what: str) -> None:
         raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {what}", path=self.path,
@@ -299,11 +315,31 @@ def _torch_intra_op_threads(n: int) -> Iterator[None]:
             torch.set_num_threads(old)  # type: ignore[union-attr]
 
 
+def _distribution_problem(value: Any) -> str | None:
+    """What is wrong with a Density value's parameters (min/max reductions), or None."""
+    def finite(x: Any) -> bool:
+        return bool(np.isfinite(np.min(x)) and np.isfinite(np.max(x)))
+
+    if isinstance(value, Normal):
+        if not (finite(value.mean) and np.min(value.std) >= 0):
+            return "Normal parameters must be finite with std >= 0"
+    elif isinstance(value, LogNormal):
+        if not (finite(value.mu) and np.min(value.sigma) >= 0 and np.isfinite(np.max(value.sigma))):
+            return "LogNormal parameters must be finite with sigma >= 0"
+    elif isinstance(value, Exponential):
+        if not (np.min(value.rate) > 0 and np.isfinite(np.max(value.rate))):
+            return "Exponential rates must be finite and > 0"
+    elif isinstance(value, Uniform):
+        if not (finite(value.low) and finite(value.high) and np.min(np.subtract(value.high, value.low)) >= 0):
+            return "Uniform bounds must be finite with low <= high"
+    return None
+
+
 def _common_shape(sources: Mapping[str, Any]) -> tuple[int, ...] | None:
     """Broadcast shape of every given source value, or None if they do not broadcast."""
     shapes = []
     for value in sources.values():
-        x = value.mean if isinstance(value, Normal) else value
+        x = value[0] if isinstance(value, DISTRIBUTIONS) else value
         shapes.append(tuple(getattr(x, "shape", np.shape(x))))
     try:
         return tuple(np.broadcast_shapes(*shapes)) if shapes else None
@@ -312,8 +348,8 @@ def _common_shape(sources: Mapping[str, Any]) -> tuple[int, ...] | None:
 
 
 def _slice(value: Any, start: int, stop: int) -> Any:
-    if isinstance(value, Normal):
-        return Normal(_slice(value.mean, start, stop), _slice(value.std, start, stop))
+    if isinstance(value, DISTRIBUTIONS):
+        return type(value)(*(_slice(x, start, stop) for x in value))
     return value[start:stop] if np.ndim(value) else value
 
 

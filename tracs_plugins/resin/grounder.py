@@ -37,6 +37,7 @@ class GroundProgram:
     symbols: dict[int, object] = field(default_factory=dict)  # atom id -> clingo.Symbol
     facts: set[str] = field(default_factory=set)  # symbols clingo derived as facts
     comparisons: list[tuple[str, float]] = field(default_factory=list)  # k -> (op, threshold)
+    pair_ops: list[str] = field(default_factory=list)  # k of __pair(a, b, k) -> op of 'a OP b'
     clause_probability: dict[int, float] = field(default_factory=dict)  # clause index -> p
 
 
@@ -78,8 +79,17 @@ def _cmp_index(table: dict[tuple[str, float], int], item: Comparison) -> int:
     return table.setdefault((item.op, item.value), len(table))
 
 
-def _literal(item, table) -> str:
-    text = f"__cmp({item.atom.key},{_cmp_index(table, item)})" if isinstance(item, Comparison) else item.atom.key
+def _pair_index(pairs: dict[str, int], item: Comparison) -> int:
+    return pairs.setdefault(item.op, len(pairs))
+
+
+def _literal(item, table, pairs) -> str:
+    if isinstance(item, Comparison) and item.other is not None:
+        text = f"__pair({item.atom.key},{item.other.key},{_pair_index(pairs, item)})"
+    elif isinstance(item, Comparison):
+        text = f"__cmp({item.atom.key},{_cmp_index(table, item)})"
+    else:
+        text = item.atom.key
     return f"not {text}" if item.negated else text
 
 
@@ -126,16 +136,18 @@ def _split_args(text: str) -> list[str]:
     return out
 
 
-def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], dict[int, float]]:
-    """The ASP text clingo grounds, the comparison table and the clause probabilities."""
+def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], dict[int, float], list[str]]:
+    """The ASP text clingo grounds, the comparison table, the clause probabilities and the
+    operators of atom-vs-atom comparisons."""
     table: dict[tuple[str, float], int] = {}
+    pairs: dict[str, int] = {}
     lines: list[str] = []
     probabilities: dict[int, float] = {}
     var_cmps: list[tuple[Comparison, int]] = []  # comparisons on atoms with variables
     for index, clause in enumerate(checked.program.clauses):
-        body = [_literal(item, table) for item in clause.body]
+        body = [_literal(item, table, pairs) for item in clause.body]
         for item in clause.body:
-            if isinstance(item, Comparison) and not item.atom.is_ground:
+            if isinstance(item, Comparison) and item.other is None and not item.atom.is_ground:
                 var_cmps.append((item, _cmp_index(table, item)))
         if clause.probability is None:
             lines.append(clause.head.key + (" :- " + ", ".join(body) if body else "") + ".")
@@ -149,9 +161,15 @@ def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], di
     for key, bound in checked.sources.items():
         if not bound.kind.is_numeric:
             choices.append(key)
+    numeric = [(key, b) for key, b in checked.sources.items() if b.kind.is_numeric]
     for clause in checked.program.clauses:
         for item in clause.body:
-            if isinstance(item, Comparison) and item.atom.is_ground:
+            if isinstance(item, Comparison) and item.other is not None:
+                lefts = [k for k, b in numeric if b.signature == item.atom.signature and _matches(k, item.atom)]
+                rights = [k for k, b in numeric if b.signature == item.other.signature and _matches(k, item.other)]
+                k = _pair_index(pairs, item)
+                choices.extend(f"__pair({a},{b},{k})" for a in lefts for b in rights)
+            elif isinstance(item, Comparison) and item.atom.is_ground:
                 choices.append(f"__cmp({item.atom.key},{_cmp_index(table, item)})")
     # A comparison on an atom with variables ranges over every numeric source it unifies
     # with (declared or vocabulary, bound by the checker); clingo picks the instances.
@@ -161,7 +179,7 @@ def translate(checked: CheckedProgram) -> tuple[str, list[tuple[str, float]], di
                 choices.append(f"__cmp({key},{k})")
     lines.extend("{ " + c + " }." for c in dict.fromkeys(choices))
     comparisons = [pair for pair, _ in sorted(table.items(), key=lambda kv: kv[1])]
-    return "\n".join(lines) + "\n", comparisons, probabilities
+    return "\n".join(lines) + "\n", comparisons, probabilities, list(pairs)
 
 
 def ground_program(checked: CheckedProgram, limits: GroundingLimits | None = None) -> GroundProgram:
@@ -170,8 +188,8 @@ def ground_program(checked: CheckedProgram, limits: GroundingLimits | None = Non
 
     limits = limits or GroundingLimits()
     path = checked.program.path
-    text, comparisons, probabilities = translate(checked)
-    ground = GroundProgram(comparisons=comparisons, clause_probability=probabilities)
+    text, comparisons, probabilities, pair_ops = translate(checked)
+    ground = GroundProgram(comparisons=comparisons, clause_probability=probabilities, pair_ops=pair_ops)
     messages: list[str] = []
     ctl = clingo.Control(["--warn=none"], logger=lambda code, msg: messages.append(msg), message_limit=20)
     ctl.register_observer(_Observer(ground, limits, path))
@@ -202,7 +220,12 @@ def _warn_unreached(checked: CheckedProgram, ground: GroundProgram) -> None:
             symbol = ground.symbols.get(abs(lit))
             if symbol is None:
                 continue
-            used.add(str(symbol.arguments[0]) if symbol.name == "__cmp" else str(symbol))
+            if symbol.name == "__cmp":
+                used.add(str(symbol.arguments[0]))
+            elif symbol.name == "__pair":
+                used.update(str(a) for a in symbol.arguments[:2])
+            else:
+                used.add(str(symbol))
     declared = {d.atom.key: d for d in checked.program.sources}
     for key, bound in checked.sources.items():
         decl = declared.get(key)

@@ -14,16 +14,16 @@ __all__ = ["Token", "tokenize"]
 _NUMBER = re.compile(r"[0-9]+(\.[0-9]+)?([eE][+-]?[0-9]+)?")
 _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
-_TWO_CHAR = {"<-": "LARROW", "->": "RARROW", "<=": "OP", ">=": "OP", ":-": "ERROR", "==": "ERROR",
-             "!=": "ERROR"}
+_TWO_CHAR = {"<-": "LARROW", "->": "RARROW", "<=": "OP", ">=": "OP", ":-": "ERROR", "==": "OP",
+             "!=": "OP"}
 _ONE_CHAR = {"(": "LPAREN", ")": "RPAREN", ",": "COMMA", ".": "DOT", "<": "OP", ">": "OP",
-             "-": "MINUS", "+": "PLUS"}
+             "-": "MINUS", "+": "PLUS", "{": "LBRACE", "}": "RBRACE"}
 
 
 @dataclass(frozen=True)
 class Token:
     """``kind`` is one of IDENT, VARIABLE, NUMBER, STRING, OP, LARROW, RARROW, LPAREN,
-    RPAREN, COMMA, DOT, MINUS, PLUS, ERROR, EOF."""
+    RPAREN, LBRACE, RBRACE, COMMA, DOT, MINUS, PLUS, ERROR, EOF."""
 
     kind: str
     text: str

@@ -6,10 +6,13 @@ Grammar (statements end with ``.``; ``#`` starts a comment)::
                 | atom "if" body "."                         rule
                 | atom "<-" "P" "(" number ")" ["if" body] "."   probabilistic clause
                 | atom "<-" "source" "(" STRING "," KIND ")" "."
+                | "{" atom ("," atom)* "}" "<-" "source" "(" STRING "," "Categorical" ")" "."
                 | atom "->" "target" "(" STRING ")" "."
     body       := item ("and" item)*
-    item       := ["not"] atom [OP number]  |  number OP atom
-    atom       := name ["(" term ("," term)* ")"]      term := constant | Variable | integer
+    item       := ["not"] atom [OP (number | atom)]  |  number OP atom
+    OP         := "<" | "<=" | ">" | ">=" | "==" | "!="
+    atom       := name ["(" term ("," term)* ")"]
+    term       := constant | Variable | integer | STRING
 
 On an error the parser records it, skips to the next ``.`` and continues, so one
 run reports every syntax error of the text.
@@ -30,12 +33,11 @@ from .syntax import Atom, BodyItem, Clause, Comparison, Literal, Program, Source
 __all__ = ["parse_program", "parse_with_diagnostics", "KEYWORDS"]
 
 KEYWORDS = frozenset({"if", "and", "not"})
-_FLIP = {"<": ">", "<=": ">=", ">": "<", ">=": "<="}
+_FLIP = {"<": ">", "<=": ">=", ">": "<", ">=": "<=", "==": "==", "!=": "!="}
 _KINDS = {k.value: k for k in SourceKind}
 _ERROR_HINTS = {
     ":-": "Resin writes rules as 'head if body.'",
-    "==": "comparisons are <, <=, > and >=",
-    "!=": "comparisons are <, <=, > and >=; negate with 'not'",
+    "=": "comparisons are <, <=, >, >=, == and !=",
 }
 
 
@@ -128,6 +130,8 @@ class _Parser:
         raise self.fail(f"expected '.' but found {self.describe(self.tok)}", hint=hint)
 
     def statement(self):
+        if self.tok.kind == "LBRACE":
+            return self.categorical()
         head = self.atom("a rule head")
         tok = self.tok
         if tok.kind == "DOT":
@@ -183,6 +187,11 @@ class _Parser:
                 self.sink.error(f"unknown source type '{kind_tok.text}'", kind_tok.line, kind_tok.column,
                                 hint, code="unknown-source-type")
                 kind = SourceKind.PROBABILITY
+            elif kind is SourceKind.CATEGORICAL:
+                self.sink.error(f"'{head.key}' alone cannot be a Categorical source", kind_tok.line,
+                                kind_tok.column, f'list its categories: {{{head.key}, other}} <- source("{topic_tok.text}", '
+                                "Categorical).", code="categorical-form")
+                kind = SourceKind.PROBABILITY
             self.expect("RPAREN", "')'")
             self.end_statement()
             return SourceDecl(head, topic_tok.text, kind, head.span, self.span(topic_tok))
@@ -190,6 +199,32 @@ class _Parser:
         if tok.kind in ("NUMBER", "MINUS"):
             hint = f"for a comparison with a negative number write '{head.key} < -{tok.text.lstrip('-')}' (space after '<')"
         raise self.fail(f"expected 'source(...)' or 'P(...)' after '<-' but found {self.describe(tok)}", hint=hint)
+
+    def categorical(self) -> SourceDecl:
+        start = self.advance()
+        atoms = [self.atom("a category atom")]
+        while self.tok.kind == "COMMA":
+            self.advance()
+            atoms.append(self.atom("a category atom"))
+        self.expect("RBRACE", "'}' or ',' between categories")
+        self.expect("LARROW", "'<-' after the categories", 'write {sunny, rainy} <- source("/weather", Categorical).')
+        if not self.at_word("source"):
+            raise self.fail(f"expected 'source(...)' after '<-' but found {self.describe(self.tok)}",
+                            hint='write {sunny, rainy} <- source("/weather", Categorical).')
+        self.advance()
+        self.expect("LPAREN", "'(' after source")
+        topic_tok = self.expect("STRING", "a quoted topic", 'write source("/weather", Categorical)')
+        self.expect("COMMA", "',' between topic and source type")
+        kind_tok = self.tok
+        if not (kind_tok.kind in ("IDENT", "VARIABLE") and kind_tok.text == "Categorical"):
+            raise self.fail(f"a set of categories is a Categorical source, found {self.describe(kind_tok)}",
+                            hint='write {sunny, rainy} <- source("/weather", Categorical).')
+        self.advance()
+        self.expect("RPAREN", "')'")
+        self.end_statement()
+        span = self.span(start)
+        return SourceDecl(atoms[0], topic_tok.text, SourceKind.CATEGORICAL, span, self.span(topic_tok),
+                          tuple(atoms))
 
     def target(self, head: Atom) -> TargetDecl:
         if not self.at_word("target"):
@@ -213,7 +248,7 @@ class _Parser:
         start = self.tok
         if self.tok.kind in ("NUMBER", "MINUS", "PLUS"):
             value = self.number("a number")
-            op_tok = self.expect("OP", "a comparison operator (<, <=, >, >=)")
+            op_tok = self.expect("OP", "a comparison operator (<, <=, >, >=, ==, !=)")
             atom = self.atom("an atom")
             return Comparison(atom, _FLIP[op_tok.text], value, self.span(start))
         negated = False
@@ -223,7 +258,10 @@ class _Parser:
         atom = self.atom("an atom")
         if self.tok.kind == "OP":
             op = self.advance().text
-            value = self.number("a number after '" + op + "'")
+            if self.tok.kind == "IDENT":
+                other = self.atom("an atom after '" + op + "'")
+                return Comparison(atom, op, 0.0, self.span(start), negated, other)
+            value = self.number("a number or an atom after '" + op + "'")
             return Comparison(atom, op, value, self.span(start), negated)
         return Literal(atom, negated, self.span(start))
 
@@ -268,6 +306,9 @@ class _Parser:
         if tok.kind == "VARIABLE":
             self.advance()
             return Term(tok.text, is_variable=True)
+        if tok.kind == "STRING":
+            self.advance()
+            return Term(f'"{tok.text}"')
         if tok.kind in ("NUMBER", "MINUS"):
             negative = self.advance().kind == "MINUS"
             if negative:
@@ -275,7 +316,7 @@ class _Parser:
             if not tok.text.isdigit():
                 raise self.fail(f"atom arguments must be constants, integers or variables, not {tok.text!r}", tok)
             return Term(("-" if negative else "") + str(int(tok.text)))
-        raise self.fail(f"expected an argument (constant, integer or variable) but found {self.describe(tok)}",
+        raise self.fail(f"expected an argument (constant, integer, string or variable) but found {self.describe(tok)}",
                         hint="nested terms like f(g(x)) are not supported")
 
 

@@ -25,8 +25,8 @@ __all__ = [
     "COMPARISON_OPS",
 ]
 
-#: Comparison operators, in the order the interval compiler distinguishes them.
-COMPARISON_OPS: tuple[str, ...] = ("<", "<=", ">", ">=")
+#: Comparison operators.
+COMPARISON_OPS: tuple[str, ...] = ("<", "<=", ">", ">=", "==", "!=")
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,8 @@ class Span:
 
 @dataclass(frozen=True)
 class Term:
-    """An argument of an atom: a constant (``bike_lane``), an integer or a variable (``X``)."""
+    """An argument of an atom: a constant (``bike_lane``), an integer, a string (``"park"``, text
+    with its quotes, a clingo string) or a variable (``X``)."""
 
     text: str
     is_variable: bool = False
@@ -90,16 +91,27 @@ class Literal:
 
 @dataclass(frozen=True)
 class Comparison:
-    """``atom OP value`` on a numeric atom; ``negated`` for ``not atom OP value``."""
+    """``atom OP value`` on a numeric atom, or ``atom OP other`` between two numeric atoms
+    (then ``value`` is unused); ``negated`` for ``not atom OP ...``."""
 
     atom: Atom
     op: str
     value: float
     span: Span
     negated: bool = False
+    other: Atom | None = None
+
+    @property
+    def atoms(self) -> tuple[Atom, ...]:
+        return (self.atom,) if self.other is None else (self.atom, self.other)
+
+    @property
+    def variables(self) -> tuple[str, ...]:
+        return tuple(v for a in self.atoms for v in a.variables)
 
     def __str__(self) -> str:
-        text = f"{self.atom.key} {self.op} {self.value:g}"
+        right = f"{self.value:g}" if self.other is None else self.other.key
+        text = f"{self.atom.key} {self.op} {right}"
         return f"not {text}" if self.negated else text
 
 
@@ -118,13 +130,15 @@ class Clause:
 
 @dataclass(frozen=True)
 class SourceDecl:
-    """``atom <- source("/topic", Kind).``"""
+    """``atom <- source("/topic", Kind).``, or ``{a, b} <- source("/topic", Categorical).``
+    (then ``atom`` is the first category and ``categories`` all of them)."""
 
     atom: Atom
     topic: str
     kind: SourceKind
     span: Span
     topic_span: Span
+    categories: tuple[Atom, ...] = ()
 
 
 @dataclass(frozen=True)
