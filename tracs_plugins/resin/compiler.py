@@ -225,7 +225,7 @@ class _Compiler:
             if b < a:
                 a, b, op = b, a, _PAIR_FLIP[op]
             return self.mdd.literal(self.pair_variable(a, b), _PAIR_VALUES[op])
-        if self.kind(str(symbol)) is SourceKind.CATEGORICAL:
+        if self.checked.source_kind(str(symbol)) is SourceKind.CATEGORICAL:
             var = self.source_variable(str(symbol))
             return self.mdd.literal(var, {self.variables[var].categories.index(str(symbol))})
         if symbol.name == "__pc":
