@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from resin_strategies import point_values, programs
+from resin_strategies import language_programs, language_values, point_values, programs
 
 from tracs_plugins.resin import compile_program, load_rules, parse_program
 from tracs_plugins.resin.checker import analyse
@@ -191,3 +191,12 @@ def test_circuit_equals_diagram_weighted_count() -> None:
                 weights.append([1.0 - p, p])
         want = diagram.mdd.probability(diagram.roots["landscape"], weights)
         assert prog.probability(values) == pytest.approx(want, abs=1e-12)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(language_programs(), language_values())
+def test_language_programs_match_brute_force(text: str, values: dict) -> None:
+    """Variables over declared sources, ==/!=, categorical, atom-vs-atom, the four densities."""
+    compiled = compile_program(text)
+    needed = {k: values[k] for k in compiled.required_atoms}
+    assert compiled.probability(needed) == pytest.approx(brute_force_probability(text, values), abs=1e-9), text

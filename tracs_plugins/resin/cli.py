@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from tracs_plugins.resources import locate_rules, shipped_rules
-from tracs_plugins.sources import Normal
+from tracs_plugins.sources import Exponential, LogNormal, Normal, Uniform
 from tracs_plugins.vocabulary import SourceKind
 
 from .checker import check_program
@@ -26,10 +26,13 @@ from .program import compile_program, load_rules
 __all__ = ["main", "parse_assignment", "check_file"]
 
 _NORMAL = re.compile(r"^(?:N|Normal)\(\s*([^,\s]+)\s*,\s*([^,\s)]+)\s*\)$")
+_DISTRIBUTION = re.compile(r"^(LogNormal|Exponential|Uniform)\(([^()]*)\)$")
+_FAMILIES = {"LogNormal": LogNormal, "Exponential": Exponential, "Uniform": Uniform}
 
 
 def parse_assignment(text: str) -> tuple[str, float | Normal]:
-    """``'distance(crossing)=N(6,2)'`` -> ``('distance(crossing)', Normal(6.0, 2.0))``."""
+    """``'distance(crossing)=N(6,2)'`` -> ``('distance(crossing)', Normal(6.0, 2.0))``; also
+    ``LogNormal(mu,sigma)``, ``Exponential(rate)``, ``Uniform(low,high)``."""
     if "=" not in text:
         raise ValueError(f"expected ATOM=VALUE, got {text!r} (e.g. --set 'speed=3')")
     key, raw = (part.strip() for part in text.split("=", 1))
@@ -38,6 +41,9 @@ def parse_assignment(text: str) -> tuple[str, float | Normal]:
     try:
         if m:
             return key, Normal(float(m.group(1)), float(m.group(2)))
+        d = _DISTRIBUTION.match(raw)
+        if d:
+            return key, _FAMILIES[d.group(1)](*(float(x) for x in d.group(2).split(",")))
         if raw.lower() in ("true", "false"):
             return key, 1.0 if raw.lower() == "true" else 0.0
         return key, float(raw)
