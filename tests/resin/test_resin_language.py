@@ -227,3 +227,15 @@ def test_string_and_integer_arguments_are_distinct_terms() -> None:
     values = {'over("park")': 0.5, "over(park)": 0.2, "lane(-2)": 0.9}
     assert prog.probability(values) == pytest.approx(0.5 * 0.8 * 0.9, abs=1e-12)
     assert brute_force_probability(text, values) == pytest.approx(0.5 * 0.8 * 0.9, abs=1e-12)
+
+
+def test_context_fact_applies_to_a_conjunction_of_files(tmp_path) -> None:
+    from tracs_plugins.resin import load_rules
+
+    a = tmp_path / "a.resin"
+    a.write_text("is_pedestrian.\nlandscape if not is_bus and speed < 5.\n")
+    b = tmp_path / "b.resin"
+    b.write_text("landscape if is_pedestrian and not over(drivable_area).\n")
+    prog = load_rules([a, b])
+    assert set(prog.required_atoms) == {"speed", "over(drivable_area)"}
+    assert prog.probability({"speed": 3.0, "over(drivable_area)": 0.25}) == pytest.approx(0.75)

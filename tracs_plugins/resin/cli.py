@@ -76,6 +76,7 @@ def check_file(path: str) -> tuple[list[Diagnostic], str | None]:
         compiled = compile_program(program)
     except ResinError as exc:
         return diagnostics + exc.diagnostics, None
+    diagnostics = diagnostics + [d for d in compiled.diagnostics if d.code == "unreached-source"]  # after grounding
     atoms = ", ".join(f"{k} ({v.value})" for k, v in compiled.required_atoms.items())
     summary = f"{path}: ok: targets {', '.join(compiled.targets)}; atoms: {atoms or 'none'}"
     return diagnostics, summary

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from tracs_plugins import vocabulary as voc
 from tracs_plugins.resources import locate_rules
 from tracs_plugins.vocabulary import SourceKind
 
@@ -156,7 +157,9 @@ def combine_programs(programs: Sequence[Program], target: str = DEFAULT_TARGET,
     conjuncts: list[Literal] = []
     for i, program in enumerate(programs):
         checked = analyse(program)
-        derived = {c.head.signature for c in program.clauses}
+        # 'is_<class>.' facts state the agent class of the whole conjunction: not renamed apart
+        derived = {c.head.signature for c in program.clauses
+                   if not (c.head.key in voc.CONTEXT_ATOMS and not c.body and c.probability is None)}
         prefix = f"_p{i}_"
 
         def rename(atom: Atom, derived=derived, prefix=prefix) -> Atom:
