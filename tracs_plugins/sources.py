@@ -90,7 +90,11 @@ class LogNormal(NamedTuple):
         mu, sigma = _as(lib, self.mu), _as(lib, self.sigma)
         if t <= 0:
             return lib.zeros_like(mu + sigma)
-        return Normal(mu, sigma).cdf(math.log(t), inclusive)
+        positive = sigma > 0
+        safe = _where(lib, positive, sigma, lib.ones_like(sigma))
+        # sigma 0: the point exp(mu), compared with t itself (not mu with log t: they can round apart)
+        return _where(lib, positive, _ndtr(lib, (math.log(t) - mu) / safe),
+                      _step(lib, lib.exp(mu) + 0 * sigma, t, inclusive))
 
 
 class Exponential(NamedTuple):
