@@ -211,11 +211,13 @@ def test_invalid_distribution_parameters(value, problem: str) -> None:
 
 def test_point_masses_of_every_family_at_the_threshold() -> None:
     """A zero-spread distribution at t: '<' false, '<=' true (as a Number)."""
-    text = 'd <- source("/d", Density).\nlt if d < 5.\nle if d <= 5.\nlt -> target("/lt").\nle -> target("/le").'
-    prog = compile_program(text)
-    for value in (Normal(5.0, 0.0), LogNormal(math.log(5.0), 0.0), Uniform(5.0, 5.0)):
+    for value, t in ((Normal(5.0, 0.0), 5), (LogNormal(0.0, 0.0), 1), (Uniform(5.0, 5.0), 5)):
+        text = (f'd <- source("/d", Density).\nlt if d < {t}.\nle if d <= {t}.\nlt -> target("/lt").\n'
+                'le -> target("/le").')
+        prog = compile_program(text)
         assert prog.probability({"d": value}, "lt") == 0.0, value
         assert prog.probability({"d": value}, "le") == 1.0, value
+        assert brute_force_probability(text, {"d": value}, "le") == 1.0
 
 
 def test_string_and_integer_arguments_are_distinct_terms() -> None:

@@ -193,6 +193,15 @@ class _Compiler:
         return self.new_variable(Variable("pair", a, SourceKind.DENSITY if SourceKind.DENSITY in (
             self.kind(a), self.kind(b)) else SourceKind.NUMBER, other=b))
 
+    def comparison_span(self, key: str):
+        """Where the first atom-vs-atom comparison that can read ``key`` is written."""
+        name = key.split("(", 1)[0]
+        for clause in self.checked.program.clauses:
+            for item in clause.body:
+                if getattr(item, "other", None) is not None and name in (item.atom.name, item.other.name):
+                    return item.span
+        return None
+
     def check_pairs(self) -> None:
         uses: dict[str, int] = {}
         for var in self.variables:
@@ -204,9 +213,11 @@ class _Compiler:
                 continue
             for key in var.atoms:
                 if uses.get(key, 0) > 1:
+                    span = self.comparison_span(key)
                     raise ResinGroundingError(Diagnostic(
                         f"Density atom '{key}' is compared with another atom and also elsewhere: the "
-                        f"comparisons would be correlated", path=self.checked.program.path,
+                        f"comparisons would be correlated", span.line if span else None,
+                        span.column if span else None, path=(span.path if span else None) or self.checked.program.path,
                         code="correlated-comparison",
                         hint="compare a Density atom with one other atom and nothing else, or make it a Number"))
 
