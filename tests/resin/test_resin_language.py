@@ -241,3 +241,51 @@ def test_context_fact_applies_to_a_conjunction_of_files(tmp_path) -> None:
     prog = load_rules([a, b])
     assert set(prog.required_atoms) == {"speed", "over(drivable_area)"}
     assert prog.probability({"speed": 3.0, "over(drivable_area)": 0.25}) == pytest.approx(0.75)
+
+
+@pytest.mark.parametrize("cls", sorted(CONTEXT_ATOMS))
+def test_shipped_conjunction_with_an_appended_class_fact(cls: str) -> None:
+    """What the TraCS authors' pipeline does: all.resin + 'is_<class>.' = the context given as 0/1."""
+    from tracs_plugins.resources import locate_rules
+
+    text = locate_rules("all").read_text()
+    with_fact = compile_program(text + f"\n{cls}.\n")
+    plain = compile_program(text)
+    rng = np.random.default_rng(5)
+    n = 2000
+    values: dict = {}
+    for key, kind in plain.required_atoms.items():
+        if kind is SourceKind.DENSITY:
+            values[key] = Normal(rng.uniform(0, 12, n), rng.choice([0.0, 2.0], n))
+        elif kind is SourceKind.NUMBER:
+            values[key] = rng.choice([0.0, 5.0, rng.uniform(-3, 40)], n)
+        else:
+            values[key] = np.full(n, float(key == cls)) if key in CONTEXT_ATOMS else rng.uniform(0, 1, n)
+    assert not any(k in CONTEXT_ATOMS for k in with_fact.required_atoms)
+    np.testing.assert_allclose(with_fact.evaluate({k: v for k, v in values.items() if k not in CONTEXT_ATOMS}),
+                               plain.evaluate(values), rtol=0, atol=1e-12)  # other diagram: rounding only
+
+
+@pytest.mark.parametrize(("text", "code"), [
+    ('{a, a} <- source("/w", Categorical).\nt if a.\nt -> target("/t").', "duplicate-source"),
+    ('{a(X), b} <- source("/w", Categorical).\nt if b.\nt -> target("/t").', "non-ground-source"),
+    ('{a, b} <- source("/w", Categorical).\nt if a < 3.\nt -> target("/t").', "comparison-on-boolean"),
+    ('x <- source("/x", Density).\nt if x > over(crossing).\nt -> target("/t").', "comparison-on-boolean"),
+])
+def test_new_check_errors(text: str, code: str) -> None:
+    with pytest.raises(ResinCheckError) as info:
+        compile_program(text)
+    assert code in [d.code for d in info.value.diagnostics]
+    assert all(d.line is not None for d in info.value.diagnostics)
+
+
+@pytest.mark.parametrize("text", [
+    '{a, b} <- source("/w", Probability).', '{a, b <- source("/w", Categorical).', '{} <- source("/w", Categorical).',
+    'a if x > .', 'a if over(3.5).',
+])
+def test_new_syntax_errors(text: str) -> None:
+    from tracs_plugins.resin import ResinSyntaxError
+
+    with pytest.raises(ResinSyntaxError) as info:
+        compile_program(text)
+    assert info.value.line == 1 and info.value.column is not None

@@ -140,6 +140,8 @@ class _Checker:
     def bind_source(self, key: str, span: Span) -> SourceKind:
         if key in self.explicit:
             for member in self.groups.get(key, (key,)):  # a category binds its whole source
+                if member not in self.explicit:
+                    continue  # a malformed category (already an error)
                 kind, topic, _ = self.explicit[member]
                 self.used_explicit.add(member)
                 self.used_sources[member] = BoundSource(member, kind, topic, True,
