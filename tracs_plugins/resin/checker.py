@@ -1,8 +1,11 @@
 """Checker: binds atoms to sources or rules, checks types, safety and stratification.
 
 Resolution of an atom, in order: an explicit source line, a rule head (derived), the
-vocabulary table (:mod:`tracs_plugins.vocabulary`). Anything else is an error rather
-than silently false, because a silently-false atom makes a rule quietly vacuous.
+vocabulary table (:mod:`tracs_plugins.vocabulary`). A body atom with variables ranges
+over every declared source and vocabulary atom it unifies with, and over the rule heads
+of its name. Anything else is an error rather than silently false, because a
+silently-false atom makes a rule quietly vacuous. ``is_<class>.`` facts fix the context:
+the other context atoms are then false, not sources.
 """
 
 from __future__ import annotations
