@@ -45,6 +45,8 @@ def _is_torch(value: Any) -> bool:
 class Evaluator:
     """Plans (tapes) per target and per set of context codes, built lazily and cached."""
 
+    categorical_tolerance = CATEGORICAL_TOLERANCE
+
     def __init__(self, diagram: CompiledDiagram, limits: GroundingLimits, path: str | None = None) -> None:
         self.diagram = diagram
         self.limits = limits
