@@ -45,3 +45,22 @@ def test_lightning_tips_are_dropped(caplog: pytest.LogCaptureFixture) -> None:
                    enable_model_summary=False)
     assert caplog.records, "Lightning logs its device summary at INFO"
     assert not [r for r in caplog.records if "💡" in r.getMessage()]
+
+
+def test_lightning_lines_print_once_beside_a_root_handler(capsys: pytest.CaptureFixture[str]) -> None:
+    """Lightning prints through its own handler; with a root handler too, each INFO line came twice."""
+    import lightning.pytorch  # noqa: F401  (installs Lightning's handler on the "lightning" logger)
+
+    own = logging.getLogger("lightning")
+    root = logging.getLogger()
+    printer = logging.StreamHandler()  # Lightning's own, as its import installs it without a root handler
+    own.addHandler(printer)
+    ours = logging.StreamHandler()
+    root.addHandler(ours)
+    try:
+        runtime.quiet_libraries()
+        logging.getLogger("lightning.pytorch.utilities.rank_zero").info("GPU available: False")
+        assert capsys.readouterr().err.count("GPU available: False") == 1
+    finally:
+        root.removeHandler(ours)
+        own.removeHandler(printer)

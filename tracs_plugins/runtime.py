@@ -59,11 +59,18 @@ class _DropTips(logging.Filter):
 
 
 def quiet_libraries() -> None:
-    """Keep the terminal for progress and results: no library tips, no deprecation noise of ours."""
+    """Keep the terminal for progress and results: no library tips, no deprecation noise of ours, and
+    each Lightning line once (call it after ``logging.basicConfig``)."""
     for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
         target = logging.getLogger(name)
         if not any(isinstance(f, _DropTips) for f in target.filters):
             target.addFilter(_DropTips())
+    if logging.getLogger().handlers:  # configure logging before calling this
+        for name in ("lightning", "pytorch_lightning"):
+            own = logging.getLogger(name)
+            for handler in list(own.handlers):  # Lightning's own printer: the root's prints each line again
+                if type(handler) is logging.StreamHandler:
+                    own.removeHandler(handler)
     os.environ.setdefault("WANDB_SILENT", "true")
     warnings.filterwarnings("ignore", category=DeprecationWarning, module="torch_geometric")
     warnings.filterwarnings("ignore", message=r".*does not have many workers.*")

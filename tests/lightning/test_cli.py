@@ -121,6 +121,10 @@ def test_typos_in_yaml_are_one_line_with_file_key_and_closest_name(synthetic_roo
          ["'model.hooks.focal_embeding': unknown hook name 'focal_embeding'", "did you mean 'focal_embedding'"]),
         ({"model": {"hooks": {"scene_embedding": "scene_pol"}}}, ["'model.hooks.scene_embedding'", "scene_pool"]),
         ({"data": {"batch_size": "many"}}, ["'data.batch_size': expected int, got many"]),
+        ({"trainer": {"callbacks": [{"class_path": "tracs_plugins.lightning.TraCSCallback",
+                                     "init_args": {"starmap": {"num_sampels": 3}}}]}},
+         ["unknown key 'trainer.callbacks.init_args.starmap.num_sampels'", "StarMapConfig",
+          "did you mean 'num_samples'"]),
     ]
     for i, (change, expected) in enumerate(cases):
         second = _write(tmp_path / f"second{i}.yaml", change)

@@ -215,6 +215,28 @@ def _class_keys(class_path: str) -> list[str]:
         return []
 
 
+_NESTED_TOKEN = re.compile(
+    r'Parser key "(?P<key>[\w.]+)"|class_path \'(?P<cls>[\w.]+)\'|(?:Option|Key) \'(?P<leaf>[\w.]+)\' is not (?:accepted|expected)'
+)
+
+
+def _nested_unknown(text: str) -> tuple[str, list[str], str, str] | None:
+    """(outer key, inner keys, innermost class path, unknown leaf) of an unknown key inside a class's
+    arguments, however deep (``trainer.callbacks`` -> TraCSCallback -> ``starmap`` -> StarMapConfig)."""
+    keys: list[str] = []
+    classes: list[str] = []
+    for match in _NESTED_TOKEN.finditer(text):
+        if match["leaf"]:
+            if not keys or not classes:
+                return None
+            return keys[0], keys[1:], classes[-1], match["leaf"]
+        if match["key"]:
+            keys.append(match["key"])
+        else:
+            classes.append(match["cls"])
+    return None
+
+
 def _config_error(message: str, args: list[str], cli: TracsCLI) -> ConfigError:
     """jsonargparse's multi-line parse error as one line: file, key path, closest valid names."""
     text = " ".join(message.split())
@@ -225,17 +247,14 @@ def _config_error(message: str, args: list[str], cli: TracsCLI) -> ConfigError:
         close = closest_names(leaf, _keys_of(cli, section))
         hint = f"; did you mean {' or '.join(repr((section + '.' if section else '') + c) for c in close)}?" if close else ""
         return ConfigError(f"{_where(args, key)}: unknown key '{key}'{hint}", key=key)
-    nested = re.search(
-        r'Parser key "([\w.]+)": .*?class_path \'([\w.]+)\'.*?(?:Option|Key) \'([\w.]+)\' is not (?:accepted|expected)',
-        text,
-    )
+    nested = _nested_unknown(text)
     if nested:
-        parent, class_path, leaf = nested.groups()
-        key = f"{parent}.init_args.{leaf}"
+        parent, inner, class_path, leaf = nested
+        key = ".".join([f"{parent}.init_args", *inner, leaf])
         close = closest_names(leaf, _class_keys(class_path))
         hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
         return ConfigError(
-            f"{_where(args, f'{parent}.{leaf}')}: unknown key '{key}' for {class_path}{hint}", key=key
+            f"{_where(args, '.'.join([parent, *inner, leaf]))}: unknown key '{key}' for {class_path}{hint}", key=key
         )
     typed = re.search(r'Parser key "([\w.]+)": (.*)', text)
     if typed:
@@ -258,11 +277,11 @@ def _known_errors() -> tuple[type[BaseException], ...]:
 
 def main(argv: list[str]) -> int:
     """Run one LightningCLI subcommand; ``argv`` starts with it (``["test", "--config", ...]``)."""
+    logging.basicConfig(level=os.environ.get("TRACS_LOG_LEVEL", "INFO"), format="%(levelname)s %(name)s: %(message)s")
     quiet_libraries()
     from tracs_plugins.lightning.datamodule import AV2DataModule
     from tracs_plugins.lightning.wrapper import BackboneWrapper
 
-    logging.basicConfig(level=os.environ.get("TRACS_LOG_LEVEL", "INFO"), format="%(levelname)s %(name)s: %(message)s")
     command = argv[0] if argv else ""
     try:
         TracsCLI(

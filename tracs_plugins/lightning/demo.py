@@ -394,7 +394,7 @@ def report(run_dir: Path, state: DemoState, started: float) -> str:
     text.append(table_md.read_text(encoding="utf-8") if table_md.exists() else summary_table(metrics))
     text.append("\nminADE6/minFDE6/MR6 cannot move: re-weighting changes probabilities, not trajectories.")
     info_path = out / "run_info.json"
-    if info_path.exists():
+    if info_path.exists() and not table_md.exists():  # table1.md states the convention itself
         convention = json.loads(info_path.read_text(encoding="utf-8")).get("metric_convention", "av2")
         text.append(f"metric convention: {convention}")
     compare = state.done("compare")

@@ -115,6 +115,8 @@ def _summary(summary: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=os.environ.get("TRACS_LOG_LEVEL", "WARNING"), format="%(levelname)s %(name)s: %(message)s")
+    import lightning.pytorch  # noqa: F401  (its import installs a printer of its own: quiet_libraries replaces it)
+
     quiet_libraries()
     os.environ.setdefault("WANDB_MODE", "offline")
     from tracs_plugins.cache import CacheError

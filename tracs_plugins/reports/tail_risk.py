@@ -121,7 +121,7 @@ def plot_tail_risk_lowess(curve: pd.DataFrame, path: str | Path, metric: str = "
         ax.set_xlim(0, 100)
         ax.set_xlabel(f"backbone-error percentile (Base {metric}) [%]")
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel(f"relative change of {metric} [%] (lower is better)")
+    axes[0][0].set_ylabel(f"relative change of {metric} [%]\n(lower is better)")
     handles["improvement (smoothed mean < 0)"] = Patch(color=BETTER, alpha=0.35)
     handles["regression (smoothed mean > 0)"] = Patch(color=WORSE, alpha=0.35)
     handles[f"unchanged (|change| < {NEGLIGIBLE_PCT} %)"] = Patch(color=UNCHANGED, alpha=0.35)
