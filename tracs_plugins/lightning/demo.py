@@ -42,14 +42,14 @@ from typing import Any
 from tracs_plugins.config_io import ConfigError
 from tracs_plugins.errors import TracsError
 from tracs_plugins.files import atomic_write_text
-from tracs_plugins.lightning.demo_config import DemoConfig, load_demo_config
+from tracs_plugins.lightning.demo_config import STAGES, DemoConfig, load_demo_config
+from tracs_plugins.lightning.demo_report import compare_table, report, report_draws
 from tracs_plugins.runtime import configure_threads, quiet_libraries
 
 __all__ = ["main", "build_parser", "STAGES"]
 
 logger = logging.getLogger(__name__)
 
-STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test", "compare")
 
 
 class DemoError(TracsError, RuntimeError):
@@ -288,9 +288,6 @@ def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, An
     return {"output_dir": str(out_dir), "num_scenarios": int(callback.metrics.get("count/overall", 0))}
 
 
-_COMPARE_GROUPS = ("overall", "balanced", "vehicle", "bus", "cyclist", "motorcyclist", "pedestrian")
-
-
 def compare_metrics(inputs: Any, w_gated: Any, convention: str) -> dict[str, dict[str, float]]:
     """Base, ungated (w = 1) and gated fusion metrics of one program's ``TrustInputs``."""
     import torch
@@ -338,88 +335,6 @@ def stage_compare(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str,
     return {"output": str(out)}
 
 
-def compare_table(results: dict[str, Any], metric: str = "bMinADE1") -> str:
-    """Markdown: ``metric`` per class, Base and each program ungated / gated (relative change in %)."""
-    labels = list(results.get("labels") or results["metrics"])
-    head = "| group | Base | " + " | ".join(f"{lb} ungated | {lb} gated" for lb in labels) + " |"
-    rates = ", ".join(f"{lb} {100 * results.get('gate_rate', {}).get(lb, float('nan')):.0f}%" for lb in labels)
-    lines = [f"{metric}, metric convention `{results['metric_convention']}`; gate (theta = "
-             f"{results['theta']}) fitted on the `{labels[0]}` program's scores and applied to both "
-             f"(fired on: {rates})", "",
-             head, "|" + "---|" * (2 + 2 * len(labels))]
-    first = results["metrics"][labels[0]]["base"]
-    for g in _COMPARE_GROUPS:
-        base = first.get(f"{metric}/{g}")
-        if base is None or base != base:  # absent class: NaN
-            continue
-        cells = [f"{base:.4f}"]
-        for lb in labels:
-            for arm in ("ungated", "gated"):
-                v = results["metrics"][lb][arm][f"{metric}/{g}"]
-                change = 100 * (v - base) / base if base else 0.0
-                cells.append(f"{v:.4f} (±0.0%)" if abs(change) < 0.05 else f"{v:.4f} ({change:+.1f}%)")
-        lines.append(f"| {g} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-# -- reporting -----------------------------------------------------------------------------
-_TABLE_METRICS = ("bMinADE6", "bMinADE1", "bMinFDE1", "minADE1", "minFDE1", "MR1")
-_GROUPS = ("overall", "balanced", "bus", "cyclist", "motorcyclist", "pedestrian", "vehicle")
-
-
-def summary_table(metrics: dict[str, Any]) -> str:
-    """Base vs +TraCS per group (relative change in %), as a Markdown table from ``metrics.json``."""
-    head = "| Mode | n | " + " | ".join(f"{m} Base | {m} +TraCS" for m in _TABLE_METRICS) + " |"
-    lines = [head, "|" + "---|" * (2 + 2 * len(_TABLE_METRICS))]
-    for g in _GROUPS:
-        n = metrics.get(f"count/{g}")
-        if g != "balanced" and not n:
-            continue
-        cells = []
-        for m in _TABLE_METRICS:
-            base, tracs, d = (metrics.get(f"{a}/{m}/{g}") for a in ("base", "tracs", "delta_pct"))
-            cells.append("–" if base is None else f"{base:.4f}")
-            cells.append("–" if tracs is None else f"{tracs:.4f} ({d:+.1f}%)" if d is not None else f"{tracs:.4f}")
-        lines.append(f"| {g} | {'' if n is None else int(n)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-def report(run_dir: Path, state: DemoState, started: float) -> str:
-    out = Path(state.done("test")["output_dir"])
-    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
-    table_md = out / "table1.md"
-    text = [f"\nTraCS demo: {int(metrics.get('count/overall', 0))} test scenarios, "
-            f"trust gate theta = {state.done('trust').get('theta')}, "
-            f"gate fired on {100 * (metrics.get('gate_rate/overall') or 0):.0f}% of them\n"]
-    text.append(table_md.read_text(encoding="utf-8") if table_md.exists() else summary_table(metrics))
-    text.append("\nminADE6/minFDE6/MR6 cannot move: re-weighting changes probabilities, not trajectories.")
-    info_path = out / "run_info.json"
-    if info_path.exists() and not table_md.exists():  # table1.md states the convention itself
-        convention = json.loads(info_path.read_text(encoding="utf-8")).get("metric_convention", "av2")
-        text.append(f"metric convention: {convention}")
-    compare = state.done("compare")
-    if compare and compare.get("output") and Path(compare["output"]).exists():
-        results = json.loads(Path(compare["output"]).read_text(encoding="utf-8"))
-        text.append("\nSecond program on the same cached test predictions (re-scored only):\n")
-        text.append(compare_table(results))
-    stage_times = ", ".join(f"{s} {state.done(s).get('seconds', 0):.0f}s" for s in STAGES if state.done(s))
-    text.append(f"\nstages: {stage_times}; this invocation {time.time() - started:.0f}s")
-    pictures = sorted((out / "plots").glob("*.png")) + sorted((run_dir / "trust").glob("*.png"))
-    text.append(f"\nrun folder:      {run_dir}")
-    text.append(f"results:         {out / 'results.parquet'} (one row per scenario)")
-    text.append(f"metrics:         {out / 'metrics.json'}, {out / 'metrics.csv'}")
-    for p in sorted(out.glob("table1.*")):
-        text.append(f"table 1:         {p}")
-    if (out / "submission.parquet").exists():
-        text.append(f"AV2 submission:  {out / 'submission.parquet'}")
-    for p in pictures:
-        text.append(f"picture:         {p}")
-    wandb_dirs = sorted((run_dir / "logs").rglob("offline-run-*"))
-    if wandb_dirs:
-        text.append(f"wandb (offline): {wandb_dirs[-1]}  (upload: wandb sync {wandb_dirs[-1]})")
-    return "\n".join(text)
-
-
 def _finish_wandb() -> None:
     wandb = sys.modules.get("wandb")
     if wandb is not None and getattr(wandb, "run", None) is not None:
@@ -463,30 +378,6 @@ def draw_config(cfg: DemoConfig, index: int) -> DemoConfig:
     """Draw ``index`` of ``--repeats``: the generator's, the backbone fit's and the trust fit's seeds + index."""
     return dataclasses.replace(cfg, seed=cfg.seed + index, sim=dataclasses.replace(cfg.sim, seed=cfg.sim.seed + index),
                                trust=dataclasses.replace(cfg.trust, seed=cfg.trust.seed + index))
-
-
-def report_draws(run_dir: Path, draws: list[tuple[Path, DemoState]], started: float) -> str:
-    """Table 1's changes over the draws with intervals (``<run>/draws/``: JSON, Markdown, one PNG per metric)."""
-    from tracs_plugins.pipeline.results import ScenarioResults
-    from tracs_plugins.reports.draws import DRAW_METRICS, combine_draws, draw_changes, draws_table, plot_draws
-
-    per_draw = []
-    for i, (_, state) in enumerate(draws):
-        results = ScenarioResults.read_parquet(Path(state.done("test")["output_dir"]) / "results.parquet")
-        per_draw.append(draw_changes(results, seed=i))
-    combined = combine_draws(per_draw)
-    out = run_dir / "draws"
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "draws.json", json.dumps({"draws": [str(d) for d, _ in draws], "per_draw": per_draw,
-                                                      "combined": combined}, indent=1, default=float) + "\n")
-    table = draws_table(combined)
-    atomic_write_text(out / "draws.md", table + "\n")
-    pictures = [plot_draws(combined, m, out / f"draws_{m}.png") for m in DRAW_METRICS if m in combined]
-    lines = [f"\nTraCS demo over {len(draws)} draws (seeds + 0..{len(draws) - 1}):\n", table,
-             f"\nthis invocation {time.time() - started:.0f}s", f"draws:           {out / 'draws.json'}, {out / 'draws.md'}"]
-    lines += [f"picture:         {p}" for p in pictures]
-    lines += [f"draw {i + 1}:          {d}" for i, (d, _) in enumerate(draws)]
-    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:

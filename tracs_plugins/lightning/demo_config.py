@@ -21,7 +21,10 @@ from tracs_plugins.starmap import StarMapConfig
 from tracs_plugins.trust.config import TrustConfig
 
 __all__ = ["FitStage", "CallbackSettings", "TestStage", "CompareStage", "TrackingSettings", "DemoConfig",
-           "load_demo_config", "DEFAULT_CONFIG", "GUARDED_RULES"]
+           "load_demo_config", "DEFAULT_CONFIG", "GUARDED_RULES", "STAGES"]
+
+#: The demo's stages in the order they run (each recorded in ``demo_state.json`` when done).
+STAGES: tuple[str, ...] = ("data", "fit", "predict", "trust", "test", "compare")
 
 #: The demo's shipped settings.
 DEFAULT_CONFIG = "demo.yaml"
