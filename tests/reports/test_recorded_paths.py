@@ -20,5 +20,7 @@ def test_relative_paths_resolve_from_anywhere(tmp_path: Path, monkeypatch) -> No
     moved.parent.mkdir(parents=True)
     run.rename(moved)
     assert locate_recorded("runs/demo-1/data", moved) == moved / "data"
-    assert locate_recorded(str(tmp_path / "abs"), moved) == tmp_path / "abs"  # absolute: unchanged
+    assert locate_recorded(str(tmp_path / "abs"), moved) == tmp_path / "abs"  # absolute, elsewhere: unchanged
+    recorded_abs = str(tmp_path / "work" / "runs" / "demo-1" / "data")  # absolute inside the run folder
+    assert locate_recorded(recorded_abs, moved) == moved / "data"  # follows the moved folder
     assert locate_recorded("nowhere/x", moved) == Path("nowhere/x")  # not found: as recorded

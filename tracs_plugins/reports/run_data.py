@@ -91,12 +91,13 @@ def locate_recorded(recorded: str | Path, anchor: Path) -> Path:
     """A path a run recorded, found from any working directory.
 
     Runs record paths as they were given (``runs/demo-x/data``: relative to where the run was
-    started). Absolute, or existing from here: as it is. Otherwise, when the path runs through
-    the folder ``anchor`` (or one above it) was created as, the rest of it under that folder
-    now; else relative to ``anchor``'s parent folders, nearest first.
+    started; a checkpoint absolute). Existing from here: as it is. Otherwise, when the path
+    (relative or absolute: the run folder may have moved) runs through the folder ``anchor``
+    (or one above it) was created as, the rest of it under that folder now; else relative to
+    ``anchor``'s parent folders, nearest first; else as recorded.
     """
     path = Path(recorded)
-    if path.is_absolute() or path.exists():
+    if path.exists():
         return path
     for base in (anchor, *anchor.parents):
         if base.name in path.parts:
@@ -104,9 +105,10 @@ def locate_recorded(recorded: str | Path, anchor: Path) -> Path:
             candidate = base.joinpath(*rest)
             if candidate.exists():
                 return candidate
-    for base in (anchor, *anchor.parents):
-        if (base / path).exists():
-            return base / path
+    if not path.is_absolute():
+        for base in (anchor, *anchor.parents):
+            if (base / path).exists():
+                return base / path
     return path
 
 
