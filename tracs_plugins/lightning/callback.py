@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from concurrent.futures import Future
 from dataclasses import asdict
 from pathlib import Path
@@ -33,11 +33,12 @@ from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
-import torch
 from lightning.pytorch.callbacks import Callback
 from typing_extensions import override
 
 from tracs_plugins.contracts import Forecast, GroundTruth
+from tracs_plugins.lightning.gather import all_gather, gather_to_zero
+from tracs_plugins.lightning.loggers import log_images, log_run
 from tracs_plugins.metrics.functional import check_convention
 from tracs_plugins.other_agents import AgentSelection, agent_selection_from
 from tracs_plugins.pipeline.outputs import Predictions, write_run_outputs
@@ -277,7 +278,7 @@ class TraCSCallback(Callback):
     def on_test_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         self._drain(wait_until=0)
         local = ScenarioResults.concat(self._parts)
-        gathered = _all_gather(trainer, local)
+        gathered = all_gather(trainer, local)
         results = ScenarioResults.concat(gathered).deduplicated().sorted()
         n_rows = sum(len(p) for p in gathered)
         self.results = results
@@ -319,8 +320,8 @@ class TraCSCallback(Callback):
                 plots=self.plots,
                 predictions=predictions if self.write_submission else None,
             )
-            _log_images(trainer.loggers, written.get("plots", []))
-            _log_run(trainer.loggers, {"backbone": self.backbone_name or type(pl_module).__name__,
+            log_images(trainer.loggers, written.get("plots", []))
+            log_run(trainer.loggers, {"backbone": self.backbone_name or type(pl_module).__name__,
                                        "backbone_hparams": dict(getattr(pl_module, "hparams", {}) or {}), **info},
                      written.get("table1", []))
             if self.report and results.metric_names:
@@ -409,7 +410,7 @@ class TraCSCallback(Callback):
                 )
 
     def _gather_predictions(self, trainer: pl.Trainer) -> Predictions | None:
-        parts = _gather_to_zero(trainer, self._predictions)
+        parts = gather_to_zero(trainer, self._predictions)
         if parts is None:
             return None
         flat = [p for rank in parts for p in rank]
@@ -430,57 +431,3 @@ class TraCSCallback(Callback):
             return Path(self.output_dir)
         base = trainer.log_dir or trainer.default_root_dir
         return Path(base) / "tracs"
-
-
-def _flat(prefix: str, value: Any, out: dict[str, Any]) -> dict[str, Any]:
-    if isinstance(value, Mapping):
-        for key, item in value.items():
-            _flat(f"{prefix}.{key}" if prefix else str(key), item, out)
-    else:
-        out[prefix] = value if isinstance(value, (int, float, str, bool)) or value is None else str(value)
-    return out
-
-
-def _log_run(loggers: Sequence[Any], config: Mapping[str, Any], table_files: Sequence[Path]) -> None:
-    """The run's settings as the loggers' hyper-parameters (``tracs.*``: backbone, rules, StaR Map, eps,
-    agent selection, theta, ...), so tracker runs can be grouped, filtered and compared; and Table 1 as a
-    table where a logger takes tables (wandb)."""
-    flat = _flat("tracs", config, {})
-    table = next((p for p in table_files if Path(p).suffix == ".csv"), None)
-    for lg in loggers:
-        try:
-            lg.log_hyperparams(flat)
-        except Exception as exc:  # noqa: BLE001 - a tracker's refusal must not lose the run's files
-            logger.warning("logger %s did not take the run's settings: %s", type(lg).__name__, exc)
-        if table is not None and hasattr(lg, "log_table"):
-            import pandas as pd
-
-            frame = pd.read_csv(table).astype(str)
-            lg.log_table(key="tracs/table1", columns=list(frame.columns), data=frame.values.tolist())
-
-
-def _log_images(loggers: Sequence[Any], images: Sequence[Path]) -> None:
-    """Pictures to every logger that takes images (wandb); the PNG files are on disk anyway."""
-    for lg in loggers:
-        if images and hasattr(lg, "log_image"):
-            for image in images:
-                lg.log_image(key=f"tracs/{image.stem}", images=[str(image)])
-
-
-def _all_gather(trainer: pl.Trainer, obj: Any) -> list[Any]:
-    """``obj`` of every rank (a one-element list outside distributed runs)."""
-    if trainer.world_size <= 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
-        return [obj]
-    parts: list[Any] = [None] * torch.distributed.get_world_size()
-    torch.distributed.all_gather_object(parts, obj)
-    return parts
-
-
-def _gather_to_zero(trainer: pl.Trainer, obj: Any) -> list[Any] | None:
-    """``obj`` of every rank on rank 0 (None elsewhere): the big submission arrays go to one rank only."""
-    if trainer.world_size <= 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
-        return [obj]
-    rank = torch.distributed.get_rank()
-    parts: list[Any] | None = [None] * torch.distributed.get_world_size() if rank == 0 else None
-    torch.distributed.gather_object(obj, parts, dst=0)
-    return parts

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger, WandbLogger
 
-__all__ = ["build_loggers", "wandb_logger"]
+logger = logging.getLogger(__name__)
+
+__all__ = ["build_loggers", "wandb_logger", "log_run", "log_images"]
 
 
 def wandb_logger(project: str, save_dir: str | Path, name: str | None = None) -> WandbLogger:
@@ -44,3 +48,38 @@ def build_loggers(tracking: dict[str, Any], name: str, existing: list[Logger] | 
     if tracking.get("tensorboard", False) and not any(isinstance(lg, TensorBoardLogger) for lg in loggers):
         loggers.append(TensorBoardLogger(save_dir=str(run_dir), name="tensorboard", version=""))
     return loggers
+
+
+def _flat(prefix: str, value: Any, out: dict[str, Any]) -> dict[str, Any]:
+    if isinstance(value, Mapping):
+        for key, item in value.items():
+            _flat(f"{prefix}.{key}" if prefix else str(key), item, out)
+    else:
+        out[prefix] = value if isinstance(value, (int, float, str, bool)) or value is None else str(value)
+    return out
+
+
+def log_run(loggers: Sequence[Any], config: Mapping[str, Any], table_files: Sequence[Path]) -> None:
+    """The run's settings as the loggers' hyper-parameters (``tracs.*``: backbone, rules, StaR Map, eps,
+    agent selection, theta, ...), so tracker runs can be grouped, filtered and compared; and Table 1 as a
+    table where a logger takes tables (wandb)."""
+    flat = _flat("tracs", config, {})
+    table = next((p for p in table_files if Path(p).suffix == ".csv"), None)
+    for lg in loggers:
+        try:
+            lg.log_hyperparams(flat)
+        except Exception as exc:  # noqa: BLE001 - a tracker's refusal must not lose the run's files
+            logger.warning("logger %s did not take the run's settings: %s", type(lg).__name__, exc)
+        if table is not None and hasattr(lg, "log_table"):
+            import pandas as pd
+
+            frame = pd.read_csv(table).astype(str)
+            lg.log_table(key="tracs/table1", columns=list(frame.columns), data=frame.values.tolist())
+
+
+def log_images(loggers: Sequence[Any], images: Sequence[Path]) -> None:
+    """Pictures to every logger that takes images (wandb); the PNG files are on disk anyway."""
+    for lg in loggers:
+        if images and hasattr(lg, "log_image"):
+            for image in images:
+                lg.log_image(key=f"tracs/{image.stem}", images=[str(image)])
