@@ -1,0 +1,363 @@
+"""Drawing a compiled decision diagram: a layered layout computed here, rendered by matplotlib.
+
+Graphviz is not a dependency, so the layout is our own, in the Sugiyama style: one layer
+per diagram variable (the diagram is ordered, so every edge points down), long edges
+routed through one bend point per layer they cross, node order within a layer by
+barycenter sweeps (the order with the fewest crossings kept), and x positions the
+least-squares fit to each node's neighbours under the no-overlap constraints (an
+isotonic regression, solved exactly). The figure is sized by the widest layer, so a
+large diagram stays legible when zoomed rather than shrinking its text.
+
+Edges into ``true``/``false`` would converge from every layer onto two boxes; with
+``terminals="copied"`` (the default for more than :data:`COPY_TERMINALS_ABOVE` nodes)
+each such edge gets its own small terminal box one layer below its source. That
+changes the picture, not the function: every path still ends in the same terminal.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from tracs_plugins.files import atomic_write_bytes
+
+from .diagram_graph import DiagramGraph, GraphEdge, ResinDrawError, to_dot
+from .errors import Diagnostic
+
+__all__ = ["FORMATS", "Box", "Layout", "Route", "check_writable", "draw_bytes", "layout", "output_format", "render",
+           "write_drawing"]
+
+#: output formats by file extension
+FORMATS = {".svg": "svg", ".png": "png", ".dot": "dot", ".gv": "dot"}
+COPY_TERMINALS_ABOVE = 20  # internal nodes; above this, terminals are drawn once per edge
+MAX_NODE_LABEL = 30  # characters; longer labels end in an ellipsis (the dot output keeps them whole)
+MAX_EDGE_LABEL = 24
+_CHAR_W = 0.068  # inches per character at 8 pt (DejaVu Sans, average)
+_NODE_H = 0.32
+_LAYER_GAP = 1.0
+_GAP = 0.25  # horizontal space between neighbouring boxes
+_MARGIN = 0.4
+
+
+@dataclass
+class Box:
+    """A placed node: ``node`` is the graph node it draws (several boxes for a copied terminal)."""
+
+    id: str
+    node: str
+    label: str
+    kind: str
+    role: str | None
+    rank: int
+    x: float = 0.0
+    y: float = 0.0
+    w: float = 0.0
+    h: float = _NODE_H
+    dummy: bool = False
+
+
+@dataclass
+class Route:
+    """One graph edge as drawn: from box ``src`` to box ``dst`` through ``points`` (centres, bends)."""
+
+    edge: GraphEdge
+    src: str
+    dst: str
+    points: list[tuple[float, float]] = field(default_factory=list)
+
+
+@dataclass
+class Layout:
+    boxes: dict[str, Box]
+    routes: list[Route]
+    width: float
+    height: float
+    title: str = ""
+    crossings: int = 0  # between consecutive layers: what the ordering minimises
+
+
+def _cap(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "\u2026"
+
+
+def _ranks(graph: DiagramGraph) -> dict[str, int]:
+    """Target nodes on layer 0, a variable's nodes on one layer per variable present, terminals last."""
+    levels = sorted({n.var for n in graph.nodes if n.kind == "variable"})
+    position = {v: i + 1 for i, v in enumerate(levels)}
+    bottom = len(levels) + 1
+    ranks = {}
+    for n in graph.nodes:
+        if n.kind == "target":
+            ranks[n.id] = 0
+        elif n.kind == "variable":
+            ranks[n.id] = position[n.var]  # type: ignore[index]
+        else:
+            ranks[n.id] = bottom
+    return ranks
+
+
+def layout(graph: DiagramGraph, terminals: str = "auto", sweeps: int = 24) -> Layout:
+    """Place every node and route every edge of ``graph`` (``terminals``: auto, shared, copied)."""
+    if terminals not in ("auto", "shared", "copied"):
+        raise ValueError(f"terminals must be auto, shared or copied, not {terminals!r}")
+    internal = sum(n.kind == "variable" for n in graph.nodes)
+    copied = terminals == "copied" or (terminals == "auto" and internal > COPY_TERMINALS_ABOVE)
+    ranks = _ranks(graph)
+    boxes: dict[str, Box] = {}
+    for n in graph.nodes:
+        if copied and n.kind in ("true", "false"):
+            continue
+        boxes[n.id] = Box(n.id, n.id, _cap(n.label, MAX_NODE_LABEL), n.kind, n.role, ranks[n.id])
+    routes: list[Route] = []
+    chains: list[list[str]] = []  # box ids along each route, src .. dst (dummies between)
+    for k, e in enumerate(graph.edges):
+        dst = e.dst
+        if copied and graph.node(e.dst).kind in ("true", "false"):
+            dst = f"{e.dst}#{k}"
+            boxes[dst] = Box(dst, e.dst, e.dst, e.dst, None, boxes[e.src].rank + 1)
+        chain = [e.src]
+        for r in range(boxes[e.src].rank + 1, boxes[dst].rank):
+            dummy = f"~{k}.{r}"
+            boxes[dummy] = Box(dummy, "", "", "dummy", None, r, w=0.05, h=0.0, dummy=True)
+            chain.append(dummy)
+        chain.append(dst)
+        chains.append(chain)
+        routes.append(Route(e, e.src, dst))
+    for b in boxes.values():
+        if not b.dummy:
+            b.w = len(b.label) * _CHAR_W + 0.24
+    n_layers = max(b.rank for b in boxes.values()) + 1
+    layers: list[list[str]] = [[] for _ in range(n_layers)]
+    for b in boxes.values():  # insertion order: graph order (roots first, depth-first), then copies and bends
+        layers[b.rank].append(b.id)
+    up: dict[str, list[str]] = {b: [] for b in boxes}
+    down: dict[str, list[str]] = {b: [] for b in boxes}
+    for chain in chains:
+        for a, b in zip(chain, chain[1:], strict=False):
+            down[a].append(b)
+            up[b].append(a)
+    layers = _order(layers, up, down, sweeps)
+    _place_x(layers, boxes, up, down)
+    left = min(b.x - b.w / 2 for b in boxes.values())
+    right = max(b.x + b.w / 2 for b in boxes.values())
+    title_h = 0.5 if graph.title else 0.0
+    height = (n_layers - 1) * _LAYER_GAP + _NODE_H + 2 * _MARGIN + title_h
+    for b in boxes.values():
+        b.x += _MARGIN - left
+        b.y = height - title_h - _MARGIN - _NODE_H / 2 - b.rank * _LAYER_GAP
+    for route, chain in zip(routes, chains, strict=True):
+        route.points = [(boxes[i].x, boxes[i].y) for i in chain]
+    return Layout(boxes, routes, right - left + 2 * _MARGIN, height, graph.title, _count_crossings(layers, down))
+
+
+def _count_crossings(layers: list[list[str]], down: dict[str, list[str]]) -> int:
+    total = 0
+    for upper, lower in zip(layers, layers[1:], strict=False):
+        pos = {b: i for i, b in enumerate(lower)}
+        ends = [pos[c] for a in upper for c in sorted(down[a], key=pos.__getitem__)]
+        total += _inversions(ends)
+    return total
+
+
+def _inversions(seq: list[int]) -> int:
+    """Pairs i < j with seq[i] > seq[j] (merge sort, O(n log n))."""
+    if len(seq) < 2:
+        return 0
+    mid = len(seq) // 2
+    left, right = sorted(seq[:mid]), sorted(seq[mid:])
+    count = _inversions(seq[:mid]) + _inversions(seq[mid:])
+    j = 0
+    for x in left:  # for each left item, the right items smaller than it
+        while j < len(right) and right[j] < x:
+            j += 1
+        count += j
+    return count
+
+
+def _order(layers: list[list[str]], up: dict, down: dict, sweeps: int) -> list[list[str]]:
+    """Barycenter sweeps down and up; returns the ordering with the fewest crossings seen."""
+    best = [list(layer) for layer in layers]
+    best_count = _count_crossings(best, down)
+    current = [list(layer) for layer in layers]
+    for sweep in range(sweeps):
+        downward = sweep % 2 == 0
+        indices = range(1, len(current)) if downward else range(len(current) - 2, -1, -1)
+        for r in indices:
+            ref = current[r - 1] if downward else current[r + 1]
+            pos = {b: i for i, b in enumerate(ref)}
+            links = up if downward else down
+            old = {b: i for i, b in enumerate(current[r])}
+
+            def key(b: str, pos=pos, links=links, old=old) -> tuple[float, int]:
+                ns = [pos[n] for n in links[b] if n in pos]
+                return (sum(ns) / len(ns) if ns else float(old[b]) * len(ref) / max(len(old), 1), old[b])
+
+            current[r] = sorted(current[r], key=key)
+        count = _count_crossings(current, down)
+        if count < best_count:
+            best, best_count = [list(layer) for layer in current], count
+        if best_count == 0:
+            break
+    return best
+
+
+def _isotonic(values: list[float]) -> list[float]:
+    """Least-squares non-decreasing fit (pool adjacent violators)."""
+    blocks: list[list[float]] = []  # [sum, count]
+    for v in values:
+        blocks.append([v, 1.0])
+        while len(blocks) > 1 and blocks[-2][0] / blocks[-2][1] > blocks[-1][0] / blocks[-1][1]:
+            s, c = blocks.pop()
+            blocks[-1][0] += s
+            blocks[-1][1] += c
+    out: list[float] = []
+    for s, c in blocks:
+        out.extend([s / c] * int(c))
+    return out
+
+
+def _fit_layer(layer: list[str], boxes: dict[str, Box], desired: list[float]) -> None:
+    """x of one layer: closest to ``desired`` (least squares) with boxes in order and apart."""
+    offsets = [0.0]
+    for a, b in zip(layer, layer[1:], strict=False):
+        offsets.append(offsets[-1] + (boxes[a].w + boxes[b].w) / 2 + _GAP)
+    fitted = _isotonic([d - o for d, o in zip(desired, offsets, strict=True)])
+    for b, y, o in zip(layer, fitted, offsets, strict=True):
+        boxes[b].x = y + o
+
+
+def _place_x(layers: list[list[str]], boxes: dict[str, Box], up: dict, down: dict, rounds: int = 12) -> None:
+    for layer in layers:
+        _fit_layer(layer, boxes, [0.0] * len(layer))
+    for rnd in range(rounds):
+        order = range(1, len(layers)) if rnd % 2 == 0 else range(len(layers) - 2, -1, -1)
+        for r in order:
+            layer = layers[r]
+            desired = []
+            for b in layer:
+                ns = (up[b] if rnd % 2 == 0 else down[b]) or (down[b] if rnd % 2 == 0 else up[b])
+                desired.append(sum(boxes[n].x for n in ns) / len(ns) if ns else boxes[b].x)
+            _fit_layer(layer, boxes, desired)
+    # final pass: both sides at once, so a node sits between its parents and children
+    for r in range(len(layers)):
+        layer = layers[r]
+        desired = []
+        for b in layer:
+            ns = up[b] + down[b]
+            desired.append(sum(boxes[n].x for n in ns) / len(ns) if ns else boxes[b].x)
+        _fit_layer(layer, boxes, desired)
+
+
+_FILL = {"target": "#e0e0e0", "true": "#b7e4b0", "false": "#f4b6b0"}
+_ROLE_FILL = {"context": "#ddd0f0", "interval": "#cfe3f7", "boolean": "#d8f0d0", "clause": "#fbeec1"}
+
+
+def _clip(box: Box, toward: tuple[float, float]) -> tuple[float, float]:
+    """The point where the segment from the box centre toward ``toward`` leaves the box."""
+    dx, dy = toward[0] - box.x, toward[1] - box.y
+    if box.dummy or (dx == 0 and dy == 0):
+        return box.x, box.y
+    sx = (box.w / 2 + 0.02) / abs(dx) if dx else float("inf")
+    sy = (box.h / 2 + 0.02) / abs(dy) if dy else float("inf")
+    s = min(sx, sy, 1.0)
+    return box.x + dx * s, box.y + dy * s
+
+
+def render(lay: Layout, fmt: str, dpi: float | None = None) -> bytes:
+    """The layout drawn as SVG or PNG bytes (text stays text in SVG)."""
+    import matplotlib
+    from matplotlib.figure import Figure
+    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+    from matplotlib.path import Path as MplPath
+
+    fig = Figure(figsize=(lay.width, lay.height))
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_xlim(0, lay.width)
+    ax.set_ylim(0, lay.height)
+    ax.set_axis_off()
+    if lay.title:
+        ax.text(lay.width / 2, lay.height - 0.3, _cap(lay.title, 160), ha="center", va="center", fontsize=10)
+    for route in lay.routes:
+        src, dst = lay.boxes[route.src], lay.boxes[route.dst]
+        pts = list(route.points)
+        pts[0] = _clip(src, pts[1])
+        pts[-1] = _clip(dst, pts[-2])
+        to_false = dst.kind == "false"
+        arrow = FancyArrowPatch(path=MplPath(pts), arrowstyle="-|>", mutation_scale=8, linewidth=0.8,
+                                color="#b0413e" if to_false else "#404040", linestyle="--" if to_false else "-",
+                                shrinkA=0, shrinkB=0, zorder=1)
+        ax.add_patch(arrow)
+        if route.edge.label:
+            (x0, y0), (x1, y1) = pts[0], pts[1]
+            t = min(0.45, 0.35 / max(abs(y0 - y1), 1e-9)) if len(pts) > 2 else 0.45
+            ax.text(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, _cap(route.edge.label, MAX_EDGE_LABEL),
+                    fontsize=6.5, ha="center", va="center", zorder=3, color="#202020",
+                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.85})
+    for b in lay.boxes.values():
+        if b.dummy:
+            continue
+        fill = _FILL.get(b.kind) or _ROLE_FILL.get(b.role or "", "white")
+        ax.add_patch(FancyBboxPatch((b.x - b.w / 2, b.y - b.h / 2), b.w, b.h, boxstyle="round,pad=0,rounding_size=0.08",
+                                    fc=fill, ec="#303030", lw=0.8, zorder=2))
+        ax.text(b.x, b.y, b.label, ha="center", va="center", fontsize=8, zorder=4)
+    buf = io.BytesIO()
+    if dpi is None:  # PNG: 100 dpi, less for a very large figure (at most ~16,000 pixels a side)
+        dpi = min(100.0, 16000.0 / max(lay.width, lay.height))
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "tracs-resin"}):
+        metadata = {"Date": None} if fmt == "svg" else {"Software": None}
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=metadata)
+    return buf.getvalue()
+
+
+def output_format(path: str | Path, fmt: str | None = None) -> str:
+    """``svg``, ``png`` or ``dot``: ``fmt`` if given, else by the extension of ``path``."""
+    if fmt is not None:
+        if fmt not in set(FORMATS.values()):
+            raise ResinDrawError(Diagnostic(f"unknown drawing format '{fmt}'", code="draw-format",
+                                            hint="use svg, png or dot"))
+        return fmt
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise ResinDrawError(Diagnostic(
+            f"cannot tell the drawing format from the extension '{suffix or '(none)'}' of {path}",
+            code="draw-format", hint="name the file .svg, .png or .dot, or pass --format svg|png|dot"))
+    return FORMATS[suffix]
+
+
+def draw_bytes(graph: DiagramGraph, fmt: str, terminals: str = "auto") -> bytes:
+    """The file's bytes: Graphviz text for ``dot``, else the matplotlib rendering of :func:`layout`."""
+    if fmt == "dot":
+        return to_dot(graph).encode("utf-8")
+    return render(layout(graph, terminals), fmt)
+
+
+def check_writable(path: str | Path) -> None:
+    """Fail before the drawing work if ``path`` cannot be written (a folder, a read-only parent)."""
+    import os
+
+    path = Path(path)
+    if path.is_dir():
+        raise ResinDrawError(Diagnostic(f"cannot write the drawing: {path} is a folder", code="draw-output",
+                                        hint="give a file name such as circuit.svg"))
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ResinDrawError(Diagnostic(f"cannot write the drawing: {parent} is not a writable folder",
+                                        path=str(path), code="draw-output",
+                                        hint="choose an output path in a folder you can write"))
+
+
+def write_drawing(graph: DiagramGraph, path: str | Path, fmt: str | None = None, terminals: str = "auto") -> str:
+    """Draw ``graph`` to ``path`` atomically (readers see the old file or the new one); returns the format."""
+    fmt = output_format(path, fmt)
+    check_writable(path)
+    data = draw_bytes(graph, fmt, terminals)
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        raise ResinDrawError(Diagnostic(f"cannot write the drawing: {exc.strerror or exc}", path=str(path),
+                                        code="draw-output", hint="choose an output path in a folder you can write")
+                             ) from exc
+    return fmt
