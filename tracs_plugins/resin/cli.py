@@ -146,7 +146,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="e.g. 'over(drivable_area)=0.7', 'distance(crossing)=N(6,2)', speed=3, is_bus=1")
     p_eval.add_argument("--target", help="target atom or topic (default: every target)")
     sub.add_parser("list", help="the shipped rule programs (usable by name wherever a rules file is asked for)")
+    from .cli_draw import register as register_draw
+
+    register_draw(sub)
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if hasattr(args, "handler"):  # sub-commands in their own modules (cli_<name>.py) set their handler
+        return args.handler(args)
     return {"check": _check, "eval": _eval, "list": _list}[args.command](args)
 
 

@@ -182,7 +182,7 @@ def _split_arguments(text: str) -> list[str]:
     return out
 
 
-def specialisation(diagram: CompiledDiagram, agent_class: str) -> dict[int, int]:
+def specialisation(diagram: CompiledDiagram, agent_class: str, path: str | None = None) -> dict[int, int]:
     """The context assignment of one agent class: its ``is_<class>`` true, every other one false.
 
     Raises:
@@ -191,7 +191,7 @@ def specialisation(diagram: CompiledDiagram, agent_class: str) -> dict[int, int]
     name = agent_class if agent_class.startswith("is_") else f"is_{agent_class}"
     if name not in voc.CONTEXT_ATOMS:
         raise ResinDrawError(Diagnostic(
-            f"unknown agent class '{agent_class}'", code="unknown-class",
+            f"unknown agent class '{agent_class}'", path=path, code="unknown-class",
             hint="use one of " + ", ".join(voc.CONTEXT_ATOMS) + " (or the class name alone, e.g. bus)"))
     return {i: int(v.key == name) for i, v in enumerate(diagram.variables) if v.role == "context"}
 

@@ -189,7 +189,7 @@ def _order(layers: list[list[str]], up: dict, down: dict, sweeps: int) -> list[l
             links = up if downward else down
             old = {b: i for i, b in enumerate(current[r])}
 
-            def key(b: str, pos=pos, links=links, old=old) -> tuple[float, int]:
+            def key(b: str, pos=pos, links=links, old=old, ref=ref) -> tuple[float, int]:
                 ns = [pos[n] for n in links[b] if n in pos]
                 return (sum(ns) / len(ns) if ns else float(old[b]) * len(ref) / max(len(old), 1), old[b])
 
@@ -264,6 +264,65 @@ def _clip(box: Box, toward: tuple[float, float]) -> tuple[float, float]:
     return box.x + dx * s, box.y + dy * s
 
 
+_EDGE_FONT = 6.5
+_EDGE_CHAR_W = _CHAR_W * _EDGE_FONT / 8
+
+
+def _smooth(pts: list[tuple[float, float]]) -> tuple[list[tuple[float, float]], list[int]]:
+    """A polyline through bend points as a smooth curve (Catmull-Rom, as cubic Bezier pieces)."""
+    from matplotlib.path import Path as MplPath
+
+    if len(pts) == 2:
+        return pts, [MplPath.MOVETO, MplPath.LINETO]
+    vertices = [pts[0]]
+    codes = [MplPath.MOVETO]
+    for i in range(len(pts) - 1):
+        p0 = pts[i - 1] if i > 0 else pts[i]
+        p1, p2 = pts[i], pts[i + 1]
+        p3 = pts[i + 2] if i + 2 < len(pts) else p2
+        c1 = (p1[0] + (p2[0] - p0[0]) / 6, p1[1] + (p2[1] - p0[1]) / 6)
+        c2 = (p2[0] - (p3[0] - p1[0]) / 6, p2[1] - (p3[1] - p1[1]) / 6)
+        vertices.extend([c1, c2, p2])
+        codes.extend([MplPath.CURVE4] * 3)
+    return vertices, codes
+
+
+def _on_piece(piece: list[tuple[float, float]], t: float) -> tuple[float, float]:
+    """The point at parameter ``t`` of a line (two points) or a cubic Bezier (four)."""
+    if len(piece) == 2:
+        (x0, y0), (x1, y1) = piece
+        return x0 + (x1 - x0) * t, y0 + (y1 - y0) * t
+    w = ((1 - t) ** 3, 3 * t * (1 - t) ** 2, 3 * t * t * (1 - t), t**3)
+    return sum(wi * p[0] for wi, p in zip(w, piece, strict=True)), sum(wi * p[1] for wi, p in zip(w, piece, strict=True))
+
+
+class _Labels:
+    """Greedy edge-label placement: the first spot along the edge's first segment that overlaps
+    neither a box nor an earlier label (estimated text extents), else the nearest one to the source."""
+
+    _FRACTIONS = (0.42, 0.62, 0.25, 0.8)
+
+    def __init__(self, lay: Layout) -> None:
+        self.taken: list[tuple[float, float, float, float]] = [
+            (b.x - b.w / 2, b.y - b.h / 2, b.x + b.w / 2, b.y + b.h / 2) for b in lay.boxes.values() if not b.dummy]
+
+    def place(self, piece: list[tuple[float, float]], text: str) -> tuple[float, float]:
+        """A spot on ``piece`` (a line's two ends, or a cubic Bezier's four control points)."""
+        half_w, half_h = len(text) * _EDGE_CHAR_W / 2 + 0.03, 0.07
+        drop = max(abs(piece[0][1] - piece[-1][1]), 1e-9)
+        first = None
+        for f in self._FRACTIONS:
+            x, y = _on_piece(piece, min(1.0, f * (_LAYER_GAP - _NODE_H) / drop))
+            rect = (x - half_w, y - half_h, x + half_w, y + half_h)
+            first = first or (x, y, rect)
+            if not any(r[0] < rect[2] and rect[0] < r[2] and r[1] < rect[3] and rect[1] < r[3] for r in self.taken):
+                self.taken.append(rect)
+                return x, y
+        x, y, rect = first  # type: ignore[misc]
+        self.taken.append(rect)
+        return x, y
+
+
 def render(lay: Layout, fmt: str, dpi: float | None = None) -> bytes:
     """The layout drawn as SVG or PNG bytes (text stays text in SVG)."""
     import matplotlib
@@ -278,21 +337,22 @@ def render(lay: Layout, fmt: str, dpi: float | None = None) -> bytes:
     ax.set_axis_off()
     if lay.title:
         ax.text(lay.width / 2, lay.height - 0.3, _cap(lay.title, 160), ha="center", va="center", fontsize=10)
+    labels = _Labels(lay)
     for route in lay.routes:
         src, dst = lay.boxes[route.src], lay.boxes[route.dst]
         pts = list(route.points)
         pts[0] = _clip(src, pts[1])
         pts[-1] = _clip(dst, pts[-2])
         to_false = dst.kind == "false"
-        arrow = FancyArrowPatch(path=MplPath(pts), arrowstyle="-|>", mutation_scale=8, linewidth=0.8,
+        vertices, codes = _smooth(pts)
+        arrow = FancyArrowPatch(path=MplPath(vertices, codes), arrowstyle="-|>", mutation_scale=8, linewidth=0.8,
                                 color="#b0413e" if to_false else "#404040", linestyle="--" if to_false else "-",
                                 shrinkA=0, shrinkB=0, zorder=1)
         ax.add_patch(arrow)
         if route.edge.label:
-            (x0, y0), (x1, y1) = pts[0], pts[1]
-            t = min(0.45, 0.35 / max(abs(y0 - y1), 1e-9)) if len(pts) > 2 else 0.45
-            ax.text(x0 + (x1 - x0) * t, y0 + (y1 - y0) * t, _cap(route.edge.label, MAX_EDGE_LABEL),
-                    fontsize=6.5, ha="center", va="center", zorder=3, color="#202020",
+            text = _cap(route.edge.label, MAX_EDGE_LABEL)
+            x, y = labels.place(vertices[:4] if len(vertices) > 2 else vertices, text)
+            ax.text(x, y, text, fontsize=_EDGE_FONT, ha="center", va="center", zorder=3, color="#202020",
                     bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.85})
     for b in lay.boxes.values():
         if b.dummy:
@@ -314,13 +374,13 @@ def output_format(path: str | Path, fmt: str | None = None) -> str:
     """``svg``, ``png`` or ``dot``: ``fmt`` if given, else by the extension of ``path``."""
     if fmt is not None:
         if fmt not in set(FORMATS.values()):
-            raise ResinDrawError(Diagnostic(f"unknown drawing format '{fmt}'", code="draw-format",
+            raise ResinDrawError(Diagnostic(f"unknown drawing format '{fmt}'", path=str(path), code="draw-format",
                                             hint="use svg, png or dot"))
         return fmt
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
         raise ResinDrawError(Diagnostic(
-            f"cannot tell the drawing format from the extension '{suffix or '(none)'}' of {path}",
+            f"cannot tell the drawing format from the extension '{suffix or '(none)'}'", path=str(path),
             code="draw-format", hint="name the file .svg, .png or .dot, or pass --format svg|png|dot"))
     return FORMATS[suffix]
 
@@ -338,7 +398,7 @@ def check_writable(path: str | Path) -> None:
 
     path = Path(path)
     if path.is_dir():
-        raise ResinDrawError(Diagnostic(f"cannot write the drawing: {path} is a folder", code="draw-output",
+        raise ResinDrawError(Diagnostic("cannot write the drawing: this is a folder", path=str(path), code="draw-output",
                                         hint="give a file name such as circuit.svg"))
     parent = path.parent
     while not parent.exists() and parent != parent.parent:
