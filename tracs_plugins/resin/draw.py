@@ -33,6 +33,7 @@ FORMATS = {".svg": "svg", ".png": "png", ".dot": "dot", ".gv": "dot"}
 COPY_TERMINALS_ABOVE = 20  # internal nodes; above this, terminals are drawn once per edge
 MAX_NODE_LABEL = 30  # characters; longer labels end in an ellipsis (the dot output keeps them whole)
 MAX_EDGE_LABEL = 24
+MAX_DRAWN_NODES = 2_000  # decision nodes in an svg/png; past it the picture is no longer readable
 _CHAR_W = 0.068  # inches per character at 8 pt (DejaVu Sans, average)
 _NODE_H = 0.32
 _LAYER_GAP = 1.0
@@ -265,6 +266,7 @@ def _clip(box: Box, toward: tuple[float, float]) -> tuple[float, float]:
 
 
 _EDGE_FONT = 6.5
+_EDGE_COLOR = {False: "#404040", True: "#b0413e"}  # into false: red, dashed
 _EDGE_CHAR_W = _CHAR_W * _EDGE_FONT / 8
 
 
@@ -297,17 +299,38 @@ def _on_piece(piece: list[tuple[float, float]], t: float) -> tuple[float, float]
 
 
 class _Labels:
-    """Greedy edge-label placement: the first spot along the edge's first segment that overlaps
-    neither a box nor an earlier label (estimated text extents), else the nearest one to the source."""
+    """Greedy edge-label placement: the first spot along the edge's first piece that overlaps
+    neither a box nor an earlier label (estimated text extents), else the nearest one to the source.
+    Rectangles are kept in a grid of cells, so each test looks only at its neighbourhood."""
 
     _FRACTIONS = (0.42, 0.62, 0.25, 0.8)
+    _CELL = 0.5  # inches
 
     def __init__(self, lay: Layout) -> None:
-        self.taken: list[tuple[float, float, float, float]] = [
-            (b.x - b.w / 2, b.y - b.h / 2, b.x + b.w / 2, b.y + b.h / 2) for b in lay.boxes.values() if not b.dummy]
+        self.grid: dict[tuple[int, int], list[tuple[float, float, float, float]]] = {}
+        for b in lay.boxes.values():
+            if not b.dummy:
+                self._add((b.x - b.w / 2, b.y - b.h / 2, b.x + b.w / 2, b.y + b.h / 2))
 
-    def place(self, piece: list[tuple[float, float]], text: str) -> tuple[float, float]:
-        """A spot on ``piece`` (a line's two ends, or a cubic Bezier's four control points)."""
+    def _cells(self, rect: tuple[float, float, float, float]):
+        c = self._CELL
+        for i in range(int(rect[0] // c), int(rect[2] // c) + 1):
+            for j in range(int(rect[1] // c), int(rect[3] // c) + 1):
+                yield i, j
+
+    def _add(self, rect: tuple[float, float, float, float]) -> None:
+        for cell in self._cells(rect):
+            self.grid.setdefault(cell, []).append(rect)
+
+    def _free(self, rect: tuple[float, float, float, float]) -> bool:
+        for cell in self._cells(rect):
+            for r in self.grid.get(cell, ()):
+                if r[0] < rect[2] and rect[0] < r[2] and r[1] < rect[3] and rect[1] < r[3]:
+                    return False
+        return True
+
+    def place(self, piece: list[tuple[float, float]], text: str) -> tuple[float, float, tuple]:
+        """A spot on ``piece`` (a line's two ends, or a cubic Bezier's four control points), and its extent."""
         half_w, half_h = len(text) * _EDGE_CHAR_W / 2 + 0.03, 0.07
         drop = max(abs(piece[0][1] - piece[-1][1]), 1e-9)
         first = None
@@ -315,19 +338,35 @@ class _Labels:
             x, y = _on_piece(piece, min(1.0, f * (_LAYER_GAP - _NODE_H) / drop))
             rect = (x - half_w, y - half_h, x + half_w, y + half_h)
             first = first or (x, y, rect)
-            if not any(r[0] < rect[2] and rect[0] < r[2] and r[1] < rect[3] and rect[1] < r[3] for r in self.taken):
-                self.taken.append(rect)
-                return x, y
+            if self._free(rect):
+                self._add(rect)
+                return x, y, rect
         x, y, rect = first  # type: ignore[misc]
-        self.taken.append(rect)
-        return x, y
+        self._add(rect)
+        return x, y, rect
+
+
+def _arrowhead(tip: tuple[float, float], before: tuple[float, float]) -> list[tuple[float, float]]:
+    """A small filled triangle at ``tip`` pointing away from ``before``."""
+    dx, dy = tip[0] - before[0], tip[1] - before[1]
+    norm = max((dx * dx + dy * dy) ** 0.5, 1e-9)
+    ux, uy = dx / norm, dy / norm
+    length, half = 0.09, 0.035
+    bx, by = tip[0] - ux * length, tip[1] - uy * length
+    return [tip, (bx - uy * half, by + ux * half), (bx + uy * half, by - ux * half)]
 
 
 def render(lay: Layout, fmt: str, dpi: float | None = None) -> bytes:
-    """The layout drawn as SVG or PNG bytes (text stays text in SVG)."""
+    """The layout drawn as SVG or PNG bytes (text stays text in SVG).
+
+    Edges, arrowheads, boxes and label backgrounds are one collection each and texts
+    are figure texts (no per-artist clipping or limit updates): a thousand-node diagram
+    renders in seconds, not minutes.
+    """
     import matplotlib
+    from matplotlib.collections import PatchCollection, PathCollection, PolyCollection
     from matplotlib.figure import Figure
-    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+    from matplotlib.patches import FancyBboxPatch
     from matplotlib.path import Path as MplPath
 
     fig = Figure(figsize=(lay.width, lay.height))
@@ -335,9 +374,17 @@ def render(lay: Layout, fmt: str, dpi: float | None = None) -> bytes:
     ax.set_xlim(0, lay.width)
     ax.set_ylim(0, lay.height)
     ax.set_axis_off()
+    W, H = lay.width, lay.height
+
+    def text(x: float, y: float, s: str, **kw) -> None:
+        fig.text(x / W, y / H, s, ha="center", va="center", **kw)
+
     if lay.title:
-        ax.text(lay.width / 2, lay.height - 0.3, _cap(lay.title, 160), ha="center", va="center", fontsize=10)
+        text(W / 2, H - 0.3, _cap(lay.title, 160), fontsize=10)
     labels = _Labels(lay)
+    paths: dict[bool, list] = {False: [], True: []}
+    heads: dict[bool, list] = {False: [], True: []}
+    backgrounds: list = []
     for route in lay.routes:
         src, dst = lay.boxes[route.src], lay.boxes[route.dst]
         pts = list(route.points)
@@ -345,22 +392,29 @@ def render(lay: Layout, fmt: str, dpi: float | None = None) -> bytes:
         pts[-1] = _clip(dst, pts[-2])
         to_false = dst.kind == "false"
         vertices, codes = _smooth(pts)
-        arrow = FancyArrowPatch(path=MplPath(vertices, codes), arrowstyle="-|>", mutation_scale=8, linewidth=0.8,
-                                color="#b0413e" if to_false else "#404040", linestyle="--" if to_false else "-",
-                                shrinkA=0, shrinkB=0, zorder=1)
-        ax.add_patch(arrow)
+        paths[to_false].append(MplPath(vertices, codes))
+        heads[to_false].append(_arrowhead(vertices[-1], vertices[-2]))
         if route.edge.label:
-            text = _cap(route.edge.label, MAX_EDGE_LABEL)
-            x, y = labels.place(vertices[:4] if len(vertices) > 2 else vertices, text)
-            ax.text(x, y, text, fontsize=_EDGE_FONT, ha="center", va="center", zorder=3, color="#202020",
-                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.85})
-    for b in lay.boxes.values():
-        if b.dummy:
-            continue
-        fill = _FILL.get(b.kind) or _ROLE_FILL.get(b.role or "", "white")
-        ax.add_patch(FancyBboxPatch((b.x - b.w / 2, b.y - b.h / 2), b.w, b.h, boxstyle="round,pad=0,rounding_size=0.08",
-                                    fc=fill, ec="#303030", lw=0.8, zorder=2))
-        ax.text(b.x, b.y, b.label, ha="center", va="center", fontsize=8, zorder=4)
+            label = _cap(route.edge.label, MAX_EDGE_LABEL)
+            x, y, rect = labels.place(vertices[:4] if len(vertices) > 2 else vertices, label)
+            backgrounds.append([(rect[0], rect[1]), (rect[2], rect[1]), (rect[2], rect[3]), (rect[0], rect[3])])
+            text(x, y, label, fontsize=_EDGE_FONT, color=_EDGE_COLOR[to_false])
+    for to_false in (False, True):
+        style = "--" if to_false else "-"
+        ax.add_collection(PathCollection(paths[to_false], facecolors="none", edgecolors=_EDGE_COLOR[to_false],
+                                         linewidths=0.8, linestyles=style, zorder=1), autolim=False)
+        ax.add_collection(PolyCollection(heads[to_false], facecolors=_EDGE_COLOR[to_false], edgecolors="none",
+                                         zorder=1.5), autolim=False)
+    ax.add_collection(PolyCollection(backgrounds, facecolors="white", edgecolors="none", alpha=0.85, zorder=2),
+                      autolim=False)
+    shown = [b for b in lay.boxes.values() if not b.dummy]
+    patches = [FancyBboxPatch((b.x - b.w / 2, b.y - b.h / 2), b.w, b.h, boxstyle="round,pad=0,rounding_size=0.08")
+               for b in shown]
+    fills = [_FILL.get(b.kind) or _ROLE_FILL.get(b.role or "", "white") for b in shown]
+    ax.add_collection(PatchCollection(patches, facecolors=fills, edgecolors="#303030", linewidths=0.8, zorder=3),
+                      autolim=False)
+    for b in shown:
+        text(b.x, b.y, b.label, fontsize=8)
     buf = io.BytesIO()
     if dpi is None:  # PNG: 100 dpi, less for a very large figure (at most ~16,000 pixels a side)
         dpi = min(100.0, 16000.0 / max(lay.width, lay.height))
@@ -389,6 +443,12 @@ def draw_bytes(graph: DiagramGraph, fmt: str, terminals: str = "auto") -> bytes:
     """The file's bytes: Graphviz text for ``dot``, else the matplotlib rendering of :func:`layout`."""
     if fmt == "dot":
         return to_dot(graph).encode("utf-8")
+    nodes = sum(n.kind == "variable" for n in graph.nodes)
+    if nodes > MAX_DRAWN_NODES:
+        raise ResinDrawError(Diagnostic(
+            f"the diagram has {nodes} decision nodes, more than the {MAX_DRAWN_NODES} a readable {fmt} can show",
+            code="draw-size", hint="draw one agent class (--specialise is_bus) or one target (--target), or write "
+                                   "--format dot (any size) and render it with Graphviz"))
     return render(layout(graph, terminals), fmt)
 
 
