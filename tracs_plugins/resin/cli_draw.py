@@ -25,7 +25,10 @@ __all__ = ["register", "draw_command"]
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``draw`` sub-command to ``tracs rules`` (its handler is ``args.handler``)."""
     p = sub.add_parser("draw", help="draw the compiled decision diagram (svg, png or Graphviz dot)",
-                       description=__doc__.split("\n\n")[1] if __doc__ else None)
+                       description="Draw the compiled decision diagram of each target: one node per diagram node "
+                                   "(its source atom, or P(p) head@line for a clause coin), edges labelled with the "
+                                   "values they carry (intervals between the program's thresholds, true/false). "
+                                   "The format follows the extension (.svg, .png, .dot/.gv) or --format.")
     p.add_argument("files", nargs="+", metavar="RULES", help="a .resin path or a shipped program's name (all, ...)")
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="circuit.svg, circuit.png or circuit.dot")
     p.add_argument("--format", choices=("svg", "png", "dot"), help="override the format the extension gives")
