@@ -365,3 +365,24 @@ def test_cli_mistakes_are_one_line_and_exit_2(args: list[str], message: str, tmp
     err = capsys.readouterr().err.strip()
     assert err.startswith("tracs rules draw: error: ") and message in err and "\n" not in err
     assert not (tmp_path / "c.svg").exists()
+
+
+def test_a_constant_target_is_drawn_as_its_terminal(tmp_path: Path) -> None:
+    program = compile_program('landscape if not is_bus.\nlandscape -> target("/landscape").\n')
+    graph = _graph(program, specialisation(program.diagram, "bus"))
+    assert [(e.src, e.dst) for e in graph.edges] == [("target:landscape", "false")]
+    assert write_drawing(graph, tmp_path / "c.svg") == "svg"
+    assert ET.parse(tmp_path / "c.svg").getroot().tag.endswith("svg")
+    assert _graph(program, specialisation(program.diagram, "cyclist")).edges[0].dst == "true"
+
+
+def test_too_large_for_a_picture_is_refused_but_dot_is_written(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    program = load_rules("all")
+    graph = _graph(program)
+    monkeypatch.setattr(draw_mod, "MAX_DRAWN_NODES", 100)
+    with pytest.raises(ResinDrawError, match="179 decision nodes, more than the 100") as info:
+        write_drawing(graph, tmp_path / "c.png")
+    assert "--specialise" in (info.value.hint or "")
+    assert not (tmp_path / "c.png").exists()
+    assert write_drawing(graph, tmp_path / "c.dot") == "dot"
