@@ -195,12 +195,38 @@ def _order(layers: list[list[str]], up: dict, down: dict, sweeps: int) -> list[l
                 return (sum(ns) / len(ns) if ns else float(old[b]) * len(ref) / max(len(old), 1), old[b])
 
             current[r] = sorted(current[r], key=key)
+        _transpose(current, up, down)
         count = _count_crossings(current, down)
         if count < best_count:
             best, best_count = [list(layer) for layer in current], count
         if best_count == 0:
             break
     return best
+
+
+def _pair_crossings(u: str, v: str, up: dict, down: dict, above: dict, below: dict) -> int:
+    """Crossings between the edges of ``u`` and ``v`` (neighbours in a layer) with ``u`` on the left."""
+    count = 0
+    for links, pos in ((up, above), (down, below)):
+        pv = [pos[n] for n in links[v]]
+        count += sum(1 for n in links[u] for b in pv if pos[n] > b)
+    return count
+
+
+def _transpose(layers: list[list[str]], up: dict, down: dict, rounds: int = 4) -> None:
+    """Swap neighbours in a layer while that removes crossings (every edge spans one layer)."""
+    for _ in range(rounds):
+        improved = False
+        for r, layer in enumerate(layers):
+            above = {b: i for i, b in enumerate(layers[r - 1])} if r > 0 else {}
+            below = {b: i for i, b in enumerate(layers[r + 1])} if r + 1 < len(layers) else {}
+            for i in range(len(layer) - 1):
+                u, v = layer[i], layer[i + 1]
+                if _pair_crossings(u, v, up, down, above, below) > _pair_crossings(v, u, up, down, above, below):
+                    layer[i], layer[i + 1] = v, u
+                    improved = True
+        if not improved:
+            return
 
 
 def _isotonic(values: list[float]) -> list[float]:
