@@ -3,9 +3,9 @@
 Graphviz is not a dependency, so the layout is our own, in the Sugiyama style: one layer
 per diagram variable (the diagram is ordered, so every edge points down), long edges
 routed through one bend point per layer they cross, node order within a layer by
-barycenter sweeps (the order with the fewest crossings kept), and x positions the
-least-squares fit to each node's neighbours under the no-overlap constraints (an
-isotonic regression, solved exactly). The figure is sized by the widest layer, so a
+barycenter sweeps and neighbour swaps (the order with the fewest crossings kept), and
+x positions the least-squares fit to each node's neighbours under the no-overlap
+constraints (an isotonic regression, solved exactly). The figure is sized by the widest layer, so a
 large diagram stays legible when zoomed rather than shrinking its text.
 
 Edges into ``true``/``false`` would converge from every layer onto two boxes; with
