@@ -289,3 +289,13 @@ def test_new_syntax_errors(text: str) -> None:
     with pytest.raises(ResinSyntaxError) as info:
         compile_program(text)
     assert info.value.line == 1 and info.value.column is not None
+
+
+def test_draw_names_categorical_and_pair_values() -> None:
+    from tracs_plugins.resin.diagram_graph import value_label, variable_label
+
+    prog = compile_program('{sunny, rainy} <- source("/w", Categorical).\nx <- source("/x", Density).\n'
+                           'y <- source("/y", Density).\nok if sunny.\nok if rainy and x > y.\nok -> target("/ok").')
+    labels = {variable_label(prog.diagram, i): [value_label(v, j) for j in range(v.arity)]
+              for i, v in enumerate(prog.diagram.variables)}
+    assert labels == {"{sunny, rainy}": ["sunny", "rainy"], "x vs y": ["< y", "= y", "> y"]}
