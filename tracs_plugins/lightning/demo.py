@@ -40,20 +40,16 @@ from pathlib import Path
 from typing import Any
 
 from tracs_plugins.config_io import ConfigError
-from tracs_plugins.errors import TracsError
 from tracs_plugins.files import atomic_write_text
 from tracs_plugins.lightning.demo_config import STAGES, DemoConfig, load_demo_config
 from tracs_plugins.lightning.demo_report import compare_table, report, report_draws
+from tracs_plugins.lightning.demo_state import DemoError, DemoState
 from tracs_plugins.runtime import configure_threads, quiet_libraries
 
 __all__ = ["main", "build_parser", "STAGES"]
 
 logger = logging.getLogger(__name__)
 
-
-
-class DemoError(TracsError, RuntimeError):
-    """A demo stage that cannot run; the message names the stage and what to do."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,26 +80,6 @@ def choose_run_dir(args: argparse.Namespace) -> Path:
         return existing[-1]
     stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
     return args.runs / f"demo-{stamp}"
-
-
-class DemoState:
-    """Finished stages and their outputs, in ``<run>/demo_state.json`` (rewritten atomically)."""
-
-    def __init__(self, run_dir: Path) -> None:
-        self.path = run_dir / "demo_state.json"
-        self.data: dict[str, Any] = {}
-        if self.path.exists():
-            try:
-                self.data = json.loads(self.path.read_text(encoding="utf-8"))
-            except json.JSONDecodeError as exc:
-                raise DemoError(f"{self.path}: corrupt ({exc}); delete it to redo every stage") from exc
-
-    def done(self, stage: str) -> dict[str, Any] | None:
-        return self.data.get("stages", {}).get(stage)
-
-    def finish(self, stage: str, outputs: dict[str, Any], seconds: float) -> None:
-        self.data.setdefault("stages", {})[stage] = {**outputs, "seconds": round(seconds, 1)}
-        atomic_write_text(self.path, json.dumps(self.data, indent=2, sort_keys=True, default=str) + "\n")
 
 
 # -- stages --------------------------------------------------------------------------------

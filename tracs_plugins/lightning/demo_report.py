@@ -6,13 +6,11 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from tracs_plugins.files import atomic_write_text
 from tracs_plugins.lightning.demo_config import STAGES
-
-if TYPE_CHECKING:
-    from tracs_plugins.lightning.demo import DemoState
+from tracs_plugins.lightning.demo_state import DemoState
 
 __all__ = ["compare_table", "report", "report_draws", "summary_table"]
 
