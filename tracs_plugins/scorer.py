@@ -197,17 +197,9 @@ class TraCSScorer:
         sources = self._sources(scene_or_features, trajectories, history)
         return self._evaluate(sources, tuple(trajectories.shape[:2]))
 
-    def score(self, scenes: Sequence[Any], forecast: Forecast, w: Any = None) -> Scores:
-        """TraCS scores for a batch; ``scenes[b]`` must be the scene of ``forecast.scenario_id[b]``.
-
-        The StaR Map runs per scene (each has its own map); the compiled program is
-        evaluated once for all ``B x K x T`` states of the batch.
-
-        Args:
-            scenes: one loaded scene (or ``SceneFeatures``) per forecast row.
-            forecast: the backbone's batch (trajectories in the global frame).
-            w: fusion weight, scalar or ``[B]``; None skips the fusion.
-        """
+    def forecast_sources(self, scenes: Sequence[Any], forecast: Forecast) -> list[dict[str, Any]]:
+        """Per scene, the source values ``[K, T]`` :meth:`score` evaluates the program on (the agent
+        selection applied to the forecast's other agents, the StaR Map run on each scene)."""
         if len(scenes) != forecast.batch_size:
             raise ScorerError(
                 f"Expected one scene per forecast row ({forecast.batch_size}) but got {len(scenes)} scenes"
@@ -226,6 +218,20 @@ class TraCSScorer:
             if forecast.other_agents is not None and hasattr(scene, "static_map"):
                 features = self.scene_features(scene, forecast, b)
             per_scene.append(self._sources(features, forecast.trajectories[b]))
+        return per_scene
+
+    def score(self, scenes: Sequence[Any], forecast: Forecast, w: Any = None) -> Scores:
+        """TraCS scores for a batch; ``scenes[b]`` must be the scene of ``forecast.scenario_id[b]``.
+
+        The StaR Map runs per scene (each has its own map); the compiled program is
+        evaluated once for all ``B x K x T`` states of the batch.
+
+        Args:
+            scenes: one loaded scene (or ``SceneFeatures``) per forecast row.
+            forecast: the backbone's batch (trajectories in the global frame).
+            w: fusion weight, scalar or ``[B]``; None skips the fusion.
+        """
+        per_scene = self.forecast_sources(scenes, forecast)
         b, k, t = forecast.trajectories.shape[:3]
         point = self._evaluate(_stack_sources(per_scene), (b, k, t)).to(forecast.trajectories.device)
         symbolic = trajectory_scores(point, eps=self.eps)

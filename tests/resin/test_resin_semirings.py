@@ -74,6 +74,8 @@ def test_critical_atoms_match_brute_force(text: str, v1: dict, v2: dict) -> None
             for v in range(var.arity):
                 want = table.probability({var.key: v})
                 assert got.conditional[k, v, i] == pytest.approx(want, abs=1e-9)
+                assert got.value_probability[k, v, i] == pytest.approx(table.weights[table.names.index(var.key)][v],
+                                                                       abs=1e-12)
                 if abs(p - 0.5) > 1e-9 and abs(want - 0.5) > 1e-9:
                     assert bool(got.flips[k, v, i]) == ((want >= 0.5) != (p >= 0.5))
             assert np.isnan(got.conditional[k, var.arity:, i]).all()
@@ -150,7 +152,7 @@ def test_intervals_clauses_and_criticals_are_described() -> None:
                                                                       "d > 10"]
     c = critical_atoms(program, values)
     assert not c.verdict[0]
-    facts = dict(c.describe(program, 0))
+    facts = {fact: after for fact, after, _ in c.describe(program, 0)}
     assert facts["d < 5"] == pytest.approx(1.0)
     # fired: t holds wherever d <= 7 or d > 10
     assert facts["P(0.3) clause for t (line 5) fired"] == pytest.approx(0.5 + 0.5 * math.erfc(1.5 / math.sqrt(2)))
@@ -201,10 +203,14 @@ def test_paper_conjunction_batched_over_many_points() -> None:
 # ---------------------------------------------------------------- pyresin
 def _pyresin(code: str, values: dict, semiring: str) -> np.ndarray:
     resin = pytest.importorskip("resin")
-    n = len(next(iter(values.values())))
+    first = next(iter(values.values()))
+    n = len(first.mean if isinstance(first, Normal) else first)
     engine = resin.Resin.compile(code, value_size=n, semiring=semiring)
     for topic, v in values.items():
-        engine.make_writer(topic).write(list(v))
+        if isinstance(v, Normal):
+            engine.make_writer(topic).write("normal", [list(v.mean), list(v.std)])
+        else:
+            engine.make_writer(topic).write(list(v))
     time.sleep(0.2)  # pyresin's writers deliver asynchronously
     return np.asarray(next(iter(engine.get_reactive_circuit().full_update().values())))
 
@@ -241,3 +247,22 @@ def test_max_product_and_weakest_fact_agree_with_pyresin(code: str) -> None:
     np.testing.assert_allclose(program.evaluate(data), crit[0], atol=1e-7)
     np.testing.assert_allclose(ours.probability, crit[1], atol=1e-7)
     np.testing.assert_allclose(ours.weakest_probability, crit[3], atol=1e-7)
+
+
+def test_max_product_on_a_density_agrees_with_pyresin() -> None:
+    """Intervals of one Density: the MPE is the most probable interval where the target holds."""
+    code = """
+d <- source("/d", Density).
+a <- source("/a", Probability).
+t if d < 5 and a.
+t if d > 10.
+t -> target("/t").
+"""
+    rng = np.random.default_rng(3)
+    n = 64
+    d = Normal(rng.uniform(0, 15, n), rng.uniform(0.5, 4, n))
+    a = rng.uniform(0.02, 0.98, n)
+    program = compile_program(code)
+    ours = most_probable(program, {"d": d, "a": a})
+    theirs = _pyresin(code, {"/d": d, "/a": a}, "MaxProduct")
+    np.testing.assert_allclose(ours.probability, theirs, atol=1e-6)

@@ -140,13 +140,17 @@ def _fig4(run: ReportRun, out: Path, scenarios: Sequence[str], metric: str, pred
         data = out / f"{stem}.csv"
         save_csv(case.modes, data)
         save_csv(case.states, out / f"{stem}_states.csv")
+        save_csv(case.explanation, out / f"{stem}_explain.csv")
         made.append({"key": stem, "scenario_id": sid, "title": f"Fig. 4 - case study {sid} ({run.name})", "png": png,
-                     "csv": data,
+                     "csv": data, "explain": case.explanation_lines,
                      "caption": f"Map (lanes by type, crossings, drivable area), the candidates coloured by their "
                                 "TraCS score, the ground truth, mode probabilities before and after fusion, P(C) "
                                 "per predicted state and the rule components' least compliant state (recomputed "
                                 f"with TraCSScorer; largest difference to the stored TraCS score "
-                                f"{case.max_score_difference:.1e}). Per-state data: {stem}_states.csv."})
+                                f"{case.max_score_difference:.1e}). Per-state data: {stem}_states.csv. Below: what "
+                                "decided each candidate's score (`tracs rules explain`: its least compliant state, "
+                                "the most probable violation there and the change that would flip the verdict "
+                                f"P(C) >= 0.5); two states per candidate in {stem}_explain.csv."})
     return made
 
 

@@ -16,7 +16,7 @@ component *fails* on a candidate where its least compliant state has ``P(C) < 0.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,10 @@ class CaseStudy:
     max_score_difference: float
     base_metric: float
     tracs_metric: float
+    #: per mode its decisive states and atoms (:func:`tracs_plugins.explain.explanation_frame`)
+    explanation: pd.DataFrame = field(default_factory=pd.DataFrame)
+    #: one sentence per mode (:func:`tracs_plugins.explain.summary_lines`)
+    explanation_lines: list[str] = field(default_factory=list)
 
 
 def rule_components(rules: list[str]) -> dict[str, list[str]]:
@@ -143,10 +147,24 @@ def compute_case(run: ReportRun, scenario_id: str, trajectories: np.ndarray, met
         "y": traj[..., 1].reshape(-1), "compliance": point.reshape(-1),
     })
     has = f"base_{metric}" in r.columns
+    explanation, lines = _explain(rules, settings, scene, forecast, point, symbolic, p_base, dt)
     return CaseStudy(scenario_id, str(r["agent_class"][i]), scene, traj, modes, states, list(components),
                      float(np.abs(symbolic - np.asarray(r["p_symbolic"][i], dtype=np.float64)).max()),
                      float(r[f"base_{metric}"][i]) if has else np.nan,
-                     float(r[f"tracs_{metric}"][i]) if has else np.nan)
+                     float(r[f"tracs_{metric}"][i]) if has else np.nan, explanation, lines)
+
+
+def _explain(rules: list[str], settings: dict[str, Any], scene: Any, forecast: Any, point: np.ndarray,
+             symbolic: np.ndarray, p_base: np.ndarray, dt: float) -> tuple[pd.DataFrame, list[str]]:
+    """The decisive states and atoms of each candidate (``tracs rules explain``'s), from the scorer's own sources."""
+    from tracs_plugins.explain import explain_trajectories, explanation_frame, summary_lines
+    from tracs_plugins.scorer import TraCSScorer
+
+    scorer = TraCSScorer(rules, **settings)
+    sources = scorer.forecast_sources([scene], forecast)[0]
+    modes = explain_trajectories(scorer.program, sources, point, scorer.eps, scorer.target, states=2, critical=3,
+                                 dt=dt, scores=symbolic, p_base=p_base / p_base.sum())
+    return explanation_frame(modes), summary_lines(modes)
 
 
 def draw_scene_map(ax, scene) -> list:  # noqa: ANN001

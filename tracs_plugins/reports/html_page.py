@@ -78,6 +78,9 @@ def write_index(out: Path, title: str, table1: pd.DataFrame, metrics: Sequence[s
         parts.append(f"<h2>{html.escape(str(fig['title']))}</h2><figure><img src='{html.escape(png)}' "
                      f"alt='{html.escape(str(fig['title']))}'><figcaption>{html.escape(str(fig['caption']))} "
                      f"Data: <a href='{html.escape(data)}'>{html.escape(data)}</a>.</figcaption></figure>")
+        if fig.get("explain"):  # the case study's explanation: one line per candidate
+            parts.append("<ul class='note'>" + "".join(f"<li>{html.escape(str(line))}</li>"
+                                                       for line in fig["explain"]) + "</ul>")
     if notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>")
     parts.append("</body></html>\n")

@@ -146,7 +146,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="e.g. 'over(drivable_area)=0.7', 'distance(crossing)=N(6,2)', speed=3, is_bus=1")
     p_eval.add_argument("--target", help="target atom or topic (default: every target)")
     sub.add_parser("list", help="the shipped rule programs (usable by name wherever a rules file is asked for)")
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    sub.add_parser("explain", add_help=False, help="the states and atoms that decided a scenario's scores "
+                                                   "(`tracs rules explain RULES SCENARIO_DIR [--cache DIR]`)")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["explain"]:  # its own parser (tracs_plugins/resin/cli_explain.py)
+        from .cli_explain import main as explain_main
+
+        return explain_main(argv[1:])
+    args = parser.parse_args(argv)
     return {"check": _check, "eval": _eval, "list": _list}[args.command](args)
 
 

@@ -294,6 +294,7 @@ class Critical:
         verdict: ``shape`` bool, ``probability >= threshold``.
         conditional: ``[len(variables), max arity, *shape]`` P(target | X = v) (NaN past a variable's arity).
         flips: same shape, bool: fixing ``X = v`` changes the verdict.
+        value_probability: same shape, P(X = v) under the given distributions (how likely the change is).
     """
 
     target: str
@@ -303,19 +304,22 @@ class Critical:
     verdict: np.ndarray
     conditional: np.ndarray
     flips: np.ndarray
+    value_probability: np.ndarray
 
     @property
     def critical(self) -> np.ndarray:
         """``[len(variables), *shape]`` bool: some value of the variable flips the verdict."""
         return self.flips.any(axis=1)
 
-    def describe(self, program: CompiledProgram, index: int | tuple[int, ...]) -> list[tuple[str, float]]:
-        """The flipping changes at one point, ``(fact, P(target) after)``, largest change of P first."""
+    def describe(self, program: CompiledProgram, index: int | tuple[int, ...]) -> list[tuple[str, float, float]]:
+        """The flipping changes at one point, ``(fact, P(target) after, P(fact))``: the most probable
+        facts first (a change the inputs already make likely explains more), then the largest change of P."""
         idx = tuple(np.atleast_1d(index))
         p = float(self.probability[idx])
-        out = [(describe_value(program, var, v), float(self.conditional[(k, v, *idx)]))
+        out = [(describe_value(program, var, v), float(self.conditional[(k, v, *idx)]),
+                float(self.value_probability[(k, v, *idx)]))
                for k, var in enumerate(self.variables) for v in range(var.arity) if self.flips[(k, v, *idx)]]
-        return sorted(out, key=lambda item: -abs(item[1] - p))
+        return sorted(out, key=lambda item: (-round(item[2], 12), -abs(item[1] - p), item[0]))
 
 
 def critical_atoms(program: CompiledProgram, sources: Mapping[str, Any], target: str | None = None,
@@ -346,6 +350,7 @@ def critical_atoms(program: CompiledProgram, sources: Mapping[str, Any], target:
             slots.append((k, i))
     tape = Tape.build(exprs, outputs)
     results = np.empty((len(outputs), n))
+    likely = np.full((len(support), arity, n), np.nan)
     registers = [np.empty(min(BLOCK, max(n, 1))) for _ in range(tape.n_registers)]
     for start in range(0, n, BLOCK):
         stop = min(start + BLOCK, n)
@@ -353,6 +358,8 @@ def critical_atoms(program: CompiledProgram, sources: Mapping[str, Any], target:
                  for k, v in env.items()}
         for j, out in enumerate(run_tape(tape, block, registers, stop - start)):
             results[j, start:stop] = out
+        for k, var in enumerate(variables):
+            likely[k, :var.arity, start:stop] = value_weights(var, block, stop - start)
     probability = results[0]
     conditional = np.full((len(support), arity, n), np.nan)
     for j, (k, i) in enumerate(slots):
@@ -361,7 +368,8 @@ def critical_atoms(program: CompiledProgram, sources: Mapping[str, Any], target:
     flips = (conditional >= threshold) != verdict[None, None]
     flips &= ~np.isnan(conditional)
     return Critical(key, float(threshold), variables, probability.reshape(shape), verdict.reshape(shape),
-                    conditional.reshape((len(support), arity, *shape)), flips.reshape((len(support), arity, *shape)))
+                    conditional.reshape((len(support), arity, *shape)), flips.reshape((len(support), arity, *shape)),
+                    likely.reshape((len(support), arity, *shape)))
 
 
 def evaluate_semiring(program: CompiledProgram, sources: Mapping[str, Any], semiring: str = "probability",
