@@ -135,6 +135,26 @@ def test_fig4_case_studies_recompute_the_runs_scores(report_runs) -> None:
     assert np.abs(pa - pb).max() > 1e-3
 
 
+def test_fig4_case_studies_explain_each_candidates_score(report_runs) -> None:
+    """The case study's explanation (tracs rules explain's) describes the very per-state P(C) of the figure."""
+    out = report_runs.report.out
+    figures = [f for f in report_runs.report.figures if f["key"].startswith("fig4")]
+    assert figures
+    for fig in figures:
+        stem = fig["key"]
+        states = pd.read_csv(out / f"{stem}_states.csv")
+        explain = pd.read_csv(out / f"{stem}_explain.csv")
+        k = int(states["mode"].max())
+        assert sorted(set(explain["mode"])) == list(range(1, k + 1)) and len(fig["explain"]) == k
+        for mode, rows in explain.groupby("mode"):
+            p = states.loc[states["mode"] == mode, "compliance"].to_numpy()
+            assert rows["step"].tolist() == (np.argsort(p, kind="stable")[:2] + 1).tolist()
+            np.testing.assert_allclose(rows["p"], np.sort(p)[:2], atol=1e-12)
+        assert all(line.startswith(f"τ{m}: ") for m, line in zip(range(1, k + 1), fig["explain"], strict=True))
+        html = (out / "index.html").read_text(encoding="utf-8")
+        assert "least compliant at step" in html
+
+
 def test_table1_has_every_run_and_their_means(report_runs) -> None:
     table = pd.read_csv(report_runs.report.out / "table1.csv")
     assert list(dict.fromkeys(table["backbone"])) == ["ToyA", "ToyB"]

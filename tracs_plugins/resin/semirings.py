@@ -26,7 +26,7 @@ array operation over all points (in blocks of :data:`BLOCK` points); never a loo
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -175,11 +175,22 @@ class MostProbable:
                 for k, var in enumerate(self.variables)]
 
 
-def _first_max(cands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(lowest index within TIE_RTOL of the max along axis 0, its value)."""
-    top = cands.max(axis=0)
-    best = np.argmax(cands >= top * (1.0 - TIE_RTOL), axis=0)
-    return best, np.take_along_axis(cands, best[None], axis=0)[0]
+def _first_max(cands: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest index within TIE_RTOL of the max over ``cands``, its value), per point.
+
+    A loop over the few candidates with elementwise operations (argmax along a short first
+    axis is several times slower)."""
+    top = cands[0]
+    for c in cands[1:]:
+        top = np.maximum(top, c)
+    floor = top * (1.0 - TIE_RTOL)
+    best = np.full(top.shape, len(cands) - 1, dtype=np.int64)
+    value = np.array(cands[-1], dtype=np.float64, copy=True)
+    for i in range(len(cands) - 2, -1, -1):  # downwards, so the lowest qualifying index is written last
+        hit = np.greater_equal(cands[i], floor)
+        np.copyto(best, i, where=hit)
+        np.copyto(value, cands[i], where=hit)
+    return best, value
 
 
 class _Skips:
@@ -218,8 +229,7 @@ def _mpe_block(mdd: Any, root: int, level: dict[int, int], weights: list[np.ndar
         k = level[mdd.var[u]]
         children = mdd.children[u]
         kids[local[u], :len(children)] = [local[c] for c in children]
-        cands = np.stack([weights[k][i] * skips(k, int(depth[local[c]])) * value[c]
-                          for i, c in enumerate(children)])
+        cands = [weights[k][i] * skips(k, int(depth[local[c]])) * value[c] for i, c in enumerate(children)]
         choice[local[u]], value[u] = _first_max(cands)
     probability = skips(-1, int(depth[local[root]])) * value[root]
     assignment = np.empty((big_k, n), dtype=np.int64)
