@@ -266,3 +266,24 @@ t -> target("/t").
     ours = most_probable(program, {"d": d, "a": a})
     theirs = _pyresin(code, {"/d": d, "/a": a}, "MaxProduct")
     np.testing.assert_allclose(ours.probability, theirs, atol=1e-6)
+
+
+def test_pyresin_maximises_atoms_outside_the_support_we_leave_them_out() -> None:
+    """The documented difference: pyresin's MaxProduct also maximises sources the target does not depend on."""
+    code = OR_PROGRAM.replace("t if b.", "u if b.")  # t = a; b only feeds u
+    a, b = np.array([0.9, 0.3, 0.7]), np.array([0.6, 0.2, 0.5])
+    ours = most_probable(compile_program(code), {"a": a, "b": b})
+    assert [v.key for v in ours.variables] == ["a"]
+    np.testing.assert_allclose(ours.probability, a)  # t true needs a
+    theirs = _pyresin(code, {"/a": a, "/b": b}, "MaxProduct")
+    np.testing.assert_allclose(theirs, ours.probability * np.maximum(b, 1 - b), atol=1e-7)
+
+
+def test_torch_inputs_give_the_numpy_answers() -> None:
+    torch = pytest.importorskip("torch")
+    program = compile_program(OR_PROGRAM)
+    a, b = np.array([0.9, 0.3]), np.array([0.6, 0.8])
+    m_np = most_probable(program, {"a": a, "b": b}, value=False)
+    m_t = most_probable(program, {"a": torch.tensor(a, requires_grad=True), "b": torch.tensor(b)}, value=False)
+    np.testing.assert_array_equal(m_np.probability, m_t.probability)
+    np.testing.assert_array_equal(m_np.assignment, m_t.assignment)
