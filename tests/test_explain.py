@@ -106,3 +106,6 @@ def test_cli_errors_are_one_line(real_scenario_dir: Path, tmp_path: Path, capsys
     assert len(err) == 1 and "no chunks" in err[0]
     assert main(["rules", "explain", "all", str(tmp_path / "nowhere")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert main(["rules", "explain", "all", str(real_scenario_dir), "--target", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0]

@@ -182,7 +182,7 @@ def _forecast(scene: Any, trajectories: np.ndarray, probabilities: np.ndarray, o
                     torch.zeros(1, 1), torch.zeros(1, 1), other_agents=other)
 
 
-def _cache_row(cache: str | Path, scenario_id: str) -> tuple[Any, int]:
+def _cache_row(cache: str | Path, scenario_id: str) -> Any:
     from tracs_plugins.cache import load_cache
 
     cached = load_cache(cache)
@@ -191,32 +191,33 @@ def _cache_row(cache: str | Path, scenario_id: str) -> tuple[Any, int]:
         raise ExplainError(f"{cache}: the prediction cache has no scenario {scenario_id!r} "
                            f"({len(ids)} scenarios, e.g. {', '.join(ids[:3])}); give the cache of this scenario's split")
     i = ids.index(scenario_id)
-    return cached.forecast.rows(i, i + 1), int(cached.manifest.get("num_history_steps") or 0)
+    return cached.forecast.rows(i, i + 1)
 
 
 def explain_scenario(rules: str | Sequence[str], scenario_dir: str | Path, cache: str | Path | None = None,
                      starmap: Any = None, eps: float = DEFAULT_EPS, agent_selection: Any = None,
                      num_history_steps: int | None = None, others: str = "truth", states: int = 3,
-                     critical: int = 5, recorded: bool = True) -> ScenarioExplanation:
+                     critical: int = 5, recorded: bool = True, target: str | None = None) -> ScenarioExplanation:
     """Explain the recorded future of ``scenario_dir``'s focal agent and, with ``cache``, each of its K modes.
 
     Settings as :class:`~tracs_plugins.scorer.TraCSScorer`'s (give the run's to explain the run's scores).
     ``others``: the other agents of the recorded future, ``"truth"`` (recorded) or ``"extrapolate"``.
     """
     from tracs_plugins.audit.run import truth_other_agents
+    from tracs_plugins.cache import read_manifest
     from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
     from tracs_plugins.scene import load_scene
     from tracs_plugins.scorer import TraCSScorer
 
     folder = Path(scenario_dir)
-    row, cache_history = (None, 0) if cache is None else _cache_row(cache, folder.name)
+    cache_history = 0 if cache is None else int(read_manifest(cache).get("num_history_steps") or 0)
     history = int(num_history_steps or cache_history or AV2_HISTORY_STEPS)
     scene = load_scene(folder, history)
-    if row is not None and str(row.scenario_id[0]) != str(scene.scenario_id):  # pragma: no cover - folder name = id
-        raise ExplainError(f"{folder}: scenario {scene.scenario_id} is not the cache's {row.scenario_id[0]}")
+    row = None if cache is None else _cache_row(cache, str(scene.scenario_id))
     rules_list = [r.strip() for r in rules.split(",")] if isinstance(rules, str) else list(rules)
-    scorer = TraCSScorer(rules_list, starmap=starmap, eps=eps, agent_selection=agent_selection)
-    target = scorer.target or scorer.program.targets[0]
+    scorer = TraCSScorer(rules_list, starmap=starmap, eps=eps, agent_selection=agent_selection, target=target)
+    target = scorer.program._target(scorer.target) if hasattr(scorer.program, "_target") else \
+        (scorer.target or scorer.program.targets[0])
     dt = float(getattr(scorer.starmap_config, "dt", AV2_DT) or AV2_DT)
     modes: list[ModeExplanation] = []
     future = np.asarray(scene.focal_future, dtype=np.float64)

@@ -32,6 +32,8 @@ def _parser() -> argparse.ArgumentParser:
                         "--config: the TraCS authors' filter, as the audit), the authors' filter, or every agent")
     p.add_argument("--others", choices=["truth", "extrapolate"], default="truth",
                    help="other agents for the recorded future: their recorded futures (default) or extrapolation")
+    p.add_argument("--target", default=None, help="the program target (atom or topic) to explain; default: the "
+                                                  "program's first, as the scorer's")
     p.add_argument("--eps", type=float, default=None, help="eq. 3's clamp (default: the config's, else 1e-6)")
     p.add_argument("--states", type=int, default=3, help="decisive (least compliant) states per mode (default 3)")
     p.add_argument("--critical", type=int, default=4, help="critical changes listed per state (default 4)")
@@ -103,8 +105,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.agent_selection == "all":
         settings["agent_selection"] = None
     settings = {k: v for k, v in settings.items() if v is not None}
-    explanation = explain_scenario(args.rules, args.scenario_dir, cache=args.cache, others=args.others,
-                                   states=args.states, critical=args.critical, **settings)
+    from tracs_plugins.errors import TracsError
+
+    try:
+        explanation = explain_scenario(args.rules, args.scenario_dir, cache=args.cache, others=args.others,
+                                       states=args.states, critical=args.critical, target=args.target, **settings)
+    except TracsError:
+        raise  # one line from the `tracs` entry point
+    except (ValueError, FileNotFoundError) as exc:  # a wrong target or setting: one line, exit 2
+        print(f"tracs rules explain: error: {exc}", file=sys.stderr)
+        return 2
     if args.format == "json":
         print(json.dumps(explanation.to_dict(), indent=2))
         return 0
