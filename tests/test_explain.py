@@ -109,3 +109,42 @@ def test_cli_errors_are_one_line(real_scenario_dir: Path, tmp_path: Path, capsys
     assert main(["rules", "explain", "all", str(real_scenario_dir), "--target", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope" in err[0]
+
+
+def test_explain_trajectories_on_a_toy_program() -> None:
+    """No scene needed: decisive states, shares, the separating facts and the impossible-compliance case."""
+    from tracs_plugins.explain import explain_trajectories, explanation_frame, summary_lines
+    from tracs_plugins.resin import compile_program
+    from tracs_plugins.sources import Normal
+
+    program = compile_program("""
+    ok if over(drivable_area) and distance(crossing) >= 5.
+    ok if over(drivable_area) and speed <= 5.
+    landscape if ok.
+    landscape -> target("/landscape").""")
+    over = np.array([[0.9, 0.9, 0.2, 0.9], [0.9, 0.9, 0.9, 0.9]])
+    dist = Normal(np.array([[9.0, 4.0, 9.0, 9.0], [1.0, 1.0, 1.0, 1.0]]), np.array([[0.5] * 4, [0.0] * 4]))
+    speed = np.array([[10.0, 10.0, 10.0, 3.0], [10.0, 10.0, 10.0, 10.0]])
+    sources = {"over(drivable_area)": over, "distance(crossing)": dist, "speed": speed}
+    point = np.asarray(program.evaluate(sources))
+    modes = explain_trajectories(program, sources, point, states=2, critical=2, dt=0.1, scores=[0.7, 0.3])
+    first, second = modes
+    assert [s.step for s in first.states] == [2, 3]  # P = 0.9 * P(d >= 5 | N(4, .5)) ~ 0.02, then 0.2
+    shares = -np.log(np.clip(point[0], 1e-6, 1))
+    assert first.states[0].share == pytest.approx(shares[1] / shares.sum())
+    # step 2: the violation and the compliant world differ only in the distance interval
+    assert first.states[0].violation == ["distance(crossing) < 5 [N(4, 0.5)]"]
+    assert first.states[0].compliant == ["distance(crossing) >= 5 [N(4, 0.5)]"]
+    assert first.states[0].critical[0][0] == "distance(crossing) >= 5"
+    # step 3: off the drivable area is the violation
+    assert first.states[1].violation == ["not over(drivable_area) [0.2]"]
+    # mode 2: the crossing is certainly near and the speed certainly high: no world complies,
+    # the facts named are those whose change would flip the verdict
+    st = second.states[0]
+    assert st.compliant_p == 0.0 and st.compliant == []
+    assert set(st.violation) == {"distance(crossing) < 5 [N(1, 0)]", "speed > 5 [10]"}
+    assert {fact for fact, _, _ in st.critical} <= {"distance(crossing) >= 5", "speed <= 5"}
+    frame = explanation_frame(modes)
+    assert len(frame) == 4 and list(frame["mode"]) == [1, 1, 2, 2]
+    lines = summary_lines(modes)
+    assert lines[0].startswith("τ1: TraCS score 0.700") and "step 2 (0.2 s)" in lines[0]
