@@ -38,6 +38,7 @@ from tracs_plugins.sources import Normal
 from .backend_numpy import run_tape
 from .circuit import DiagramArithmetic, Expressions, Tape
 from .compiler import Variable
+from .diagram_graph import value_label
 from .errors import Diagnostic, ResinEvaluationError
 from .mdd import FALSE, TRUE
 from .program import CompiledProgram
@@ -112,10 +113,6 @@ def value_weights(var: Variable, env: Mapping[str, Any], n: int) -> np.ndarray:
                                                                 "variables"))
 
 
-def _fmt(x: float) -> str:
-    return f"{x:g}"
-
-
 def describe_value(program: CompiledProgram, var: Variable, value: int) -> str:
     """Readable text of ``var = value``: ``over(crossing)``, ``not is_bus``, ``distance(crossing) in [5, 10)``,
     ``clause 12 (lucky <- P(0.8) ...) fired``."""
@@ -129,21 +126,12 @@ def describe_value(program: CompiledProgram, var: Variable, value: int) -> str:
         where = f"line {clause.span.line}" if clause.span.line else f"clause {index}"
         args = var.key[len("__pc("):-1].split(",")[1:]
         ground = f" with {', '.join(args)}" if args else ""
-        return f"P({_fmt(clause.probability or 0.0)}) clause for {clause.head.key} ({where}){ground} " + \
+        return f"P({clause.probability or 0.0:g}) clause for {clause.head.key} ({where}){ground} " + \
             ("fired" if value else "did not fire")
-    cuts = var.cuts
-    if not cuts:
+    label = value_label(var, value)  # the diagram drawing's interval text: '< 5', '[5, 10)', '= 3', '>= 10'
+    if label == "any":
         return f"{var.key} any value"
-    if value == 0:
-        t, inc = cuts[0]
-        return f"{var.key} {'<=' if inc else '<'} {_fmt(t)}"
-    if value == len(cuts):
-        t, inc = cuts[-1]
-        return f"{var.key} {'>' if inc else '>='} {_fmt(t)}"
-    (lo, lo_inc), (hi, hi_inc) = cuts[value - 1], cuts[value]
-    if lo == hi:
-        return f"{var.key} = {_fmt(lo)}"
-    return f"{var.key} in {'(' if lo_inc else '['}{_fmt(lo)}, {_fmt(hi)}{']' if hi_inc else ')'}"
+    return f"{var.key} {label}" if label[0] in "<>=" else f"{var.key} in {label}"
 
 
 # ---------------------------------------------------------------- max-product (MPE)
