@@ -11,6 +11,7 @@ topologically ordered instruction list with register reuse that backends execute
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from .compiler import CompiledDiagram
@@ -101,9 +102,11 @@ class DiagramArithmetic:
     form and disjunction chains one multiply per node in ``Q`` form.
     """
 
-    def __init__(self, diagram: CompiledDiagram, exprs: Expressions) -> None:
+    def __init__(self, diagram: CompiledDiagram, exprs: Expressions,
+                 parameters: Mapping[int, str] | None = None) -> None:
         self.diagram = diagram
         self.exprs = exprs
+        self.parameters = parameters  # clause index -> input key: clause weights as inputs, not constants
         self.pos: dict[int, int] = {FALSE: exprs.zero, TRUE: exprs.one}
         self.neg: dict[int, int] = {FALSE: exprs.one, TRUE: exprs.zero}
         self._cost: dict[int, int] = {}
@@ -112,6 +115,8 @@ class DiagramArithmetic:
         """F for cut ``cut``: P(x below the cut) for intervals, P(true) for booleans and clauses."""
         var = self.diagram.variables[var_index]
         if var.role == "clause":
+            if self.parameters is not None:
+                return self.exprs.leaf(("prob", self.parameters[var.clause]))  # type: ignore[index]
             return self.exprs.const(var.probability)  # type: ignore[arg-type]
         if var.role == "interval":
             threshold, inclusive = var.cuts[cut]

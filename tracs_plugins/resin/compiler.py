@@ -39,6 +39,7 @@ class Variable:
     kind: SourceKind | None = None
     cuts: tuple[tuple[float, bool], ...] = ()  # sorted (threshold, inclusive): below means x<t / x<=t
     probability: float | None = None
+    clause: int | None = None  # for "clause": the index of its clause (the parameter it shares)
 
     @property
     def arity(self) -> int:
@@ -146,7 +147,7 @@ class _Compiler:
             var = self.var_of.get(key)
             if var is None:
                 p = self.ground.clause_probability[symbol.arguments[0].number]
-                var = self.new_variable(Variable("clause", key, None, (), p))
+                var = self.new_variable(Variable("clause", key, None, (), p, symbol.arguments[0].number))
             return self.mdd.literal(var, {1})
         return self.mdd.literal(self.source_variable(str(symbol)), {1})
 

@@ -16,6 +16,7 @@ import threading
 from collections.abc import Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -41,12 +42,14 @@ def _is_torch(value: Any) -> bool:
 class Evaluator:
     """Plans (tapes) per target and per set of context codes, built lazily and cached."""
 
-    def __init__(self, diagram: CompiledDiagram, limits: GroundingLimits, path: str | None = None) -> None:
+    def __init__(self, diagram: CompiledDiagram, limits: GroundingLimits, path: str | None = None,
+                 parameters: Mapping[int, str] | None = None) -> None:
         self.diagram = diagram
         self.limits = limits
         self.path = path
         self.exprs = Expressions()
-        self.arith = DiagramArithmetic(diagram, self.exprs)
+        self.arith = DiagramArithmetic(diagram, self.exprs, parameters)
+        self._parametric: Evaluator | None = None
         self._plans: dict[tuple[str, tuple[int, ...]], Tape] = {}
         self._ctx_keys: dict[str, list[str]] = {}  # target -> its context atoms (evaluate_flat)
         self._roots: dict[tuple[str, int], int] = {}
@@ -57,7 +60,21 @@ class Evaluator:
             support = sorted(diagram.mdd.support(root))
             self.required[target] = {diagram.variables[v].key: diagram.sources[diagram.variables[v].key]
                                      for v in support if diagram.variables[v].role != "clause"}
+            if parameters is not None:  # clause weights are inputs too (see with_parameters)
+                self.required[target].update({parameters[diagram.variables[v].clause]: SourceKind.PROBABILITY
+                                              for v in support if diagram.variables[v].role == "clause"})
             self.context[target] = [v for v in support if diagram.variables[v].role == "context"]
+
+    def with_parameters(self, names: Mapping[int, str]) -> Evaluator:
+        """The same diagrams with each clause weight an input named ``names[clause index]``.
+
+        A separate evaluator (its own expressions and plans, built once and cached), so the
+        default circuits keep their folded constants and their numbers bit for bit.
+        """
+        if self._parametric is None:
+            sources = dict(self.diagram.sources) | {name: SourceKind.PROBABILITY for name in names.values()}
+            self._parametric = Evaluator(replace(self.diagram, sources=sources), self.limits, self.path, dict(names))
+        return self._parametric
 
     # -- plans -------------------------------------------------------------------------
     def root_expr(self, target: str, code: int) -> int:

@@ -31,6 +31,7 @@ from .compiler import CompiledDiagram, compile_ground
 from .errors import Diagnostic, ResinError, ResinEvaluationError, ResinGroundingError
 from .evaluator import DEFAULT_CHUNK, Evaluator
 from .grounder import GroundingLimits, ground_program
+from .parameters import clause_parameters
 from .parser import parse_program
 from .syntax import Atom, Clause, Literal, Program, Span, TargetDecl, Term
 
@@ -80,7 +81,8 @@ class CompiledProgram:
                                               hint="targets are " + ", ".join(self.targets)))
 
     def evaluate(self, sources: Mapping[str, Any], target: str | None = None, *, validate: bool = True,
-                 chunk_size: int = DEFAULT_CHUNK, threads: int | None = None) -> Any:
+                 chunk_size: int = DEFAULT_CHUNK, threads: int | None = None,
+                 parameters: Mapping[str, Any] | None = None) -> Any:
         """P(target) for every point of the source arrays.
 
         Args:
@@ -93,11 +95,30 @@ class CompiledProgram:
             validate: check value ranges (probabilities in [0, 1], std >= 0, no NaN).
             chunk_size: NumPy points per chunk (cache-sized blocks).
             threads: NumPy worker threads (default: available cores).
+            parameters: clause parameter name (see :attr:`parameters`) -> probability to use
+                instead of the written ``P(p)``: a number, array or tensor (a tensor with
+                ``requires_grad`` gives gradients w.r.t. it). Names left out keep their written
+                value. ``None`` (default) evaluates the circuits with the written constants.
 
         Raises:
             ResinEvaluationError: missing atoms (all listed), wrong forms, bad shapes or values.
         """
-        return self._evaluator.evaluate(self._target(target), sources, validate, chunk_size, threads)
+        if parameters is None:
+            return self._evaluator.evaluate(self._target(target), sources, validate, chunk_size, threads)
+        params = clause_parameters(self.checked.program)
+        unknown = sorted(set(parameters) - set(params))
+        if unknown:
+            raise ResinEvaluationError(Diagnostic(
+                f"unknown clause parameter(s): {', '.join(unknown)}", path=self.path, code="unknown-parameter",
+                hint="CompiledProgram.parameters lists them: " + (", ".join(params) or "none (no P(...) clauses)")))
+        evaluator = self._evaluator.with_parameters({p.clause: name for name, p in params.items()})
+        values = dict(sources) | {name: parameters.get(name, p.probability) for name, p in params.items()}
+        return evaluator.evaluate(self._target(target), values, validate, chunk_size, threads)
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """Clause parameter name (``head#i``, as pyresin's parameter groups) -> written probability."""
+        return {name: p.probability for name, p in clause_parameters(self.checked.program).items()}
 
     def evaluate_flat(self, sources: Mapping[str, Any], n: int, target: str | None = None) -> Any:
         """``[n]`` P(target) from flat, already checked float64 arrays of ``n`` points.
