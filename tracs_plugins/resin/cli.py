@@ -135,6 +135,11 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["learn"]:  # its own module and options (cli_learn.py)
+        from .cli_learn import main as learn
+
+        return learn(argv[1:])
     parser = argparse.ArgumentParser(prog="tracs rules", description="check and evaluate Resin rule programs")
     sub = parser.add_subparsers(dest="command", required=True)
     p_check = sub.add_parser("check", help="parse, check and compile; print every diagnostic")
@@ -146,7 +151,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="e.g. 'over(drivable_area)=0.7', 'distance(crossing)=N(6,2)', speed=3, is_bus=1")
     p_eval.add_argument("--target", help="target atom or topic (default: every target)")
     sub.add_parser("list", help="the shipped rule programs (usable by name wherever a rules file is asked for)")
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    sub.add_parser("learn", help="fit the P(...) clause weights to data (tracs rules learn --help)")
+    args = parser.parse_args(argv)
     return {"check": _check, "eval": _eval, "list": _list}[args.command](args)
 
 

@@ -45,13 +45,9 @@ def clause_parameters(program: Program) -> dict[str, ClauseParameter]:
     return out
 
 
-def format_probability(p: float) -> str:
-    """Shortest text that reads back as ``p`` to 1e-9 (``0.8``, ``0.123457``, ``1e-05``)."""
-    for digits in range(4, 18):
-        text = f"{p:.{digits}g}"
-        if abs(float(text) - p) <= 1e-9:
-            return text
-    return repr(p)  # pragma: no cover - .17g always reads back
+def format_probability(p: float, digits: int = 6) -> str:
+    """``p`` to ``digits`` significant digits, the shortest form (``0.8``, ``0.794575``, ``1e-05``)."""
+    return f"{float(p):.{digits}g}"
 
 
 def rewrite_probabilities(program: Program, values: Mapping[str, float]) -> str:
