@@ -23,6 +23,7 @@ import numpy as np
 from tracs_plugins.sources import Normal
 
 from .errors import Diagnostic, ResinError
+from .evaluator import _torch_intra_op_threads
 from .program import CompiledProgram
 
 __all__ = ["FitResult", "ResinLearnError", "fit_weights", "learn_from_table", "table_nll", "resolve_fixed"]
@@ -90,7 +91,8 @@ def _nothing_to_learn(program: CompiledProgram) -> ResinLearnError:
 def fit_weights(program: CompiledProgram, objective: Callable[[dict[str, Any]], Any], *,
                 fixed: Mapping[str, float] | None = None, initial: Mapping[str, float] | None = None,
                 optimizer: str = "lbfgs", steps: int = 100, lr: float | None = None, tolerance: float = 1e-10,
-                progress: Progress | None = None, std_errors: bool = False) -> FitResult:
+                progress: Progress | None = None, std_errors: bool = False,
+                torch_threads: int | None = 1) -> FitResult:
     """Minimise ``objective(parameters)`` over the program's free clause weights.
 
     ``objective`` gets name -> 0-dim float64 tensor for EVERY parameter (fixed ones as
@@ -98,8 +100,21 @@ def fit_weights(program: CompiledProgram, objective: Callable[[dict[str, Any]], 
     up to 20 iterations each and stops when the loss changes by less than ``tolerance``;
     Adam runs ``steps`` steps at ``lr`` (default 0.05). ``std_errors`` adds the standard
     error of each free weight from the inverse Hessian of ``objective`` in probability space
-    (meaningful when ``objective`` is a summed negative log-likelihood).
+    (meaningful when ``objective`` is a summed negative log-likelihood). ``torch_threads``:
+    torch's intra-op threads during the fit (restored after; None leaves them): one by
+    default, as the NumPy evaluator does, because torch's OpenMP team on a shared CPU
+    spun instead of working (measured on 2 loaded cores: 1.7 ms per gradient of 20,000
+    rows with 1 thread, 19 ms with 2).
     """
+    if torch_threads is None:
+        return _fit(program, objective, fixed, initial, optimizer, steps, lr, tolerance, progress, std_errors)
+    with _torch_intra_op_threads(torch_threads):
+        return _fit(program, objective, fixed, initial, optimizer, steps, lr, tolerance, progress, std_errors)
+
+
+def _fit(program: CompiledProgram, objective: Callable[[dict[str, Any]], Any], fixed: Mapping[str, float] | None,
+         initial: Mapping[str, float] | None, optimizer: str, steps: int, lr: float | None, tolerance: float,
+         progress: Progress | None, std_errors: bool) -> FitResult:
     import torch
 
     written = program.parameters
