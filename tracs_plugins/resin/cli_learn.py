@@ -14,6 +14,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from tracs_plugins.errors import TracsError, one_line
 from tracs_plugins.files import atomic_write_text
 
 from .errors import ResinError
@@ -36,8 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     data.add_argument("--data-root", metavar="DIR", help="scenario folders (with --cache): rank each scenario's "
                                                          "ground-truth future first in the pooled posterior")
     data.add_argument("--cache", metavar="DIR", help="the prediction cache (ForecastCache) of --data-root")
-    data.add_argument("--feature-cache", metavar="DIR", help="StaR Map feature cache to read/fill (optional)")
-    data.add_argument("--split", default="val", help="split folder under --data-root (default: val)")
+    data.add_argument("--config", metavar="YAML", help="the run config of `tracs test` (its TraCSCallback's StaR Map "
+                                                     "settings, eps, agent selection); default: the callback's defaults")
+    data.add_argument("--split", help="split folder under --data-root (default: the cache manifest's)")
     data.add_argument("--limit", type=int, help="use the first N scenarios only")
     data.add_argument("--w", type=float, default=1.0, help="pool weight w of eq. 4 while learning (default 1)")
     p.add_argument("--target", help="target atom or topic (default: the program's first)")
@@ -62,6 +64,24 @@ def _progress(total: int, enabled: bool) -> tuple[Callable[[int, float], None] |
 
     def update(step: int, loss: float) -> None:
         bar.update(task, completed=step, description=f"fitting (loss {loss:.6g})")
+
+    return update, bar.stop
+
+
+def _scene_progress(enabled: bool) -> tuple[Callable[[int, int], None] | None, Callable[[], None]]:
+    """A bar over the scenes whose StaR Map values are computed (the slow part of --data-root)."""
+    if not enabled:
+        return None, lambda: None
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("StaR Map"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True)
+    state: dict[str, int] = {}
+
+    def update(done: int, total: int) -> None:
+        if "task" not in state:
+            bar.start()
+            state["task"] = bar.add_task("scenes", total=total)
+        bar.update(state["task"], completed=done)
 
     return update, bar.stop
 
@@ -98,7 +118,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         fixed = resolve_fixed(program, args.fix)
         options = {"optimizer": args.optimizer, "steps": args.steps, "lr": args.lr}
-        update, stop = _progress(args.steps, not args.no_progress and sys.stderr.isatty())
+        show = not args.no_progress and sys.stderr.isatty()
+        collect, stop_collect = _scene_progress(show)
+        update, stop = _progress(args.steps, show)
         try:
             if args.table is not None:
                 from .learn import learn_from_table
@@ -117,17 +139,21 @@ def main(argv: Sequence[str] | None = None) -> int:
 
                 result, summary = learn_from_trajectories(
                     program, Path(args.data_root), Path(args.cache), split=args.split, limit=args.limit,
-                    feature_cache=args.feature_cache, w=args.w, target=args.target, fixed=fixed,
-                    progress=update, **options)
+                    config=args.config, w=args.w, target=args.target, fixed=fixed,
+                    collect_progress=collect, progress=update, **options)
                 print(summary)
                 loss_name = "mean cross-entropy of the pooled posterior towards the closest mode"
         finally:
+            stop_collect()
             stop()
         learned = {n: v for n, v in result.parameters.items() if n not in result.fixed}
         text = rewrite_probabilities(program.checked.program, learned)
         atomic_write_text(args.out, text)
     except ResinError as exc:
         print(str(exc), file=sys.stderr)
+        return 2
+    except TracsError as exc:  # the cache, the scenes, the run config
+        print(f"tracs rules learn: error: {one_line(exc)}", file=sys.stderr)
         return 2
     print(_report(result, loss_name))
     print(f"wrote {args.out}")
