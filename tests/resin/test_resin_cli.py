@@ -15,7 +15,7 @@ GOLDEN = Path(__file__).parent / "golden"
 
 def test_check_shipped_rules_ok(capsys: pytest.CaptureFixture[str]) -> None:
     files = sorted(RULES.glob("*.resin"))
-    assert len(files) == 9  # the paper's 7 listings, their conjunction `all`, `vehicles_guarded`
+    assert len(files) == 10  # the paper's 7 listings, their conjunction `all`, `vehicles_guarded`, `all_weighted`
     assert tracs(["rules", "check", *map(str, files)]) == 0
     out = capsys.readouterr().out
     assert out.count(": ok: targets landscape") == len(files)

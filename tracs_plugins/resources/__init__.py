@@ -15,7 +15,7 @@ Wherever a rules argument is accepted, a shipped program can be named by its ste
 >>> rules_path("all").name
 'all.resin'
 >>> sorted(shipped_rules())[:3]
-['all', 'buses', 'cyclists']
+['all', 'all_weighted', 'buses']
 """
 
 from __future__ import annotations
