@@ -46,6 +46,8 @@ def main() -> None:
     parser.add_argument("--learned", required=True)
     parser.add_argument("--written", default=str(rules_path("all_weighted")))
     parser.add_argument("--out", required=True)
+    parser.add_argument("--val-cache", help="also fit a trust gate on this (validation) cache with the learned "
+                                            "program's scores (tracs trust fit's run_fit) and report it")
     args = parser.parse_args()
     cfg = load_demo_config()
     settings = cfg.test.callback
@@ -68,12 +70,29 @@ def main() -> None:
             loss = float(pooled_cross_entropy(program, data, 1.0, spec.eps)(program.parameters))
         objective[label] = {"cross_entropy_w1": loss, "scenarios": len(data)}
     out = Path(args.out)
+    if args.val_cache:  # the learned program with a gate fitted on its own validation scores
+        from tracs_plugins.lightning.trust_fit import run_fit
+
+        scoring = ScoringSettings([args.learned], settings.starmap, agent_selection=cfg.trust.selection,
+                                  metric_convention=settings.metric_convention, source="learned program")
+        summary = run_fit(args.val_cache, args.cache, out / "gate_learned", args.data_root, None, cfg.trust,
+                          val_split="val", test_split=args.split, scoring=scoring)
+        own = TrustGate.from_checkpoint(summary["checkpoint"])
+        inputs = load_split(args.cache, args.data_root, args.split, None, cfg.trust, scoring=scoring)
+        w = apply_policy(own.predict(inputs.features().float(), inputs.latents), own.theta, own.policy).double()
+        metrics = compare_metrics(inputs, w, settings.metric_convention)
+        results["learned, own gate"] = {"metrics": metrics, "gate_rate": float((w > 0).double().mean()),
+                                        "theta": own.theta}
+        tables["learned weights, gate refitted on val"] = {"base": metrics["base"], "tracs": metrics["gated"]}
     written = write_table1(tables, out, metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS),
                            convention=settings.metric_convention)
     record = {"programs": programs, "theta": gate.theta, "results": results, "objective": objective,
               "split": args.split, "cache": args.cache}
     atomic_write_text(out / "evidence.json", json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")
     print(Path(written["markdown"]).read_text(encoding="utf-8"))
+    if "learned, own gate" in results:
+        r = results["learned, own gate"]
+        print(f"learned, own gate: theta {r['theta']}, fired on {r['gate_rate']:.1%}")
     for label in programs:
         print(f"{label}: gate fired on {results[label]['gate_rate']:.1%}; held-out cross-entropy towards the "
               f"FDE-best mode (w = 1): {objective[label]['cross_entropy_w1']:.4f} "
