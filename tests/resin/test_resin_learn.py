@@ -141,3 +141,16 @@ def test_cli_errors_are_one_line_exit_2(tmp_path: Path, capsys) -> None:
 
 def test_shipped_programs_have_no_weights_to_learn() -> None:
     assert load_rules("pedestrians").parameters == {}
+
+
+def test_tracs_rules_learn_through_the_console_script(table: Path, tmp_path: Path, capsys) -> None:
+    from tracs_plugins.cli import main as tracs
+
+    rules = tmp_path / "alarm.resin"
+    rules.write_text(NOISY_OR)
+    out = tmp_path / "o.resin"
+    assert tracs(["rules", "learn", str(rules), "--table", str(table), "-o", str(out), "--no-progress"]) == 0
+    assert "at the start" in capsys.readouterr().out and out.is_file()
+    assert tracs(["rules", "learn", str(rules), "--table", str(tmp_path / "none.csv"), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.csv" in err[0] and "cannot read the table" in err[0]

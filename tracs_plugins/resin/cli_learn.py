@@ -18,7 +18,7 @@ from tracs_plugins.errors import TracsError, one_line
 from tracs_plugins.files import atomic_write_text
 
 from .errors import ResinError
-from .learn import FitResult
+from .learn import INIT_MARGIN, FitResult
 from .parameters import format_probability, rewrite_probabilities
 from .program import load_rules
 
@@ -96,7 +96,8 @@ def _report(result: FitResult, loss_name: str) -> str:
             s = result.std_error.get(name)
             se = "" if s is None else ("inf" if s == float("inf") else f"{s:.2g}")
         lines.append(f"{name:<24} {format_probability(result.initial[name]):>9} {learned:>10} {se:>9}")
-    lines.append(f"{loss_name}: {result.initial_loss:.6g} -> {result.loss:.6g} after {result.steps} step(s)"
+    lines.append(f"{loss_name}: {result.initial_loss:.6g} at the start (the written weights, at least "
+                 f"{INIT_MARGIN:g} inside (0, 1)) -> {result.loss:.6g} after {result.steps} step(s)"
                  + ("" if result.converged else " (not converged: raise --steps)"))
     for name in result.unused:
         lines.append(f"warning: the data carry no gradient for '{name}' (its clause never fires): kept at start")
