@@ -98,7 +98,7 @@ def _report(result: FitResult, loss_name: str) -> str:
         lines.append(f"{name:<24} {format_probability(result.initial[name]):>9} {learned:>10} {se:>9}")
     lines.append(f"{loss_name}: {result.initial_loss:.6g} at the start (the written weights, at least "
                  f"{INIT_MARGIN:g} inside (0, 1)) -> {result.loss:.6g} after {result.steps} step(s)"
-                 + ("" if result.converged else " (not converged: raise --steps)"))
+                 + ("" if result.converged or result.optimizer != "lbfgs" else " (not converged: raise --steps)"))
     for name in result.unused:
         lines.append(f"warning: the data carry no gradient for '{name}' (its clause never fires): kept at start")
     return "\n".join(lines)

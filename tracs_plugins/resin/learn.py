@@ -50,6 +50,7 @@ class FitResult:
     initial_loss: float
     steps: int
     converged: bool
+    optimizer: str = "lbfgs"  # Adam has no stopping rule: ``converged`` stays False
     std_error: dict[str, float] = field(default_factory=dict)  # from the observed information, if computed
     unused: list[str] = field(default_factory=list)  # weights the data carry no gradient for
 
@@ -175,7 +176,7 @@ def _fit(program: CompiledProgram, objective: Callable[[dict[str, Any]], Any], f
         loss_value = float(objective(final))
     fitted = {n: float(final[n]) for n in written}
     result = FitResult(fitted, {n: written[n] for n in written}, fixed, loss_value, initial_loss, step, converged,
-                       unused=[n for i, n in enumerate(free) if not bool(gradient_seen[i])])
+                       optimizer, unused=[n for i, n in enumerate(free) if not bool(gradient_seen[i])])
     if std_errors:
         result.std_error = _std_errors(objective, free, fitted, constants)
     return result
