@@ -299,3 +299,22 @@ def test_draw_names_categorical_and_pair_values() -> None:
     labels = {variable_label(prog.diagram, i): [value_label(v, j) for j in range(v.arity)]
               for i, v in enumerate(prog.diagram.variables)}
     assert labels == {"{sunny, rainy}": ["sunny", "rainy"], "x vs y": ["< y", "= y", "> y"]}
+
+
+def test_explanations_cover_categorical_pair_and_other_densities() -> None:
+    """The semirings read the new variables: the critical query's P equals evaluate, and the most
+    probable explanation is the best world by explicit enumeration."""
+    from tracs_plugins.resin.semirings import critical_atoms, most_probable
+
+    prog = compile_program('{sunny, rainy, foggy} <- source("/w", Categorical).\nx <- source("/x", Density).\n'
+                           'y <- source("/y", Density).\nd <- source("/d", Density).\nok if sunny.\n'
+                           'ok if rainy and x > y and d < 3.\nok -> target("/ok").')
+    w = {"sunny": np.array([0.1, 0.6]), "rainy": np.array([0.8, 0.2]), "foggy": np.array([0.1, 0.2])}
+    values = {**w, "x": Normal(np.array([2.0, 0.0]), np.ones(2)), "y": Normal(np.zeros(2), np.ones(2)),
+              "d": LogNormal(np.zeros(2), np.full(2, 0.5))}
+    np.testing.assert_allclose(critical_atoms(prog, values).probability, prog.evaluate(values), atol=1e-12)
+    p_gt = np.array([_phi(2 / math.sqrt(2)), 0.5])
+    p_d = _phi(math.log(3) / 0.5)
+    # a full world: sunny with the likeliest pair and d values, or rainy with x > y and d < 3
+    best = np.maximum(w["sunny"] * np.maximum(p_gt, 1 - p_gt) * max(p_d, 1 - p_d), w["rainy"] * p_gt * p_d)
+    np.testing.assert_allclose(most_probable(prog, values).probability, best, atol=1e-12)

@@ -156,7 +156,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .cli_draw import register as register_draw
 
     register_draw(sub)
-    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    sub.add_parser("explain", add_help=False, help="the states and atoms that decided a scenario's scores "
+                                                   "(`tracs rules explain RULES SCENARIO_DIR [--cache DIR]`)")
+    sub.add_parser("learn", help="fit the P(...) clause weights to data (tracs rules learn --help)")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["explain"]:  # its own parser (tracs_plugins/resin/cli_explain.py)
+        from .cli_explain import main as explain_main
+
+        return explain_main(argv[1:])
+    if argv[:1] == ["learn"]:  # its own module and options (cli_learn.py)
+        from .cli_learn import main as learn
+
+        return learn(argv[1:])
+    args = parser.parse_args(argv)
     if hasattr(args, "handler"):  # sub-commands in their own modules (cli_<name>.py) set their handler
         return args.handler(args)
     return {"check": _check, "eval": _eval, "list": _list}[args.command](args)
