@@ -119,9 +119,13 @@ def value_label(var: Variable, value: int) -> str:
     """The text of one value of a variable: an interval, or ``false``/``true``."""
     if var.role == "interval":
         return _bounds_text(*interval_bounds(var, value))
+    if var.role == "categorical":
+        return var.categories[value]
+    if var.role == "pair":
+        return ("<", "=", ">")[value] + f" {var.other}"
     if var.arity == 2:
         return ("false", "true")[value]
-    return str(value)  # pragma: no cover - every variable role today is interval or two-valued
+    return str(value)  # pragma: no cover - every variable role is interval, categorical, pair or two-valued
 
 
 def values_label(var: Variable, values: frozenset[int]) -> str:
@@ -146,6 +150,10 @@ def values_label(var: Variable, values: frozenset[int]) -> str:
 def variable_label(diagram: CompiledDiagram, var_index: int, clauses: list | None = None) -> str:
     """A node's text: the source atom's key, or ``P(p) clause@LINE`` (with its bindings) for a coin."""
     var = diagram.variables[var_index]
+    if var.role == "categorical":
+        return "{" + ", ".join(var.categories) + "}"
+    if var.role == "pair":
+        return f"{var.key} vs {var.other}"
     if var.role != "clause":
         return var.key
     text = f"P({_number(var.probability)})" if var.probability is not None else "P(?)"

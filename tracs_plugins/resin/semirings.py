@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr
 
-from tracs_plugins.sources import Normal
+from tracs_plugins.sources import DISTRIBUTIONS, Normal
 
 from .backend_numpy import run_tape
 from .circuit import DiagramArithmetic, Expressions, Tape
@@ -66,10 +66,10 @@ def _prepare(program: CompiledProgram, sources: Mapping[str, Any], target: str |
     key = program._target(target)
     evaluator = program._evaluator
     values = evaluator.check_inputs(key, sources)
-    arrays = {k: Normal(_numpy(v.mean), _numpy(v.std)) if isinstance(v, Normal) else _numpy(v)
+    arrays = {k: type(v)(*(_numpy(x) for x in v)) if isinstance(v, DISTRIBUTIONS) else _numpy(v)
               for k, v in values.items()}
-    leaves = [x for v in arrays.values() for x in (v if isinstance(v, Normal) else (v,))]
-    given = [x for v in sources.values() for x in (v if isinstance(v, Normal) else (v,))]
+    leaves = [x for v in arrays.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
+    given = [x for v in sources.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
     try:
         shape = tuple(np.broadcast_shapes(*(np.shape(x) for x in (leaves or given))))
     except ValueError as exc:
@@ -80,7 +80,8 @@ def _prepare(program: CompiledProgram, sources: Mapping[str, Any], target: str |
     def flat(x: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(np.broadcast_to(x, shape).reshape(-1))
 
-    env = {k: Normal(flat(v.mean), flat(v.std)) if isinstance(v, Normal) else flat(v) for k, v in arrays.items()}
+    env = {k: type(v)(*(flat(x) for x in v)) if isinstance(v, DISTRIBUTIONS) else flat(v)
+           for k, v in arrays.items()}
     if validate and n:
         evaluator.validate(env)
     return key, env, shape, n
@@ -93,7 +94,23 @@ def _below(value: Any, threshold: float, inclusive: bool) -> np.ndarray:
             f = ndtr((threshold - value.mean) / value.std)
         # std == 0 at x == t is 0/0: the point mass is below an inclusive cut, not below an exclusive one
         return np.fmin(f, 1.0) if inclusive else np.fmax(f, 0.0)
+    if isinstance(value, DISTRIBUTIONS):
+        return np.asarray(value.cdf(threshold, inclusive), dtype=np.float64)
     return ((value <= threshold) if inclusive else (value < threshold)).astype(np.float64)
+
+
+def _pair_below(a: Any, b: Any, inclusive: bool) -> np.ndarray:
+    """P(a < b) (``inclusive``: a <= b) of independent Normals or numbers (std 0)."""
+    def moments(x: Any) -> tuple[Any, Any]:
+        if isinstance(x, Normal):
+            return x.mean, x.std
+        if isinstance(x, DISTRIBUTIONS):
+            raise ResinEvaluationError(Diagnostic("an atom-vs-atom comparison takes Normal values", code="semiring",
+                                                  hint="give both sides as Normal(mean, std) or numbers"))
+        return x, 0.0
+
+    (ma, sa), (mb, sb) = moments(a), moments(b)
+    return _below(Normal(np.subtract(ma, mb), np.sqrt(np.square(sa) + np.square(sb))), 0.0, inclusive)
 
 
 def value_weights(var: Variable, env: Mapping[str, Any], n: int) -> np.ndarray:
@@ -108,6 +125,13 @@ def value_weights(var: Variable, env: Mapping[str, Any], n: int) -> np.ndarray:
     if var.role in ("boolean", "context"):
         p = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
         return np.stack([1.0 - p, p])
+    if var.role == "categorical":
+        return np.stack([np.broadcast_to(np.asarray(env[c], dtype=np.float64), (n,)) for c in var.categories])
+    if var.role == "pair":
+        a, b = env[var.key], env[var.other]
+        cum = [np.zeros(n), np.broadcast_to(_pair_below(a, b, False), (n,)),
+               np.broadcast_to(_pair_below(a, b, True), (n,)), np.ones(n)]
+        return np.maximum(np.diff(np.stack(cum), axis=0), 0.0)
     raise ResinEvaluationError(Diagnostic(f"no explanation semantics for variables of role '{var.role}'",
                                           code="semiring", hint="explanations cover boolean, numeric and clause "
                                                                 "variables"))
@@ -120,6 +144,8 @@ def describe_value(program: CompiledProgram, var: Variable, value: int) -> str:
         return f"{var.key} = ?"
     if var.role in ("boolean", "context"):
         return var.key if value else f"not {var.key}"
+    if var.role == "categorical":
+        return var.categories[value]
     if var.role == "clause":
         index = int(var.key[len("__pc("):-1].split(",")[0])
         clause = program.checked.program.clauses[index]
@@ -258,7 +284,7 @@ def most_probable(program: CompiledProgram, sources: Mapping[str, Any], target: 
     for start in range(0, n, BLOCK):
         stop = min(start + BLOCK, n)
         m = stop - start
-        block = {k: Normal(v.mean[start:stop], v.std[start:stop]) if isinstance(v, Normal) else v[start:stop]
+        block = {k: type(v)(*(x[start:stop] for x in v)) if isinstance(v, DISTRIBUTIONS) else v[start:stop]
                  for k, v in env.items()}
         weights = [value_weights(var, block, m) for var in variables]
         p, a = _mpe_block(mdd, root, level, weights, m)
@@ -352,7 +378,7 @@ def critical_atoms(program: CompiledProgram, sources: Mapping[str, Any], target:
     registers = [np.empty(min(BLOCK, max(n, 1))) for _ in range(tape.n_registers)]
     for start in range(0, n, BLOCK):
         stop = min(start + BLOCK, n)
-        block = {k: Normal(v.mean[start:stop], v.std[start:stop]) if isinstance(v, Normal) else v[start:stop]
+        block = {k: type(v)(*(x[start:stop] for x in v)) if isinstance(v, DISTRIBUTIONS) else v[start:stop]
                  for k, v in env.items()}
         for j, out in enumerate(run_tape(tape, block, registers, stop - start)):
             results[j, start:stop] = out
