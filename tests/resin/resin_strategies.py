@@ -79,7 +79,10 @@ def language_programs(draw) -> str:
              'flag(a) <- source("/flag/a", Probability).', 'flag(b) <- source("/flag/b", Probability).',
              '{c0, c1, c2} <- source("/cat", Categorical).',
              'px <- source("/px", Density).', 'py <- source("/py", Density).']
-    lines += [f"sel({c})." for c in draw(st.sets(st.sampled_from(["a", "b", "z"]), min_size=1))]
+    constants = draw(st.sets(st.sampled_from(["a", "b"]), min_size=1))
+    if draw(st.integers(0, 9)) == 0:  # a constant no source declares: refused where a rule reaches it
+        constants.add("z")
+    lines += [f"sel({c})." for c in sorted(constants)]
     groups = [[f"g{g}_{i}" for i in range(draw(st.integers(1, 2)))] for g in range(draw(st.integers(1, 3)))]
 
     def literal(level: int) -> tuple[str, bool]:

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from resin_strategies import language_programs, language_values, point_values, programs
 
-from tracs_plugins.resin import compile_program, load_rules, parse_program
+from tracs_plugins.resin import ResinCheckError, compile_program, load_rules, parse_program
 from tracs_plugins.resin.checker import analyse
 from tracs_plugins.resin.reference import brute_force_probability
 from tracs_plugins.sources import Normal
@@ -196,7 +196,16 @@ def test_circuit_equals_diagram_weighted_count() -> None:
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(language_programs(), language_values())
 def test_language_programs_match_brute_force(text: str, values: dict) -> None:
-    """Variables over declared sources, ==/!=, categorical, atom-vs-atom, the four densities."""
-    compiled = compile_program(text)
+    """Variables over declared sources, ==/!=, categorical, atom-vs-atom, the four densities.
+
+    ``sel(z).`` binds X to a constant no source declares: a rule that reaches ``flag(z)`` etc.
+    through it is refused (an atom nothing defines), never silently false."""
+    try:
+        compiled = compile_program(text)
+    except ResinCheckError as exc:
+        assert "sel(z)." in text, text
+        assert {d.code for d in exc.diagnostics} == {"undefined-atom"}, exc
+        assert all("(z)'" in d.message for d in exc.diagnostics), exc
+        return
     needed = {k: values[k] for k in compiled.required_atoms}
     assert compiled.probability(needed) == pytest.approx(brute_force_probability(text, values), abs=1e-9), text

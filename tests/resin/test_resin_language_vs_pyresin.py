@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from tracs_plugins.resin import compile_program
+from tracs_plugins.resin import ResinCheckError, compile_program
 from tracs_plugins.sources import Exponential, LogNormal, Normal, Uniform
 
 resin = pytest.importorskip("resin")
@@ -65,15 +65,24 @@ def test_variables_over_declared_number_sources_noisy_or() -> None:
     text = '''flight_hours(w1) <- source("/metrics/hours/w1", Number).
 flight_hours(w2) <- source("/metrics/hours/w2", Number).
 flight_hours(w3) <- source("/metrics/hours/w3", Number).
-wing(w1). wing(w2). wing(w3). wing(w4).
+wing(w1). wing(w2). wing(w3).
 checkup(W) <- P(0.7) if flight_hours(W) > 100 and wing(W).
 any_checkup if checkup(W).
 any_checkup -> target("/checkup").
 '''
     hours = {f"w{i}": RNG.uniform(50, 150, N) + 0.5 for i in (1, 2, 3)}
-    theirs = _pyresin(text, {f"/metrics/hours/{w}": h for w, h in hours.items()})["/checkup"]
+    feeds = {f"/metrics/hours/{w}": h for w, h in hours.items()}
+    theirs = _pyresin(text, feeds)["/checkup"]
     ours = compile_program(text).evaluate({f"flight_hours({w})": h for w, h in hours.items()})
     np.testing.assert_allclose(ours, theirs, atol=1e-6)
+    # A fourth wing without its source line: pyresin makes flight_hours(w4) false silently (the same
+    # numbers), we refuse it at the literal that reaches it (one of the two refusals kept on purpose).
+    undeclared = text.replace("wing(w3).", "wing(w3). wing(w4).")
+    np.testing.assert_allclose(_pyresin(undeclared, feeds)["/checkup"], theirs, atol=1e-12)
+    with pytest.raises(ResinCheckError) as info:
+        compile_program(undeclared)
+    assert [d.code for d in info.value.diagnostics] == ["undefined-atom"]
+    assert "flight_hours(w4)" in info.value.diagnostics[0].message and info.value.diagnostics[0].line == 5
 
 
 def test_categorical_source() -> None:

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from tracs_plugins import vocabulary as voc
+
 from .checker import CheckedProgram
-from .errors import Diagnostic, ResinGroundingError
-from .syntax import Clause, Comparison
+from .errors import Diagnostic, ResinCheckError, ResinGroundingError
+from .syntax import Atom, Clause, Comparison, Literal
 
 __all__ = ["GroundProgram", "GroundingLimits", "ground_program"]
 
@@ -203,7 +205,64 @@ def ground_program(checked: CheckedProgram, limits: GroundingLimits | None = Non
         raise ResinGroundingError(Diagnostic(f"clingo could not ground the program: {detail}", path=path,
                                              code="clingo")) from exc
     _warn_unreached(checked, ground)
+    _check_instances(checked, text)
     return ground
+
+
+def _instance_probes(checked: CheckedProgram) -> list[tuple[str, Clause, object, Atom]]:
+    """One probe rule per source-relation atom with variables that other body atoms bind.
+
+    ``near if special(X) and over(X).`` with the fact ``special(park).`` reaches ``over(park)``,
+    which nothing defines: false in every world (pyresin's answer, silently). The probe
+    ``__need(i, j, over(X)) :- special(X).`` lists every instance the rule can reach.
+    """
+    heads = {c.head.signature for c in checked.program.clauses}
+    probes: list[tuple[str, Clause, object, Atom]] = []
+    for i, clause in enumerate(checked.program.clauses):
+        binders = [item for item in clause.body
+                   if isinstance(item, Literal) and not item.negated and item.atom.signature in heads]
+        bound = {v for item in binders for v in item.atom.variables}
+        body = ", ".join(item.atom.key for item in binders)
+        for j, item in enumerate(clause.body):
+            atoms = [item.atom] + ([item.other] if isinstance(item, Comparison) and item.other is not None else [])
+            for atom in atoms:
+                if atom.is_ground or atom.signature in heads or not atom.variables:
+                    continue
+                if not set(atom.variables) <= bound:  # ranges over the sources themselves: defined by construction
+                    continue
+                probes.append((f"__need({i},{j},{atom.key}) :- {body}.", clause, item, atom))
+    return probes
+
+
+def _check_instances(checked: CheckedProgram, text: str) -> None:
+    """Refuse an instance of a source relation that a rule reaches but nothing defines (line:col, hint)."""
+    probes = _instance_probes(checked)
+    if not probes:
+        return
+    import clingo
+
+    ctl = clingo.Control(["--warn=none"])
+    ctl.add("base", [], text + "\n".join(p for p, _, _, _ in probes) + "\n")
+    ctl.ground([("base", [])])
+    defined = set(checked.sources) | {d.atom.key for d in checked.program.sources}
+    defined |= {a.key for d in checked.program.sources for a in d.categories}
+    errors: list[Diagnostic] = []
+    seen: set[tuple[int, int, str]] = set()
+    for sym in ctl.symbolic_atoms.by_signature("__need", 3):
+        i, j, key = sym.symbol.arguments[0].number, sym.symbol.arguments[1].number, str(sym.symbol.arguments[2])
+        if key in defined or voc.lookup(key) is not None or (i, j, key) in seen:
+            continue
+        seen.add((i, j, key))
+        _, clause, item, atom = next(p for p in probes if p[0].startswith(f"__need({i},{j},"))
+        span = item.span
+        errors.append(Diagnostic(
+            f"undefined atom '{key}': '{atom.key}' in the rule for '{clause.head.key}' reaches it, and no source "
+            "line, vocabulary atom or rule defines it", span.line, span.column,
+            f"declare it (e.g. '{key} <- source(\"/topic\", Probability).') or restrict the rule's variables to "
+            "defined atoms; left undefined it would be false in every world", span.path or checked.program.path,
+            "error", "undefined-atom"))
+    if errors:
+        raise ResinCheckError(errors)
 
 
 def _warn_unreached(checked: CheckedProgram, ground: GroundProgram) -> None:
