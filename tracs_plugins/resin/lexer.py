@@ -32,7 +32,7 @@ class Token:
 
 
 def tokenize(text: str) -> list[Token]:
-    """Split ``text`` into tokens; comments (``#`` to end of line) and whitespace are dropped."""
+    """Split ``text`` into tokens; comments (``#`` to end of line, ``/* ... */``) and whitespace are dropped."""
     tokens: list[Token] = []
     i, line, col, n = 0, 1, 1, len(text)
     while i < n:
@@ -48,6 +48,16 @@ def tokenize(text: str) -> list[Token]:
             end = n if end < 0 else end
             col += end - i
             i = end
+            continue
+        if text.startswith("/*", i):  # block comment (pyresin's models use them)
+            end = text.find("*/", i + 2)
+            if end < 0:
+                tokens.append(Token("ERROR", "/*", line, col))
+                break
+            block = text[i:end + 2]
+            newlines = block.count("\n")
+            line, col = line + newlines, (len(block) - block.rfind("\n") if newlines else col + len(block))
+            i = end + 2
             continue
         two = text[i:i + 2]
         if two in _TWO_CHAR:

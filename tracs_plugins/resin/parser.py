@@ -83,7 +83,9 @@ class _Parser:
         if tok.text.startswith("_"):
             return f"names may not start with '_': '{tok.text}'", "start atom names with a lowercase letter"
         if tok.text == "%":
-            return "unexpected '%'", "comments start with '#'"
+            return "unexpected '%'", "comments start with '#' (or are enclosed in /* ... */)"
+        if tok.text == "/*":
+            return "comment '/*' is never closed", "close it with '*/'"
         return f"unexpected character {tok.text!r}", None
 
     def describe(self, tok: Token) -> str:
