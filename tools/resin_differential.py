@@ -614,6 +614,8 @@ def _why(r: dict) -> str:
             w = r["worst"]
             text += " (only at exact thresholds)" if r.get("only_at_thresholds") else ""
             text += f" at {w['target']}: ours {w['ours']:.6g} pyresin {w['pyresin']:.6g} ({w['family']}) input {w['input']}"
+        if r["cls"] == "DISAGREE":
+            text += "; " + "; ".join(n for n in r["notes"] if "reproduced" in n)
         if r["refused_families"]:
             text += f"; ours has no {'/'.join(r['refused_families'])} density"
         return text
@@ -651,6 +653,10 @@ def main(argv: list[str] | None = None) -> int:
     width = min(64, max(len(f.name) for f in files))
     for f in files:
         r = run_isolated(f, args.timeout, args.points, args.seed, args.tolerance)
+        if r["cls"] == "DISAGREE":  # the same inputs once more, in a fresh process: a race would not repeat
+            again = run_isolated(f, args.timeout, args.points, args.seed, args.tolerance)
+            r["notes"].append("reproduced on a second run" if again["cls"] == "DISAGREE" else
+                              f"NOT reproduced: the second run gave {again['cls']} (max |diff| {again['max_diff']})")
         records.append(r)
         print(f"{r['name'][:width]:<{width}}  {r['cls']:<18}  {_why(r)}", flush=True)
     counts = Counter(r["cls"] for r in records)
