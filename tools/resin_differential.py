@@ -146,11 +146,11 @@ def thresholds(text: str) -> list[float]:
 
 
 # -- drawing inputs --------------------------------------------------------------------------------
-def _numbers(rng: np.random.Generator, n: int, ts: np.ndarray, span: float) -> np.ndarray:
+def _numbers(rng: np.random.Generator, n: int, ts: np.ndarray, span: float, exact_ok: bool = True) -> np.ndarray:
     out = rng.uniform(ts.min() - span, ts.max() + span, n)
     u = rng.random(n)
     exact = u < 0.3
-    out[exact] = rng.choice(ts, int(exact.sum()))
+    out[exact] = rng.choice(ts, int(exact.sum())) if exact_ok else out[exact]
     near = (u >= 0.3) & (u < 0.5)
     k = int(near.sum())
     out[near] = rng.choice(ts, k) + rng.choice([-1.0, 1.0], k) * 10.0 ** rng.uniform(-6, 0, k)
@@ -202,9 +202,10 @@ def supported_families() -> list[str]:
 
 
 def draw_rounds(decls: list[Decl], extra_false: list[str], ts_list: list[float], points: int,
-                seed: int, families: list[str]) -> list[Round]:
+                seed: int, families: list[str], exact_thresholds: bool = True) -> list[Round]:
     """The rounds of inputs: every Boolean assignment (all if <= 2 Booleans, else 4) times every
-    density family (one if no Density source); ``points`` split evenly over them."""
+    density family (one if no Density source); ``points`` split evenly over them. Without
+    ``exact_thresholds`` no Number value is exactly a threshold (the near ones stay)."""
     rng = np.random.default_rng(seed)
     ts = np.array(ts_list or [0.0])
     span = max(1.0, float(ts.max() - ts.min()))
@@ -230,7 +231,7 @@ def draw_rounds(decls: list[Decl], extra_false: list[str], ts_list: list[float],
                 value = assignment[key]
                 ours[key] = np.full(n, float(value))
             elif d.kind == "Number":
-                value = _numbers(rng, n, ts, span)
+                value = _numbers(rng, n, ts, span, exact_thresholds)
                 ours[key] = value
             elif d.kind == "Density":
                 params = _density(rng, n, family, ts, span)
@@ -445,15 +446,21 @@ def _point(rnd: Round, i: int) -> dict[str, Any]:
 
 def run_program(text: str, name: str, path: str = "", *, points: int = 2000, seed: int = 0,
                 tolerance: float = TOLERANCE, ours: OursEngine | None = None,
-                pyresin: PyresinEngine | None = None, progress: Any = None) -> Record:
-    """Compile ``text`` with both engines, feed both the same inputs, compare every target."""
+                pyresin: PyresinEngine | None = None, progress: Any = None,
+                families: list[str] | None = None, exact_thresholds: bool = True) -> Record:
+    """Compile ``text`` with both engines, feed both the same inputs, compare every target.
+
+    ``families``: the density families to draw (default: pyresin's four; those our engine has no
+    class for are dropped and listed in ``refused_families``). ``ours`` / ``pyresin``: the engines
+    (a seam for tests: a subclass may return something else)."""
     ours = ours or OursEngine()
     pyresin = pyresin or PyresinEngine()
     start = time.perf_counter()
     rec = Record(name, path)
     decls = declarations(text)
-    families = supported_families()
-    rec.refused_families = [f for f in FAMILIES if f not in families] if any(d.kind == "Density" for d in decls) else []
+    wanted = list(families or FAMILIES)
+    families = [f for f in wanted if f in supported_families()]
+    rec.refused_families = [f for f in wanted if f not in families] if any(d.kind == "Density" for d in decls) else []
     declared = {a for d in decls for a in d.atoms}
     program = engine = None
     if progress:
@@ -475,7 +482,7 @@ def run_program(text: str, name: str, path: str = "", *, points: int = 2000, see
                 rec.notes.append(f"{key}: {kind} atom ours needs, not declared for pyresin")
                 rec.ours_error = {"code": "undeclared-numeric", "message": f"{key} ({kind}) has no source line"}
                 program = None
-    rounds = draw_rounds(decls, extra, thresholds(text), points, seed, families)
+    rounds = draw_rounds(decls, extra, thresholds(text), points, seed, families or ["normal"], exact_thresholds)
     rec.rounds, rec.points = len(rounds), sum(r.n for r in rounds)
     if progress:
         progress("pyresin")
