@@ -614,6 +614,36 @@ def failures(records: list[dict]) -> list[dict]:
     return bad
 
 
+def cause(r: dict) -> str:
+    """A short label for why a record fails (or is refused), for the summary's grouping."""
+    err = (r.get("ours_error") or {})
+    code, message = err.get("code", ""), err.get("message", "")
+    if r["cls"] == "DISAGREE":
+        return ("a Number exactly at a threshold (pyresin: `x < t` holds at x == t)" if r.get("only_at_thresholds")
+                else "values differ away from thresholds")
+    if r["cls"] == "agree":
+        return "density families ours lacks: " + "/".join(r["refused_families"]) if r["refused_families"] else "agree"
+    if r["cls"] in ("refused-by-pyresin", "refused-by-both"):
+        return r["cls"]
+    if r["cls"] in ("timeout", "crash"):
+        return f"{r['cls']} ({'ours' if r.get('ours_error') else 'pyresin'})"
+    if r.get("allowed_refusal"):
+        return "allowed: " + ("a density used as a boolean" if "boolean" in message else "an atom nothing defines")
+    if "source-as-head" in code and re.search(r"'is_\w+' is a source atom", message):
+        return "`is_<class>.` written as a fact"
+    if "unexpected character '{'" in message:
+        return "categorical source `{a, b} <- source(...)`"
+    if "unexpected character '/'" in message:
+        return "`/* ... */` comments (pyresin skips the statements it cannot parse)"
+    if "undefined-atom" in code:
+        return "variable over declared non-vocabulary sources"
+    if "numeric-as-boolean" in code:
+        return "a Number used as a boolean (pyresin: false)"
+    if "==" in message or "!=" in message:
+        return "`==` / `!=`"
+    return f"other ({code})"
+
+
 def _why(r: dict) -> str:
     if r["cls"] in ("agree", "DISAGREE"):
         text = f"max |diff| {r['max_diff']:.2e}"
@@ -678,6 +708,9 @@ def main(argv: list[str] | None = None) -> int:
     bad = failures(records)
     for r in bad:
         print(f"FAIL {r['name']}: {r['cls']}: {_why(r)}")
+    causes = Counter(cause(r) for r in records if r["cls"] != "agree" or r["refused_families"])
+    if causes:
+        print("by cause: " + "; ".join(f"{c}: {k}" for c, k in causes.most_common()))
     if args.json:
         from tracs_plugins.files import atomic_write_text
 
