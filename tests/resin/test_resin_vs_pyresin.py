@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import resin  # noqa: F401  (the reference engine; never skipped)
+from hypothesis import HealthCheck, given, note, settings
+from hypothesis import strategies as st
 
 from tracs_plugins.resin import compile_program
 from tracs_plugins.resin.errors import ResinError
@@ -56,11 +58,11 @@ def check(template: str, **kwargs):  # noqa: ANN201
     return diff.run_program(fresh(template), "test", points=POINTS, **kwargs)
 
 
-def assert_agree(rec) -> None:  # noqa: ANN001
+def assert_agree(rec, points: int = POINTS) -> None:  # noqa: ANN001
     assert rec.ours_error is None and rec.pyresin_error is None, (rec.ours_error, rec.pyresin_error)
     assert rec.cls == "agree", (rec.max_diff, rec.worst)
     assert rec.max_diff <= 1e-6
-    assert rec.points >= POINTS // 2 and rec.targets
+    assert rec.points >= points // 2 and rec.targets
 
 
 def _compiles(text: str) -> bool:
@@ -329,3 +331,56 @@ def test_same_inputs_for_both_engines() -> None:
                 assert rnd.ours[decl.atoms[0]] == value and value[0] == rnd.family
             else:
                 assert rnd.ours[decl.atoms[0]] is value
+
+
+PROBABILITY_SOURCES = ["p0", "p1", "p2"]
+NUMERIC_SOURCES = ["dist", "speed"]  # a Density and a Number
+CUTS = [1.0, 2.5, 4.0]
+
+
+@st.composite
+def dialect_programs(draw) -> str:
+    """A random stratified program in pyresin 0.2.0's dialect (sources declared, `<` and `>` only,
+    probabilistic clauses with ground heads): atoms come in levels, a body uses atoms of its own or
+    lower levels positively (positive loops occur) and of lower levels only under `not`; one or two
+    targets."""
+    levels = [[f"h{g}{i}" for i in range(draw(st.integers(1, 2)))] for g in range(draw(st.integers(1, 3)))]
+    lines = [f'{p} <- source("/{{u}}/{p}", Probability).' for p in PROBABILITY_SOURCES]
+    lines += ['dist <- source("/{u}/dist", Density).', 'speed <- source("/{u}/speed", Number).']
+
+    def literal(level: int) -> str:
+        kind = draw(st.sampled_from(["source", "source", "comparison", "derived", "derived"]))
+        negated = draw(st.booleans())
+        if kind == "comparison":
+            text = (f"{draw(st.sampled_from(NUMERIC_SOURCES))} {draw(st.sampled_from(['<', '>']))} "
+                    f"{draw(st.sampled_from(CUTS)):g}")
+            return f"not {text}" if negated else text
+        if kind == "derived":
+            lower = [a for g in levels[:level] for a in g]
+            if negated and lower:
+                return "not " + draw(st.sampled_from(lower))
+            return draw(st.sampled_from([a for g in levels[:level + 1] for a in g]))
+        return ("not " if negated else "") + draw(st.sampled_from(PROBABILITY_SOURCES))
+
+    for level, atoms in enumerate(levels):
+        for atom in atoms:
+            for _ in range(draw(st.integers(1, 2))):
+                body = " and ".join(literal(level) for _ in range(draw(st.integers(1, 3))))
+                if draw(st.integers(0, 3)) == 0:
+                    lines.append(f"{atom} <- P({draw(st.sampled_from([0.2, 0.5, 0.9]))}) if {body}.")
+                else:
+                    lines.append(f"{atom} if {body}.")
+    lines.append(f'{levels[-1][-1]} -> target("/{{u}}/main").')
+    if draw(st.booleans()) and levels[0][0] != levels[-1][-1]:
+        lines.append(f'{levels[0][0]} -> target("/{{u}}/side").')
+    return "\n".join(lines) + "\n"
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(dialect_programs())
+def test_random_programs_agree(template: str) -> None:
+    """Random programs in the dialect both engines share: the same value at every point (Numbers off
+    their thresholds: at equality the engines read `<` differently, tested above)."""
+    rec = diff.run_program(fresh(template), "random", points=64, exact_thresholds=False, families=["normal"])
+    note(template)
+    assert_agree(rec, 64)
