@@ -63,7 +63,7 @@ CLASSES = ("agree", "DISAGREE", "refused-by-us", "refused-by-pyresin", "refused-
 _NUM = r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?"
 _OP = r"(?:<=|>=|==|!=|<|>)"
 _SOURCE = re.compile(r'(\{[^{}]*\}|[a-z_]\w*(?:\s*\([^()]*\))?)\s*<-\s*source\(\s*"([^"]*)"\s*,\s*(\w+)\s*\)')
-_THRESHOLD = re.compile(rf"{_OP}\s*({_NUM})|({_NUM})\s*{_OP}")
+_THRESHOLD = re.compile(rf"{_OP}\s*({_NUM})|(?<![\w.])({_NUM})\s*{_OP}")
 
 
 class Refusal(Exception):

@@ -284,10 +284,10 @@ def test_refusals_are_allowed_only_for_the_two_cases() -> None:
 def test_reading_sources_and_thresholds_as_pyresin_does() -> None:
     text = ('# a comment with source("/no", Number).\n{a, b , c} <- source("/cat", Categorical).\n'
             'dist( x ) <- source("/d", Density). t if dist(x) > -2.5 and 3 < dist(x).\n'
-            'u <- P(0.9) if t.\nt -> target("/t").')
+            'u <- P(0.9) if t.\nv2 if p2 > 7 and 1e3 > p2.\nt -> target("/t").')
     assert diff.declarations(text) == [diff.Decl(("a", "b", "c"), "/cat", "Categorical"),
                                        diff.Decl(("dist(x)",), "/d", "Density")]
-    assert diff.thresholds(text) == [-2.5, 3.0]
+    assert diff.thresholds(text) == [-2.5, 3.0, 7.0, 1000.0]  # not the 2 of `v2`, `p2`
 
 
 def test_the_command_writes_records_and_exits_by_the_rule(tmp_path: Path) -> None:
@@ -333,23 +333,37 @@ def test_same_inputs_for_both_engines() -> None:
                 assert rnd.ours[decl.atoms[0]] is value
 
 
-PROBABILITY_SOURCES = ["p0", "p1", "p2"]
+PROBABILITY_SOURCES = ["p0", "p1", "p2", "flag"]  # flag is a Boolean
 NUMERIC_SOURCES = ["dist", "speed"]  # a Density and a Number
 CUTS = [1.0, 2.5, 4.0]
 
 
 @st.composite
 def dialect_programs(draw) -> str:
-    """A random stratified program in pyresin 0.2.0's dialect (sources declared, `<` and `>` only,
+    """A random stratified program in pyresin 0.2.0's dialect (sources declared, `<` and `>` only, a
+    Boolean among the boolean sources,
     probabilistic clauses with ground heads): atoms come in levels, a body uses atoms of its own or
     lower levels positively (positive loops occur) and of lower levels only under `not`; one or two
     targets."""
     levels = [[f"h{g}{i}" for i in range(draw(st.integers(1, 2)))] for g in range(draw(st.integers(1, 3)))]
-    lines = [f'{p} <- source("/{{u}}/{p}", Probability).' for p in PROBABILITY_SOURCES]
+    lines = [f'{p} <- source("/{{u}}/{p}", {"Boolean" if p == "flag" else "Probability"}).'
+             for p in PROBABILITY_SOURCES]
     lines += ['dist <- source("/{u}/dist", Density).', 'speed <- source("/{u}/speed", Number).']
 
+    first_order = draw(st.booleans())
+    if first_order:  # variables over facts, one coin per grounding (the head carries the variable)
+        lines += ["item(a). item(b). item(c). mark(b).",
+                  f"sel(X) if item(X) and not mark(X) and {draw(st.sampled_from(PROBABILITY_SOURCES))}.",
+                  f"sel(X) <- P({draw(st.sampled_from([0.3, 0.7]))}) if item(X) and "
+                  f"{draw(st.sampled_from(PROBABILITY_SOURCES))}."]
+        # not `... if item(X) and dist > 2.5.`: pyresin 0.2.0 then changes targets that do not
+        # depend on sel at all (docs/resin.md, "Against pyresin")
+
     def literal(level: int) -> str:
-        kind = draw(st.sampled_from(["source", "source", "comparison", "derived", "derived"]))
+        kinds = ["source", "source", "comparison", "derived", "derived"] + ["first-order"] * first_order
+        kind = draw(st.sampled_from(kinds))
+        if kind == "first-order":
+            return "sel(X)"
         negated = draw(st.booleans())
         if kind == "comparison":
             text = (f"{draw(st.sampled_from(NUMERIC_SOURCES))} {draw(st.sampled_from(['<', '>']))} "
@@ -366,7 +380,9 @@ def dialect_programs(draw) -> str:
         for atom in atoms:
             for _ in range(draw(st.integers(1, 2))):
                 body = " and ".join(literal(level) for _ in range(draw(st.integers(1, 3))))
-                if draw(st.integers(0, 3)) == 0:
+                # a body-only variable under P(...): pyresin flips one coin for all groundings of the
+                # clause, this engine one per grounding (ProbLog's reading); tested on its own below
+                if draw(st.integers(0, 3)) == 0 and "(X)" not in body:
                     lines.append(f"{atom} <- P({draw(st.sampled_from([0.2, 0.5, 0.9]))}) if {body}.")
                 else:
                     lines.append(f"{atom} if {body}.")
