@@ -634,7 +634,7 @@ def cause(r: dict) -> str:
     if "unexpected character '{'" in message:
         return "categorical source `{a, b} <- source(...)`"
     if "unexpected character '/'" in message:
-        return "`/* ... */` comments (pyresin skips the statements it cannot parse)"
+        return "`/* ... */` comments (pyresin ignores the text before a statement)"
     if "undefined-atom" in code:
         return "variable over declared non-vocabulary sources"
     if "numeric-as-boolean" in code:
