@@ -145,6 +145,27 @@ def thresholds(text: str) -> list[float]:
     return sorted(found)
 
 
+_ATOM = r"[a-z_]\w*(?:\s*\([^()]*\))?"
+_COMPARISON = re.compile(rf"({_ATOM})\s*{_OP}\s*({_NUM})|(?<![\w.])({_NUM})\s*{_OP}\s*({_ATOM})")
+
+
+def source_thresholds(text: str, decls: list[Decl]) -> dict[str, list[float]]:
+    """Each Number/Density source's own thresholds (a variable argument, ``distance(T) > 100``,
+    counts for every declared source of that predicate); a source compared with nothing gets all
+    of the program's thresholds."""
+    numeric = [d.atoms[0] for d in decls if d.kind in ("Number", "Density")]
+    found: dict[str, set[float]] = {a: set() for a in numeric}
+    for left, t1, t2, right in _COMPARISON.findall(strip_comments(text)):
+        atom, value = _canonical(left or right), float(t1 or t2)
+        name, _, args = atom.partition("(")
+        variable = bool(args) and any(a[:1].isupper() or a[:1] == "_" for a in args.rstrip(")").split(","))
+        for source in numeric:
+            if source == atom or (variable and source.partition("(")[0] == name):
+                found[source].add(value)
+    every = thresholds(text)
+    return {a: sorted(v) if v else every for a, v in found.items()}
+
+
 # -- drawing inputs --------------------------------------------------------------------------------
 def _numbers(rng: np.random.Generator, n: int, ts: np.ndarray, span: float, exact_ok: bool = True) -> np.ndarray:
     out = rng.uniform(ts.min() - span, ts.max() + span, n)
@@ -201,14 +222,19 @@ def supported_families() -> list[str]:
     return [f for f in FAMILIES if any(hasattr(sources, c) for c in OUR_FAMILY_CLASSES[f])]
 
 
-def draw_rounds(decls: list[Decl], extra_false: list[str], ts_list: list[float], points: int,
+def draw_rounds(decls: list[Decl], extra_false: list[str], ts_list: list[float] | dict[str, list[float]], points: int,
                 seed: int, families: list[str], exact_thresholds: bool = True) -> list[Round]:
     """The rounds of inputs: every Boolean assignment (all if <= 2 Booleans, else 4) times every
     density family (one if no Density source); ``points`` split evenly over them. Without
-    ``exact_thresholds`` no Number value is exactly a threshold (the near ones stay)."""
+    ``exact_thresholds`` no Number value is exactly a threshold (the near ones stay). ``ts_list``:
+    the thresholds, for all sources or per source atom (:func:`source_thresholds`)."""
     rng = np.random.default_rng(seed)
-    ts = np.array(ts_list or [0.0])
-    span = max(1.0, float(ts.max() - ts.min()))
+
+    def cuts(atom: str) -> tuple[np.ndarray, float]:
+        own = ts_list.get(atom, []) if isinstance(ts_list, dict) else ts_list
+        ts = np.array(own or [0.0])
+        return ts, max(1.0, float(ts.max() - ts.min()), 0.25 * float(np.abs(ts).max()))
+
     bools = [d.atoms[0] for d in decls if d.kind == "Boolean"]
     if len(bools) <= 2:
         assignments = [dict(zip(bools, combo, strict=True)) for combo in itertools.product([False, True], repeat=len(bools))]
@@ -231,10 +257,10 @@ def draw_rounds(decls: list[Decl], extra_false: list[str], ts_list: list[float],
                 value = assignment[key]
                 ours[key] = np.full(n, float(value))
             elif d.kind == "Number":
-                value = _numbers(rng, n, ts, span, exact_thresholds)
+                value = _numbers(rng, n, *cuts(key), exact_thresholds)
                 ours[key] = value
             elif d.kind == "Density":
-                params = _density(rng, n, family, ts, span)
+                params = _density(rng, n, family, *cuts(key))
                 value = (family, params)
                 ours[key] = (family, params)  # made into our density object by the engine
             elif d.kind == "Categorical":
@@ -425,12 +451,13 @@ def _allowed(refusal: Refusal, decls: list[Decl], text: str) -> bool:
     return all(ok)
 
 
-def _on_threshold(rnd: Round, decls: list[Decl], ts: list[float]) -> np.ndarray:
-    """Per point: some Number source of the round is exactly one of the program's thresholds."""
+def _on_threshold(rnd: Round, decls: list[Decl], ts: list[float] | dict[str, list[float]]) -> np.ndarray:
+    """Per point: some Number source of the round is exactly one of its thresholds."""
     on = np.zeros(rnd.n, dtype=bool)
     for d in decls:
         if d.kind == "Number":
-            on |= np.isin(rnd.ours[d.atoms[0]], np.array(ts or [np.nan]))
+            own = ts.get(d.atoms[0], []) if isinstance(ts, dict) else ts
+            on |= np.isin(rnd.ours[d.atoms[0]], np.array(own or [np.nan]))
     return on
 
 
@@ -482,7 +509,8 @@ def run_program(text: str, name: str, path: str = "", *, points: int = 2000, see
                 rec.notes.append(f"{key}: {kind} atom ours needs, not declared for pyresin")
                 rec.ours_error = {"code": "undeclared-numeric", "message": f"{key} ({kind}) has no source line"}
                 program = None
-    rounds = draw_rounds(decls, extra, thresholds(text), points, seed, families or ["normal"], exact_thresholds)
+    cuts = source_thresholds(text, decls)
+    rounds = draw_rounds(decls, extra, cuts, points, seed, families or ["normal"], exact_thresholds)
     rec.rounds, rec.points = len(rounds), sum(r.n for r in rounds)
     if progress:
         progress("pyresin")
@@ -532,7 +560,7 @@ def run_program(text: str, name: str, path: str = "", *, points: int = 2000, see
                      "family": rounds[r].family, "input": _point(rounds[r], j)}
     rec.cls = "agree" if rec.max_diff <= tolerance else "DISAGREE"
     if rec.cls == "DISAGREE":
-        on = np.concatenate([_on_threshold(r, decls, thresholds(text)) for r in rounds])
+        on = np.concatenate([_on_threshold(r, decls, cuts) for r in rounds])
         off = np.zeros_like(on)
         for topic in mine:
             d = np.abs(np.concatenate(mine[topic]) - np.concatenate(theirs[topic]))

@@ -400,3 +400,14 @@ def test_random_programs_agree(template: str) -> None:
     rec = diff.run_program(fresh(template), "random", points=64, exact_thresholds=False, families=["normal"])
     note(template)
     assert_agree(rec, 64)
+
+
+def test_each_source_is_drawn_around_its_own_thresholds() -> None:
+    text = ('h(a) <- source("/ha", Number).\nh(b) <- source("/hb", Number).\nv <- source("/v", Density).\n'
+            'w <- source("/w", Number).\nk(X) if h(X) > 100.\nk(a) if h(a) < 20.\nq if v > 3.5.\nq if 0.5 < v.\n'
+            'q -> target("/q").')
+    cuts = diff.source_thresholds(text, diff.declarations(text))
+    assert cuts == {"h(a)": [20.0, 100.0], "h(b)": [100.0], "v": [0.5, 3.5], "w": [0.5, 3.5, 20.0, 100.0]}
+    rnd = diff.draw_rounds(diff.declarations(text), [], cuts, 2000, 0, ["normal"])[0]
+    assert np.isin(rnd.ours["h(b)"], [100.0]).mean() == pytest.approx(0.3, abs=0.05)
+    assert not np.isin(rnd.ours["h(b)"], [20.0]).any()
