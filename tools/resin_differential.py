@@ -28,6 +28,7 @@ pyresin runs other than the two allowed cases, or on a timeout of ours; 0 otherw
 
     python tools/resin_differential.py /work/heldout [--points 2000] [--seed 0] [--json OUT]
         [--timeout 120] [--tolerance 1e-6] [--families normal,lognormal,exponential,uniform]
+        [--no-exact-thresholds]
 
 Run from the checkout whose engine is checked (``tracs_plugins`` is imported from the cwd /
 PYTHONPATH). pyresin (``pip install pyresin==0.2.0``, the ``dev`` extra) must be installed.
@@ -583,21 +584,24 @@ def discover(paths: list[str]) -> list[Path]:
     return out
 
 
-def _child(conn: Any, path: str, points: int, seed: int, tolerance: float, families: list[str] | None) -> None:
+def _child(conn: Any, path: str, points: int, seed: int, tolerance: float, families: list[str] | None,
+           exact: bool) -> None:
     text = Path(path).read_text(encoding="utf-8")
     rec = run_program(text, Path(path).name, path, points=points, seed=seed, tolerance=tolerance, families=families,
+                      exact_thresholds=exact,
                       progress=lambda stage: conn.send(("stage", stage)))
     conn.send(("done", asdict(rec)))
 
 
 def run_isolated(path: Path, timeout: float, points: int, seed: int, tolerance: float,
-                 families: list[str] | None = None) -> dict:
+                 families: list[str] | None = None, exact_thresholds: bool = True) -> dict:
     """:func:`run_program` in a fresh (forked) process: pyresin's IPC channels are named by topic and
     outlive an engine, so programs sharing a topic must not share a process; a hang or a crash of an
     engine costs only its program."""
     ctx = multiprocessing.get_context("fork")
     conn, child = ctx.Pipe()
-    proc = ctx.Process(target=_child, args=(child, str(path), points, seed, tolerance, families), daemon=True)
+    proc = ctx.Process(target=_child, args=(child, str(path), points, seed, tolerance, families, exact_thresholds),
+                       daemon=True)
     proc.start()
     child.close()
     stage, deadline, cls = "start", time.monotonic() + timeout, "timeout"
@@ -704,6 +708,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the records here")
     parser.add_argument("--families", default=",".join(FAMILIES),
                         help="density families to draw, comma-separated (default: all four of pyresin's)")
+    parser.add_argument("--no-exact-thresholds", action="store_true",
+                        help="no Number value exactly on a threshold (to see what else differs)")
     args = parser.parse_args(argv)
 
     files = discover(args.paths)
@@ -724,9 +730,10 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     width = min(64, max(len(f.name) for f in files))
     for f in files:
-        r = run_isolated(f, args.timeout, args.points, args.seed, args.tolerance, families)
+        exact = not args.no_exact_thresholds
+        r = run_isolated(f, args.timeout, args.points, args.seed, args.tolerance, families, exact)
         if r["cls"] == "DISAGREE":  # the same inputs once more, in a fresh process: a race would not repeat
-            again = run_isolated(f, args.timeout, args.points, args.seed, args.tolerance, families)
+            again = run_isolated(f, args.timeout, args.points, args.seed, args.tolerance, families, exact)
             r["notes"].append("reproduced on a second run" if again["cls"] == "DISAGREE" else
                               f"NOT reproduced: the second run gave {again['cls']} (max |diff| {again['max_diff']})")
         records.append(r)
