@@ -422,31 +422,47 @@ class PyresinEngine:
 
 
 # -- one program -----------------------------------------------------------------------------------
-def defined_predicates(text: str) -> set[str]:
-    """Predicate names pyresin can make true: declared sources, rule heads and facts."""
-    names = {re.sub(r"\(.*", "", a) for d in declarations(text) for a in d.atoms}
+def definitions(text: str) -> tuple[set[str], set[str]]:
+    """(ground atoms pyresin can make true: declared sources, ground rule heads and facts;
+    predicates with a rule head that has a variable, which may define any instance)."""
+    atoms = {a for d in declarations(text) for a in d.atoms}
+    open_heads: set[str] = set()
     for statement in re.split(r"\.(?!\d)", strip_comments(text)):
-        head = re.match(r"\s*([a-z_]\w*)", statement)
+        head = re.match(rf"\s*({_ATOM})", statement)
         if head and "->" not in statement and "source(" not in statement:
-            names.add(head.group(1))
-    return names
+            atom = _canonical(head.group(1))
+            name, _, args = atom.partition("(")
+            if args and any(a[:1].isupper() or a[:1] == "_" for a in args.rstrip(")").split(",")):
+                open_heads.add(name)
+            else:
+                atoms.add(atom)
+    return atoms, open_heads
 
 
 def _allowed(refusal: Refusal, decls: list[Decl], text: str) -> bool:
-    """Our refusal is one of the two allowed cases (every error it reports is): an atom whose
-    predicate nothing in the program defines, or a Density source used as a boolean."""
+    """Our refusal is one of the two allowed cases (every error it reports is): an atom nothing
+    in the program defines (no source line, fact or rule head for that atom; for an atom with a
+    variable, nothing for its predicate), or a Density source used as a boolean."""
     density = {a for d in decls if d.kind == "Density" for a in d.atoms}
-    defined = defined_predicates(text)
+    atoms, open_heads = definitions(text)
+
+    def undefined(atom: str) -> bool:
+        name, _, args = atom.partition("(")
+        variable = bool(args) and any(a[:1].isupper() or a[:1] == "_" for a in args.rstrip(")").split(","))
+        if variable:
+            return name not in open_heads and not any(a.partition("(")[0] == name for a in atoms)
+        return atom not in atoms and name not in open_heads
+
     ok = []
     for code in refusal.code.split(","):
         if code == "density-as-boolean":
             ok.append(True)
         elif code == "undefined-atom":
-            atoms = re.findall(r"(?:undefined atom|atom) '([^']+)'", refusal.message)
-            ok.append(bool(atoms) and all(re.sub(r"\(.*", "", a) not in defined for a in atoms))
+            found = [_canonical(a) for a in re.findall(r"(?:undefined atom|atom) '([^']+)'", refusal.message)]
+            ok.append(bool(found) and all(undefined(a) for a in found))
         elif code == "numeric-as-boolean":
-            atoms = re.findall(r"numeric atom '([^']+)' used as a boolean", refusal.message)
-            ok.append(bool(atoms) and all(a in density for a in atoms))
+            found = re.findall(r"numeric atom '([^']+)' used as a boolean", refusal.message)
+            ok.append(bool(found) and all(a in density for a in found))
         else:
             ok.append(False)
     return all(ok)

@@ -277,6 +277,9 @@ def test_refusals_are_allowed_only_for_the_two_cases() -> None:
     assert not allowed("numeric-as-boolean", "x:1:1: error: numeric atom 'n' used as a boolean")
     assert allowed("undefined-atom", "x:1:1: error: undefined atom 'ghost'")
     assert not allowed("undefined-atom", "x:1:1: error: undefined atom 'f(X)'")  # f is declared: pyresin grounds it
+    assert not allowed("undefined-atom", "x:1:1: error: undefined atom 'f(a)'")
+    # an instance a fact reaches but no source line declares: pyresin makes it false, an allowed refusal
+    assert allowed("undefined-atom", "x:1:1: error: undefined atom 'f(b)': 'f(W)' in the rule for 'g(W)' reaches it")
     assert not allowed("syntax", "x:1:1: error: unexpected character '{'")
     assert not allowed("undefined-atom,syntax", "x:1:1: error: undefined atom 'ghost' || x:2:1: error: ...")
 
