@@ -206,7 +206,7 @@ def test_numbers_at_exact_thresholds_are_drawn_and_recognised() -> None:
     on = diff._on_threshold(rounds[0], decls, [1.0, 3.5, 30.0, 80.0])
     assert 0.4 < on.mean() < 0.7  # two Number sources, each 30 % exact
     rec = check(NUMBERS)
-    if rec.cls == "DISAGREE":
+    if rec.cls == "equality-only":
         assert rec.only_at_thresholds, rec.worst
     else:
         assert_agree(rec)
@@ -274,7 +274,9 @@ def test_refusals_are_allowed_only_for_the_two_cases() -> None:
         return diff._allowed(diff.Refusal("ours", code, message), decls, text)
 
     assert allowed("numeric-as-boolean", "x:1:1: error: numeric atom 'd' used as a boolean")
-    assert not allowed("numeric-as-boolean", "x:1:1: error: numeric atom 'n' used as a boolean")
+    # a Number counts with the Density: pyresin makes both false (docs/resin.md)
+    assert allowed("numeric-as-boolean", "x:1:1: error: numeric atom 'n' used as a boolean")
+    assert not allowed("numeric-as-boolean", "x:1:1: error: numeric atom 'p' used as a boolean")  # not a source
     assert allowed("undefined-atom", "x:1:1: error: undefined atom 'ghost'")
     assert not allowed("undefined-atom", "x:1:1: error: undefined atom 'f(X)'")  # f is declared: pyresin grounds it
     assert not allowed("undefined-atom", "x:1:1: error: undefined atom 'f(a)'")
@@ -310,6 +312,8 @@ def test_failures_follow_the_rule() -> None:
     base = {"cls": "agree", "allowed_refusal": False, "ours_error": None, "refused_families": []}
     assert diff.failures([base]) == []
     assert diff.failures([base | {"cls": "DISAGREE"}])
+    assert not diff.failures([base | {"cls": "equality-only"}])  # documented (docs/resin.md)
+    assert diff.failures([base | {"cls": "equality-only"}], strict_equality=True)
     assert diff.failures([base | {"cls": "refused-by-us"}])
     assert not diff.failures([base | {"cls": "refused-by-us", "allowed_refusal": True}])
     assert not diff.failures([base | {"cls": "refused-by-pyresin"}, base | {"cls": "refused-by-both"}])
