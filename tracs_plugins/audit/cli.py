@@ -52,6 +52,21 @@ def _settings(configs: list[str]) -> dict:
             "agent_selection": spec.agent_selection}
 
 
+def scoring_settings(config: list[str] | None, eps: float | None, agent_selection: str) -> dict:
+    """The scoring keywords of a run config (``--config``), ``--eps`` and ``--agent-selection``
+    (``config``: the config's, or the TraCS authors' without one; ``authors``; ``all``)."""
+    from tracs_plugins.other_agents import AUTHORS_SELECTION
+
+    settings = _settings(config)
+    if eps is not None:
+        settings["eps"] = eps
+    if agent_selection == "authors" or (agent_selection == "config" and not config):
+        settings["agent_selection"] = AUTHORS_SELECTION
+    elif agent_selection == "all":
+        settings["agent_selection"] = None
+    return {k: v for k, v in settings.items() if v is not None}
+
+
 def _progress(iterator, total):  # noqa: ANN001, ANN202
     from rich.progress import track
 
@@ -67,16 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from tracs_plugins.resin import ResinError
 
     try:
-        settings = _settings(args.config)
-        if args.eps is not None:
-            settings["eps"] = args.eps
-        from tracs_plugins.other_agents import AUTHORS_SELECTION
-
-        if args.agent_selection == "authors" or (args.agent_selection == "config" and not args.config):
-            settings["agent_selection"] = AUTHORS_SELECTION
-        elif args.agent_selection == "all":
-            settings["agent_selection"] = None
-        settings = {k: v for k, v in settings.items() if v is not None}
+        settings = scoring_settings(args.config, args.eps, args.agent_selection)
         result = run_audit(args.rules, args.data_root, split=args.split, others=args.others, limit=args.limit,
                            progress=_progress, **settings)
     except (AuditError, ConfigError, FileNotFoundError, ValueError) as exc:

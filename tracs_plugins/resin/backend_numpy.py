@@ -48,16 +48,21 @@ def _normal_cdf(out: np.ndarray, mean: Any, std: Any, threshold: float) -> None:
         ndtr(out, out=out)
 
 
-def _moments(value: Any, key: str) -> tuple[Any, Any]:
-    """(mean, std) of one side of an atom-vs-atom comparison: a Normal, or a number (std 0)."""
-    if isinstance(value, Normal):
-        return value.mean, value.std
-    if is_distribution(value):
+def refuse_non_normal(value: Any, key: str) -> None:
+    """An atom-vs-atom comparison has its closed form for Normals (and numbers) only."""
+    if is_distribution(value) and not isinstance(value, Normal):
         from .errors import ResinEvaluationError
 
         raise ResinEvaluationError(f"atom '{key}' is compared with another atom: give it as Normal(mean, std) "
                                    f"(the closed form P(X < Y) is for Normals), not {type(value).__name__}",
                                    code="wrong-source-form")
+
+
+def _moments(value: Any, key: str) -> tuple[Any, Any]:
+    """(mean, std) of one side of an atom-vs-atom comparison: a Normal, or a number (std 0)."""
+    if isinstance(value, Normal):
+        return value.mean, value.std
+    refuse_non_normal(value, key)
     return value, 0.0
 
 

@@ -14,6 +14,7 @@ import torch
 
 from tracs_plugins.sources import Normal, is_distribution
 
+from .backend_numpy import refuse_non_normal
 from .circuit import Tape
 
 __all__ = ["run_tape"]
@@ -34,12 +35,7 @@ def _cdf(value: Normal, threshold: float, inclusive: bool) -> torch.Tensor:
 def _moments(value: Any, key: str) -> tuple[torch.Tensor, torch.Tensor]:
     if isinstance(value, Normal):
         return value.mean, value.std
-    if is_distribution(value):
-        from .errors import ResinEvaluationError
-
-        raise ResinEvaluationError(f"atom '{key}' is compared with another atom: give it as Normal(mean, std) "
-                                   f"(the closed form P(X < Y) is for Normals), not {type(value).__name__}",
-                                   code="wrong-source-form")
+    refuse_non_normal(value, key)
     value = torch.as_tensor(value)
     return value.to(torch.float64) if not value.is_floating_point() else value, torch.zeros_like(
         value, dtype=value.dtype if value.is_floating_point() else torch.float64)

@@ -93,18 +93,10 @@ def render(explanation: Any, console: Any) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(list(argv or []))
-    from tracs_plugins.audit.cli import _settings
+    from tracs_plugins.audit.cli import scoring_settings
     from tracs_plugins.explain import explain_scenario
-    from tracs_plugins.other_agents import AUTHORS_SELECTION
 
-    settings = _settings(args.config)
-    if args.eps is not None:
-        settings["eps"] = args.eps
-    if args.agent_selection == "authors" or (args.agent_selection == "config" and not args.config):
-        settings["agent_selection"] = AUTHORS_SELECTION
-    elif args.agent_selection == "all":
-        settings["agent_selection"] = None
-    settings = {k: v for k, v in settings.items() if v is not None}
+    settings = scoring_settings(args.config, args.eps, args.agent_selection)
     from tracs_plugins.errors import TracsError
 
     try:

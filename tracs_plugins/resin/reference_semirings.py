@@ -22,7 +22,8 @@ from tracs_plugins.vocabulary import SourceKind
 
 from .checker import analyse
 from .parser import parse_program
-from .syntax import Clause, Comparison, Program
+from .reference import _strata  # the oracles share the stratification, not the engine
+from .syntax import Comparison, Program
 
 __all__ = ["WorldTable", "world_table"]
 
@@ -60,22 +61,6 @@ def _intervals(cuts: list[tuple[float, bool]], value: Any, density: bool) -> lis
             w = float((lo is None or not _below(x, lo)) and (hi is None or _below(x, hi)))
         out.append((rep, w))
     return out
-
-
-def _strata(clauses: list[Clause]) -> dict[str, int]:
-    level = {c.head.key: 0 for c in clauses}
-    for _ in range(len(level) + 1):
-        changed = False
-        for c in clauses:
-            for item in c.body:
-                if isinstance(item, Comparison) or item.atom.key not in level:
-                    continue
-                need = level[item.atom.key] + (1 if item.negated else 0)
-                if level[c.head.key] < need:
-                    level[c.head.key], changed = need, True
-        if not changed:
-            return level
-    raise ValueError("program is not stratified")
 
 
 @dataclass
