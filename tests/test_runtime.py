@@ -57,10 +57,17 @@ def test_lightning_lines_print_once_beside_a_root_handler(capsys: pytest.Capture
     own.addHandler(printer)
     ours = logging.StreamHandler()
     root.addHandler(ours)
+    rank_zero = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    chain = [rank_zero, logging.getLogger("lightning.pytorch"), own]  # other tests lower them (tracs demo)
+    levels = [lg.level for lg in chain]
+    for lg in chain:
+        lg.setLevel(logging.INFO)
     try:
         runtime.quiet_libraries()
-        logging.getLogger("lightning.pytorch.utilities.rank_zero").info("GPU available: False")
+        rank_zero.info("GPU available: False")
         assert capsys.readouterr().err.count("GPU available: False") == 1
     finally:
         root.removeHandler(ours)
         own.removeHandler(printer)
+        for lg, level in zip(chain, levels, strict=True):
+            lg.setLevel(level)
