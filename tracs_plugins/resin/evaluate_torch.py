@@ -116,13 +116,6 @@ def _validate(evaluator, env: dict[str, Any]) -> None:
             raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {bad}", path=evaluator.path,
                                                   code="invalid-values",
                                                   hint="check the StaR Map output for this atom, or pass validate=False"))
-    tolerance = evaluator.categorical_tolerance
     for categories in evaluator.categorical_groups(env):
         total = sum(env[c].detach().to(torch.float64) for c in categories)
-        worst = float(torch.max(torch.abs(total - 1.0))) if total.numel() else 0.0
-        if not worst <= tolerance:
-            raise ResinEvaluationError(Diagnostic(
-                f"the probabilities of the Categorical source {{{', '.join(categories)}}} must sum to 1 at every "
-                f"point (largest deviation {worst:.3g}, tolerance {tolerance:g})", path=evaluator.path,
-                code="categorical-sum",
-                hint="give one array per category atom, exactly one category being true: normalise them"))
+        evaluator.check_categorical_sum(categories, float(torch.max(torch.abs(total - 1.0))) if total.numel() else 0.0)

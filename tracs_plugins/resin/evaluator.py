@@ -302,13 +302,16 @@ class Evaluator:
                     self._bad(key, f"probabilities must lie in [0, 1] (got min {lo:g}, max {hi:g})")
         for categories in self.categorical_groups(env):
             total = sum(np.asarray(env[c], dtype=np.float64) for c in categories)
-            worst = float(np.max(np.abs(total - 1.0))) if np.size(total) else 0.0
-            if not worst <= CATEGORICAL_TOLERANCE:
-                raise ResinEvaluationError(Diagnostic(
-                    f"the probabilities of the Categorical source {{{', '.join(categories)}}} must sum to 1 at every "
-                    f"point (largest deviation {worst:.3g}, tolerance {CATEGORICAL_TOLERANCE:g})", path=self.path,
-                    code="categorical-sum",
-                    hint="give one array per category atom, exactly one category being true: normalise them"))
+            self.check_categorical_sum(categories, float(np.max(np.abs(total - 1.0))) if np.size(total) else 0.0)
+
+    def check_categorical_sum(self, categories: tuple[str, ...], worst: float) -> None:
+        """Refuse category probabilities whose sum is off 1 by more than the tolerance (both backends)."""
+        if not worst <= self.categorical_tolerance:
+            raise ResinEvaluationError(Diagnostic(
+                f"the probabilities of the Categorical source {{{', '.join(categories)}}} must sum to 1 at every "
+                f"point (largest deviation {worst:.3g}, tolerance {self.categorical_tolerance:g})", path=self.path,
+                code="categorical-sum",
+                hint="give one array per category atom, exactly one category being true: normalise them"))
 
     def categorical_groups(self, env: Mapping[str, Any]) -> list[tuple[str, ...]]:
         """The categories of every Categorical variable whose values ``env`` holds."""
