@@ -115,3 +115,80 @@ def test_the_library_never_imports_the_backbones() -> None:
     offenders = [f"{name}:{line}" for name in MODULES for target, line in _imports(name)
                  if target.split(".")[0] == "backbones"]
     assert offenders == []
+
+
+#: The core's layers, lowest first (docs/architecture.md, "Layers"): a module imports only its own
+#: layer and the ones below it. ``tracs_plugins.<name>`` (a package or a top-level module).
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("errors", "files", "vocabulary", "constants", "config_io", "runtime", "contracts", "frames", "av2io",
+     "sources", "scene", "cache", "other_agents", "recorded_agents", "adapters", "resources"),
+    ("resin", "starmap", "metrics", "scoring"),
+    ("scorer", "explain"),
+    ("trust",),
+    ("pipeline",),
+    ("reports",),
+    ("jobs",),
+    ("audit", "rules", "stream", "sim", "agentic"),
+    ("lightning", "cli"),
+)
+
+
+def _layer(module: str) -> int | None:
+    parts = module.split(".")
+    top = parts[1] if len(parts) > 1 else ""
+    for i, names in enumerate(LAYERS):
+        if top in names:
+            return i
+    return None
+
+
+def test_every_package_has_a_layer() -> None:
+    unplaced = sorted({m.split(".")[1] for m in MODULES if "." in m and _layer(m) is None})
+    assert unplaced == [], f"add these to LAYERS (and docs/architecture.md): {unplaced}"
+
+
+def test_no_import_runs_up_the_layers() -> None:
+    offenders = []
+    for name in MODULES:
+        for target, line in _imports(name):
+            t = _internal(target)
+            if t is None or t == "tracs_plugins" or name == "tracs_plugins":
+                continue
+            mine, theirs = _layer(name), _layer(t)
+            if mine is not None and theirs is not None and theirs > mine:
+                offenders.append(f"{MODULES[name].relative_to(PACKAGE.parent)}:{line} imports {t} "
+                                 f"(layer {LAYERS[theirs]} above {LAYERS[mine]})")
+    assert offenders == []
+
+
+def test_no_circles_between_packages() -> None:
+    graph: dict[str, set[str]] = {}
+    for a, targets in _graph().items():
+        pa = a.split(".")[1] if "." in a else a
+        graph.setdefault(pa, set())
+        for b in targets:
+            pb = b.split(".")[1] if "." in b else b
+            graph.setdefault(pb, set())
+            if pa != pb:
+                graph[pa].add(pb)
+    assert _cycles(graph) == []
+
+
+#: What the rule engine may import from the rest of the package: it is the lowest layer.
+RESIN_MAY_IMPORT = ("errors", "files", "sources", "vocabulary", "resources", "resin")
+
+
+def test_resin_imports_only_the_layers_below_it() -> None:
+    offenders = [
+        f"{MODULES[name].relative_to(PACKAGE.parent)}:{line} imports {target}"
+        for name in MODULES if name == "tracs_plugins.resin" or name.startswith("tracs_plugins.resin.")
+        for target, line in _imports(name)
+        if (t := _internal(target)) is not None and (t.split(".") + [""])[1] not in RESIN_MAY_IMPORT
+    ]
+    assert offenders == [], "tracs_plugins/resin/ must not import the layers above it:\n" + "\n".join(offenders)
+
+
+def test_every_starmap_module_is_at_most_400_lines() -> None:
+    long = {str(p.relative_to(PACKAGE.parent)): n for p in sorted((PACKAGE / "starmap").glob("*.py"))
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) > 400}
+    assert long == {}, f"split these StaR Map modules (one job each, at most 400 lines): {long}"

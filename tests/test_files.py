@@ -14,8 +14,9 @@ import torch
 from tracs_plugins.cache import chunk_from_forecast, write_chunk, write_manifest
 from tracs_plugins.contracts import Forecast, GroundTruth
 from tracs_plugins.files import atomic_replace_from, atomic_write_bytes, atomic_write_text
-from tracs_plugins.pipeline.outputs import write_run_outputs
-from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
+from tracs_plugins.jobs.run_outputs import write_run_outputs
+from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.pipeline.run_result import RunResult
 
 
 @pytest.fixture
@@ -68,7 +69,7 @@ def test_run_outputs_and_cache_chunks_are_0644_under_umask_022(tmp_path: Path, u
         **{f"{arm}_{m}": rng.random(n) for arm in ("base", "tracs") for m in ("bMinADE6", "bMinADE1", "bMinFDE1")},
     })
     traj = rng.normal(size=(n, k, 60, 2))
-    written = write_run_outputs(tmp_path / "run", rows, aggregate_metrics(rows), {"split": "test"}, "toy",
+    written = write_run_outputs(tmp_path / "run", rows, RunResult.from_rows(rows, "toy"), {"split": "test"},
                                 predictions=(list(rows["scenario_id"]), list(rows["track_id"]), traj, p))
     files = [f for group in written.values() for f in group]
     assert {f.suffix for f in files} >= {".parquet", ".json", ".csv", ".md", ".tex", ".png"}

@@ -51,7 +51,8 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 from tracs_plugins.constants import AV2_TEST_SCENARIOS  # noqa: E402
 from tracs_plugins.contracts import Forecast, GroundTruth  # noqa: E402
 from tracs_plugins.pipeline.postprocess import TraCSPostProcessor  # noqa: E402
-from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics  # noqa: E402
+from tracs_plugins.pipeline.results import ScenarioResults  # noqa: E402
+from tracs_plugins.pipeline.run_result import RunResult  # noqa: E402
 from tracs_plugins.pipeline.scoring_pool import ScoringPool  # noqa: E402
 from tracs_plugins.pipeline.scoring_spec import build_scoring_spec  # noqa: E402
 from tracs_plugins.scene import find_scenario_files, load_scene  # noqa: E402
@@ -171,11 +172,11 @@ def run(warm: list, timed: list, workers: int) -> dict[str, float]:
         finish_cpu = [0.0]
         start, cpu_start = time.perf_counter(), time.process_time()
         parts = _stream(pool, post, timed, max(1, 2 * workers), finish_cpu)
-        metrics = aggregate_metrics(ScenarioResults.concat(parts).deduplicated())
+        result = RunResult.from_rows(ScenarioResults.concat(parts).deduplicated(), "bench")
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     n = sum(f.batch_size for _, (f, _) in timed)
     return {"startup_s": startup, "wall_s": elapsed, "cpu_s": cpu, "finish_cpu_s": finish_cpu[0], "n": n,
-            "bMinADE1": metrics["tracs/bMinADE1/overall"]}
+            "bMinADE1": result.value("tracs", "bMinADE1", "overall")}
 
 
 def bench(label: str, dirs: list[Path], args: argparse.Namespace) -> dict[int, dict[str, float]]:

@@ -25,16 +25,21 @@ from pathlib import Path
 import torch
 
 from tracs_plugins.files import atomic_write_text
-from tracs_plugins.lightning.demo import compare_metrics
+from tracs_plugins.jobs.trust_runs import load_split
+from tracs_plugins.lightning.demo_compare import compare_metrics
 from tracs_plugins.lightning.demo_config import load_demo_config
+from tracs_plugins.pipeline.run_result import RunResult
 from tracs_plugins.pipeline.scoring_spec import ScoringSettings
 from tracs_plugins.reports.table1 import DEFAULT_METRICS, POINT_METRICS, write_table1
 from tracs_plugins.resin import load_rules
-from tracs_plugins.resin.trajectories import collect_trajectories, pooled_cross_entropy
 from tracs_plugins.resources import rules_path
+from tracs_plugins.rules.trajectories import collect_trajectories, pooled_cross_entropy
 from tracs_plugins.trust.gate import TrustGate
-from tracs_plugins.trust.runs import load_split
 from tracs_plugins.trust.sweep import apply_policy
+
+
+def _result(metrics: dict, arm: str, convention: str) -> RunResult:
+    return RunResult.from_group_means(metrics["base"], metrics[arm], arm, convention=convention)
 
 
 def main() -> None:
@@ -62,8 +67,8 @@ def main() -> None:
         w = apply_policy(w_hat, gate.theta, gate.policy).double()
         metrics = compare_metrics(inputs, w, settings.metric_convention)
         results[label] = {"metrics": metrics, "gate_rate": float((w > 0).double().mean())}
-        tables[f"{label} weights, ungated (w = 1)"] = {"base": metrics["base"], "tracs": metrics["ungated"]}
-        tables[f"{label} weights, gated"] = {"base": metrics["base"], "tracs": metrics["gated"]}
+        tables[f"{label} weights, ungated (w = 1)"] = _result(metrics, "ungated", settings.metric_convention)
+        tables[f"{label} weights, gated"] = _result(metrics, "gated", settings.metric_convention)
         program = load_rules(rules)
         data, spec = collect_trajectories(program, Path(args.data_root), Path(args.cache), args.split)
         with torch.no_grad():
@@ -83,9 +88,8 @@ def main() -> None:
         metrics = compare_metrics(inputs, w, settings.metric_convention)
         results["learned, own gate"] = {"metrics": metrics, "gate_rate": float((w > 0).double().mean()),
                                         "theta": own.theta}
-        tables["learned weights, gate refitted on val"] = {"base": metrics["base"], "tracs": metrics["gated"]}
-    written = write_table1(tables, out, metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS),
-                           convention=settings.metric_convention)
+        tables["learned weights, gate refitted on val"] = _result(metrics, "gated", settings.metric_convention)
+    written = write_table1(tables, out, metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS))
     record = {"programs": programs, "theta": gate.theta, "results": results, "objective": objective,
               "split": args.split, "cache": args.cache}
     atomic_write_text(out / "evidence.json", json.dumps(record, indent=2, sort_keys=True, default=float) + "\n")

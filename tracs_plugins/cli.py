@@ -15,7 +15,7 @@ __all__ = ["main", "COMMANDS"]
 
 #: (command, optional sub-command) -> (module, help). Longest match wins.
 COMMANDS: dict[tuple[str, ...], tuple[str, str]] = {
-    ("rules",): ("tracs_plugins.resin.cli", "check and evaluate Resin rule programs"),
+    ("rules",): ("tracs_plugins.rules.cli", "check and evaluate Resin rule programs"),
     ("rules", "landscape"): ("tracs_plugins.starmap.landscape_cli", "draw P(target) over a scene"),
     ("rules", "audit"): ("tracs_plugins.audit.cli", "score the recorded futures: do the data comply with the rules?"),
     ("agent",): ("tracs_plugins.agentic.cli", "write Resin rules from regulations with LLMs (coder/judge loop)"),

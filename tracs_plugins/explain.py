@@ -203,9 +203,9 @@ def explain_scenario(rules: str | Sequence[str], scenario_dir: str | Path, cache
     Settings as :class:`~tracs_plugins.scorer.TraCSScorer`'s (give the run's to explain the run's scores).
     ``others``: the other agents of the recorded future, ``"truth"`` (recorded) or ``"extrapolate"``.
     """
-    from tracs_plugins.audit.run import truth_other_agents
     from tracs_plugins.cache import read_manifest
     from tracs_plugins.constants import AV2_DT, AV2_HISTORY_STEPS
+    from tracs_plugins.recorded_agents import truth_other_agents
     from tracs_plugins.scene import load_scene
     from tracs_plugins.scorer import TraCSScorer
 

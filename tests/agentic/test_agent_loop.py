@@ -11,7 +11,7 @@ from programs import CORRECT, INVERTED, REGULATION, SYNTAX_ERROR, TAUTOLOGY, UNK
 
 from tracs_plugins.agentic.loop import trim_history, write_rules
 from tracs_plugins.agentic.trace import load_trace
-from tracs_plugins.resin.cli import check_file
+from tracs_plugins.rules.cli import check_file
 
 
 def test_loop_converges_in_four_iterations_and_the_trace_records_each_step(

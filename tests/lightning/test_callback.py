@@ -21,6 +21,7 @@ from tracs_standins import ToyForecaster
 from tracs_plugins.lightning.callback import TraCSCallback
 from tracs_plugins.lightning.datamodule import AV2DataModule
 from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.pipeline.run_result import RunResult
 
 REPO = Path(__file__).resolve().parents[2]
 RULES = REPO / "tracs_plugins" / "resources" / "rules" / "all.resin"
@@ -90,7 +91,7 @@ def test_callback_writes_results_and_matches_an_independent_computation(tmp_path
     _trainer(tmp_path, cb).test(model, datamodule=dm, verbose=False)
 
     out = tmp_path / "tracs"
-    for name in ("results.parquet", "metrics.json", "metrics.csv", "run_info.json", "submission.parquet",
+    for name in ("results.parquet", "result.json", "metrics.csv", "run_info.json", "submission.parquet",
                  "table1.md", "table1.csv", "table1.tex"):
         assert (out / name).is_file(), name
     assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["delta_by_class.png", "tail_risk.png"]
@@ -112,7 +113,7 @@ def test_callback_writes_results_and_matches_an_independent_computation(tmp_path
             for name, value in _av2_metrics(r["traj"], probs[i], r["gt"]).items():
                 assert results[f"{arm}_{name}"][i] == pytest.approx(value, rel=1e-6, abs=1e-9), (arm, name, i)
 
-    metrics = json.loads((out / "metrics.json").read_text())
+    metrics = RunResult.read(out / "result.json").flat()
     assert metrics["count/overall"] == len(ids)
     for arm in ("base", "tracs"):
         assert metrics[f"{arm}/bMinADE1/overall"] == pytest.approx(float(results[f"{arm}_bMinADE1"].mean()), rel=1e-12)
@@ -197,7 +198,7 @@ def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, monke
     import wandb
 
     wandb.finish()
-    assert cb.output_path is not None and (cb.output_path / "metrics.json").is_file()
+    assert cb.output_path is not None and (cb.output_path / "result.json").is_file()
     assert cb.metrics["count/overall"] == 1.0
     assert math.isfinite(cb.metrics["tracs/bMinADE1/overall"]) and len(cb.results["p_fused"][0]) == 6
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
@@ -210,8 +211,10 @@ def test_real_scenario_with_wandb_offline(tmp_path: Path, real_root: Path, monke
                         Loader=yaml.UnsafeLoader)  # our own file; the wrapper's hparams hold tuples
     assert hparams["tracs.rules"] and hparams["tracs.eps"] == cb.eps and "tracs.starmap.num_samples" in hparams
     assert hparams["tracs.backbone"] and hparams["tracs.metric_convention"] == cb.metric_convention
+    assert hparams["tracs.scoring.rules_digest"] == cb.result.scoring["rules_digest"]  # the typed result's spec
     record = next(p for p in runs[0].iterdir() if p.suffix == ".wandb").read_bytes()  # offline: config in the log
     assert b"tracs.starmap.num_samples" in record and b"tracs.backbone" in record
+    assert b"tracs.scoring.rules_digest" in record and b"tracs/tracs/bMinADE1/overall" in record
     assert list(runs[0].rglob("*table1*.table.json")), "Table 1 was not logged as a wandb table"
 
 
@@ -302,7 +305,7 @@ tracking:
 """
     )
     assert cli_main(["test", "--config", str(config)]) == 0
-    metrics = json.loads((out / "metrics.json").read_text())
+    metrics = RunResult.read(out / "result.json").flat()
     assert metrics["count/overall"] == len(AV2DataModule(synthetic_root).scenario_ids("test"))
     assert (out / "table1.md").is_file() and (out / "results.parquet").is_file()
 

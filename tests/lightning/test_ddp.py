@@ -27,7 +27,9 @@ def _run(root: Path, out: Path, devices: int, rules: Path) -> dict:
     env.pop("LOCAL_RANK", None)
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"devices={devices} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return json.loads((out / "metrics.json").read_text())
+    from tracs_plugins.pipeline.run_result import RunResult
+
+    return RunResult.read(out / "result.json").flat()
 
 
 @pytest.mark.slow
@@ -37,8 +39,8 @@ def test_ddp_two_processes_equal_one_process(tmp_path: Path, synthetic_root: Pat
     assert single["count/overall"] == 7 and ddp["count/overall"] == 7
     assert set(single) == set(ddp)
     for key, value in single.items():
-        if value is None:
-            assert ddp[key] is None, key
+        if value != value:  # NaN: a class without scenarios
+            assert ddp[key] != ddp[key], key
         else:
             assert ddp[key] == pytest.approx(value, rel=1e-12, abs=1e-12), key
     info = json.loads((tmp_path / "ddp" / "run_info.json").read_text())

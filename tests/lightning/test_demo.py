@@ -10,7 +10,7 @@ import pytest
 from tracs_plugins.config_io import ConfigError
 from tracs_plugins.lightning import demo
 from tracs_plugins.lightning.demo_config import load_demo_config
-from tracs_plugins.pipeline.results import write_metrics_files
+from tracs_plugins.pipeline.run_result import RunResult
 from tracs_plugins.trust.config import TrustConfig
 
 
@@ -22,8 +22,8 @@ def _fake_stages(monkeypatch: pytest.MonkeyPatch, calls: list[str], fail: str | 
                 raise RuntimeError(f"{name} broke")
             if name == "test":
                 out = run_dir / "test" / "tracs"
-                write_metrics_files({"count/overall": 3.0, "base/bMinADE1/overall": 2.0,
-                                     "tracs/bMinADE1/overall": 1.5, "delta_pct/bMinADE1/overall": -25.0}, out)
+                RunResult.from_group_means({"bMinADE1/overall": 2.0}, {"bMinADE1/overall": 1.5}, "toy",
+                                           counts={"overall": 3.0}).write(out / "result.json")
                 return {"output_dir": str(out), "num_scenarios": 3}
             if name == "trust":
                 return {"checkpoint": "x.ckpt", "theta": 0.5}
@@ -115,13 +115,12 @@ def test_tiny_demo_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
     run = tmp_path / "run"
     assert demo.main(["--config", str(cfg), "--run-dir", str(run)]) == 0
     out = run / "test" / "tracs"
-    for name in ("results.parquet", "metrics.json", "metrics.csv", "table1.md", "submission.parquet"):
+    for name in ("results.parquet", "result.json", "metrics.csv", "table1.md", "submission.parquet"):
         assert (out / name).is_file(), name
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["count/overall"] > 0
+    assert RunResult.read(out / "result.json").count("overall") > 0
     assert list((run / "logs").rglob("offline-run-*")), "no wandb offline run"
     printed = capsys.readouterr().out
-    assert "Overall" in printed and str(out / "metrics.json") in printed
+    assert "Overall" in printed and str(out / "result.json") in printed
     compare = json.loads((run / "compare" / "compare.json").read_text())  # both programs, re-scored only
     assert sorted(compare["metrics"]) == ["guarded", "paper"] and compare["metric_convention"] == "av2"
     assert compare["metrics"]["paper"]["base"] == compare["metrics"]["guarded"]["base"]

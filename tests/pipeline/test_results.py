@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -11,13 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracs_plugins.pipeline.outputs import write_run_outputs
-from tracs_plugins.pipeline.results import (
-    ScenarioResults,
-    aggregate_metrics,
-    write_metrics_files,
-    write_submission,
-)
+from tracs_plugins.jobs.run_outputs import write_run_outputs
+from tracs_plugins.pipeline.results import ScenarioResults, write_submission
+from tracs_plugins.pipeline.run_result import RESULT_FILE, RunResult
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 
@@ -97,7 +92,7 @@ def test_aggregate_equals_brute_force_and_ignores_padding(n: int, seed: int, num
     # DistributedSampler-style padding: the first `dup` rows repeated, on another "rank"
     rng = np.random.default_rng(seed + 1)
     padded = ScenarioResults.concat([rows.take(rng.permutation(n)), rows.take(np.arange(min(dup, n)))])
-    metrics = aggregate_metrics(padded.deduplicated())
+    metrics = RunResult.from_rows(padded.deduplicated(), "toy").flat()
     assert metrics["count/overall"] == n
     for arm in ("base", "tracs"):
         expected = _brute_force(rows, "bMinADE1", arm)
@@ -110,23 +105,25 @@ def test_aggregate_equals_brute_force_and_ignores_padding(n: int, seed: int, num
     assert metrics["gate_rate/overall"] == pytest.approx(float((rows["gate"] > 0).mean()))
 
 
-def test_metric_files(tmp_path: Path) -> None:
-    metrics = aggregate_metrics(_rows(10))
-    json_path, csv_path = write_metrics_files(metrics, tmp_path)
-    loaded = json.loads(json_path.read_text())
-    assert loaded["count/overall"] == 10
-    lines = csv_path.read_text().splitlines()
-    assert lines[0] == "arm,metric,group,value"
-    assert any(line.startswith("base,bMinADE1,overall,") for line in lines)
-    assert any(line.startswith(",count,overall,") for line in lines)
+def test_run_outputs_write_the_result_and_its_csv(tmp_path: Path) -> None:
+    rows = _rows(10)
+    result = RunResult.from_rows(rows, "toy", convention="av2", theta=0.4, split="test")
+    written = write_run_outputs(tmp_path, rows, result, {"split": "test"}, plots=False)
+    assert RunResult.read(tmp_path / RESULT_FILE) == result
+    lines = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert lines[0] == "backbone,arm,metric,group,value"
+    assert any(line.startswith("toy,base,bMinADE1,overall,") for line in lines)
+    assert any(line.startswith("toy,,count,overall,10") for line in lines)
+    assert "table1" in written and (tmp_path / "table1.md").read_text().count("toy") == 1
+    assert not (tmp_path / "metrics.json").exists()  # one result file, not two
 
 
 def test_run_outputs_without_ground_truth(tmp_path: Path) -> None:
-    """A test split without futures still gets its rows, info and (no) metrics, and no plots."""
+    """A test split without futures still gets its rows and info, and no table or plots."""
     rows = ScenarioResults({k: v for k, v in _rows(4).columns.items() if not k.endswith(("ADE1", "ADE6"))})
-    written = write_run_outputs(tmp_path, rows, aggregate_metrics(rows), {"split": "test"}, backbone="toy")
-    assert written["plots"] == [] and "table1" not in written
-    assert (tmp_path / "results.parquet").is_file()
+    written = write_run_outputs(tmp_path, rows, None, {"split": "test"})
+    assert written["plots"] == [] and "table1" not in written and "result" not in written
+    assert (tmp_path / "results.parquet").is_file() and not (tmp_path / RESULT_FILE).exists()
 
 
 def test_submission_round_trip(tmp_path: Path) -> None:

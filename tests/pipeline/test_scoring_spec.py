@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from tracs_plugins.config_io import ConfigError
+from tracs_plugins.jobs.trust_runs import scoring_settings
 from tracs_plugins.other_agents import AgentSelection
 from tracs_plugins.pipeline.run_config import is_run_config, read_run_config
 from tracs_plugins.pipeline.scoring_spec import (
@@ -24,7 +25,6 @@ from tracs_plugins.pipeline.scoring_spec import (
 )
 from tracs_plugins.resources import rules_path
 from tracs_plugins.trust.config import TrustConfig
-from tracs_plugins.trust.runs import scoring_settings
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGE = REPO / "tracs_plugins"

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from tracs_plugins.resin.cli import check_file, parse_assignment
 from tracs_plugins.resin.program import load_rules
+from tracs_plugins.rules.cli import check_file, parse_assignment
 
 GOLDEN = sorted((Path(__file__).parent / "golden").glob("*.resin"))
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from tracs_plugins.resin import compile_program, load_rules
-from tracs_plugins.resin.cli import main
 from tracs_plugins.resin.learn import ResinLearnError, learn_from_table
 from tracs_plugins.resin.table import read_table
+from tracs_plugins.rules.cli import main
 from tracs_plugins.sources import Normal
 
 # A noisy-or: each cause fires the alarm with its own probability, plus a leak.

@@ -11,10 +11,10 @@ import torch
 from tracs_plugins.cache import chunk_from_forecast, write_chunk, write_manifest
 from tracs_plugins.contracts import Forecast, GroundTruth
 from tracs_plugins.resin import compile_program, load_rules
-from tracs_plugins.resin.cli import main
 from tracs_plugins.resin.parameters import rewrite_probabilities
-from tracs_plugins.resin.trajectories import TrajectorySet, collect_trajectories, pooled_cross_entropy
 from tracs_plugins.resources import rules_path
+from tracs_plugins.rules.cli import main
+from tracs_plugins.rules.trajectories import TrajectorySet, collect_trajectories, pooled_cross_entropy
 from tracs_plugins.scoring import fuse, trajectory_scores
 
 

@@ -20,9 +20,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tracs_plugins.starmap import StarMapConfig, kernels
+from tracs_plugins.starmap.agent_probe import AgentProbe
 from tracs_plugins.starmap.agents import AgentSet, agent_states_from_scene
-from tracs_plugins.starmap.geometry import MapFeature, Members
-from tracs_plugins.starmap.relations import AgentProbe, _States
+from tracs_plugins.starmap.geometry import MapFeature
+from tracs_plugins.starmap.members import Members
+from tracs_plugins.starmap.probe_states import _States
 from tracs_plugins.vocabulary import AGENT_CLASSES, AV2_OBJECT_TYPE_TO_CLASS
 
 

@@ -7,8 +7,8 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tracs_plugins.starmap import kernels
-from tracs_plugins.starmap.geometry import boundary_edges, segments_of_lines
+from tracs_plugins.starmap import inside_kernel, kernels, segment_kernels
+from tracs_plugins.starmap.edge_arrays import boundary_edges, segments_of_lines
 
 
 def _random_case(seed: int, n_edges: int, n_centers: int, n_offsets: int, scale: float):
@@ -39,7 +39,7 @@ def test_inside_is_exact(seed: int, scale: float) -> None:
     centers = rng.uniform(-12, 12, (40, 2))
     offsets = rng.normal(0, scale, (5, 2))
     shapely.prepare(poly)
-    got = kernels.inside(poly, centers, offsets, boundary_edges(poly))
+    got = inside_kernel.inside(poly, centers, offsets, boundary_edges(poly))
     pts = (centers[:, None, :] - offsets[None]).reshape(-1, 2)
     want = shapely.contains_xy(poly, pts[:, 0], pts[:, 1]).reshape(40, 5)
     np.testing.assert_array_equal(got, want)
@@ -62,7 +62,7 @@ def test_inside_is_exact_on_the_boundary(seed: int, step: float, holes: bool) ->
     centers = np.round(rng.uniform(-7, 7, (60, 2)) / step) * step
     offsets = np.round(rng.normal(0, 1.0, (9, 2)) / step) * step
     offsets[0] = 0.0
-    got = kernels.inside(area, centers, offsets, boundary_edges(area))
+    got = inside_kernel.inside(area, centers, offsets, boundary_edges(area))
     pts = (centers[:, None, :] - offsets[None]).reshape(-1, 2)
     want = shapely.contains_xy(area, pts[:, 0], pts[:, 1]).reshape(got.shape)
     np.testing.assert_array_equal(got, want)
@@ -83,7 +83,7 @@ def test_inside_of_a_path_is_exact(seed: int, step: float, scale: float) -> None
     moves = np.round(rng.normal(0, 1.5, (int(rng.integers(30, 200)), 2)) / step) * step
     centers = np.clip(np.cumsum(moves, axis=0), -8, 8)
     offsets = rng.normal(0, scale, (int(rng.integers(1, 6)), 2))
-    got = kernels.inside(area, centers, offsets, boundary_edges(area))
+    got = inside_kernel.inside(area, centers, offsets, boundary_edges(area))
     pts = (centers[:, None, :] - offsets[None]).reshape(-1, 2)
     want = shapely.contains_xy(area, pts[:, 0], pts[:, 1]).reshape(got.shape)
     np.testing.assert_array_equal(got, want)
@@ -95,8 +95,8 @@ def test_segment_hits_match_shapely(seed: int, scale: float) -> None:
     line, edges, centers, offsets = _random_case(seed, 10, 15, 4, scale)
     rng = np.random.default_rng(seed + 1)
     ends = centers + rng.normal(0, 4, centers.shape)
-    touch, proper = kernels.segment_hits(centers, ends, offsets, edges)
-    within = kernels.segment_distance_within(centers, ends, offsets, edges, 0.3)
+    touch, proper = segment_kernels.segment_hits(centers, ends, offsets, edges)
+    within = segment_kernels.segment_distance_within(centers, ends, offsets, edges, 0.3)
     geom = shapely.LineString(line)
     for m in range(len(centers)):
         for n in range(len(offsets)):

@@ -18,7 +18,8 @@ import shapely
 from tracs_plugins.sources import Normal
 from tracs_plugins.starmap import MapFeature, SceneFeatures, StarMap, StarMapConfig
 from tracs_plugins.starmap.agents import AgentStates
-from tracs_plugins.starmap.geometry import AREA, Members
+from tracs_plugins.starmap.geometry import AREA
+from tracs_plugins.starmap.members import Members
 from tracs_plugins.vocabulary import AGENT_CLASSES, MAP_FEATURES, atom_key
 
 from .helpers import probe_trajectories

@@ -110,3 +110,28 @@ def test_latents_concatenate_and_reject_empty_ones():
         trust_latents(torch.zeros(3, 0), torch.zeros(3, 0), "cache/val")
     with pytest.raises(TrustInputError, match="same shape"):
         trust_latents(f, torch.randn(3, 5))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.sampled_from([1, 2, 3, 5, 8]), min_size=6, max_size=6),
+       st.lists(st.sampled_from([1, 2, 4]), min_size=6, max_size=6), st.integers(0, 2**31 - 1))
+def test_the_cached_and_the_live_copy_of_scores_rank_alike(bb: list[int], tr: list[int], seed: int) -> None:
+    """The gate is fitted on a prediction cache (probabilities stored in float32) and applied by the callback to
+    the same numbers in float64: the rank features must agree (ranked in float64, near-ties broke differently
+    and flipped 8 of 400 QCNet gate decisions)."""
+    from tracs_plugins.trust.features import trust_features
+
+    g = torch.Generator().manual_seed(seed)
+    # near-ties as TraCS makes them: scores that differ in the last float64 digits only
+    p_bb = torch.tensor([bb], dtype=torch.float64) * (1 + 1e-9 * torch.randn(1, 6, generator=g, dtype=torch.float64))
+    p_tr = torch.tensor([tr], dtype=torch.float64) * (1 + 1e-9 * torch.randn(1, 6, generator=g, dtype=torch.float64))
+    p_bb, p_tr = p_bb / p_bb.sum(), p_tr / p_tr.sum()
+    traj = torch.randn(1, 6, 5, 2, generator=g, dtype=torch.float64)
+    cls = torch.zeros(1, dtype=torch.long)
+    live = trust_features(p_bb, p_tr, traj, cls).float()  # the callback: float64
+    cached = trust_features(p_bb.float(), p_tr.float(), traj.float(), cls).float()  # the cache: float32 storage
+    ranks = [TRUST_FEATURE_NAMES.index(n) for n in TRUST_FEATURE_NAMES if "rank" in n]
+    assert torch.equal(live[:, ranks], cached[:, ranks]), [TRUST_FEATURE_NAMES[i] for i in ranks]
+    rho = TRUST_FEATURE_NAMES.index("spearman_bb_tr")  # ranks tied alike: equal up to float32 arithmetic
+    assert abs(float(live[0, rho] - cached[0, rho])) < 1e-6
+    assert torch.allclose(live, cached, rtol=1e-5, atol=1e-6)

@@ -11,8 +11,7 @@ trajectory whose states all have P = 0.5 scores 0.5), the least compliant state 
 Other agents: by default their **recorded** futures (the audit checks recorded behaviour,
 so interaction relations read where the others really were); ``others="extrapolate"`` uses
 the StaR Map's constant-velocity extrapolation, as scoring a backbone without other-agent
-predictions does. An agent absent at a future step is placed :data:`ABSENT_OFFSET_M` away,
-out of reach of every relation.
+predictions does (:mod:`tracs_plugins.recorded_agents`).
 """
 
 from __future__ import annotations
@@ -29,19 +28,18 @@ import numpy as np
 from tracs_plugins.audit.components import AuditProgram, audit_programs
 from tracs_plugins.constants import AV2_HISTORY_STEPS
 from tracs_plugins.errors import TracsError
+from tracs_plugins.recorded_agents import ABSENT_OFFSET_M, truth_other_agents
 from tracs_plugins.scoring import DEFAULT_EPS, trajectory_compliance
 from tracs_plugins.sources import Normal
-from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["ABSENT_OFFSET_M", "AuditError", "AuditResult", "COMPLIANT_FROM", "find_scenarios", "load_labels",
+           "truth_other_agents",
            "run_audit", "compliance_scores"]
 
 logger = logging.getLogger(__name__)
 
 #: A ground-truth trajectory counts as judged compliant when its score is at least this.
 COMPLIANT_FROM = 0.5
-#: Where an agent that is not in the scene at a future step is put (metres from its last position).
-ABSENT_OFFSET_M = 1.0e6
 Others = Literal["truth", "extrapolate"]
 
 
@@ -106,34 +104,6 @@ def label_of(entry: Mapping[str, Any] | None) -> tuple[str, list[str]]:
     kinds = [str(entry["focal_violation"])] if entry.get("focal_violation") else []
     kinds += [str(k) for k in entry.get("focal_observed") or [] if str(k) not in kinds]
     return ("violating" if kinds else "compliant"), kinds
-
-
-def truth_other_agents(scene: Any) -> Any:
-    """The other agents' recorded futures as an ``OtherAgentsForecast`` ``[1, A, T, 2]`` (see the module doc)."""
-    import torch
-
-    from tracs_plugins.contracts import OtherAgentsForecast
-    from tracs_plugins.vocabulary import AV2_OBJECT_TYPE_TO_CLASS
-
-    h = scene.num_history_steps
-    focal = str(scene.scenario.focal_track_id)
-    rows, classes = [], []
-    for track in scene.scenario.tracks:
-        cls = AV2_OBJECT_TYPE_TO_CLASS.get(track.object_type.value)
-        if cls is None or str(track.track_id) == focal:
-            continue
-        pos, valid = scene.track_positions(track)
-        future, present = pos[h:], valid[h:]
-        if not present.any():
-            continue
-        anchor = pos[valid][-1] if valid.any() else np.zeros(2)
-        rows.append(np.where(present[:, None], future, anchor + ABSENT_OFFSET_M))
-        classes.append(AGENT_CLASSES.index(cls))
-    t = scene.num_future_steps
-    positions = np.stack(rows)[None] if rows else np.zeros((1, 1, t, 2))
-    valid = torch.ones((1, len(rows)), dtype=torch.bool) if rows else torch.zeros((1, 1), dtype=torch.bool)
-    agent_class = torch.tensor([classes or [-1]], dtype=torch.long)
-    return OtherAgentsForecast(torch.from_numpy(positions.astype(np.float64)), valid, agent_class)
 
 
 # ---------------------------------------------------------------- the result

@@ -37,13 +37,15 @@ from lightning.pytorch.callbacks import Callback
 from typing_extensions import override
 
 from tracs_plugins.contracts import Forecast, GroundTruth
-from tracs_plugins.lightning.gather import all_gather, gather_to_zero
+from tracs_plugins.jobs.run_outputs import Predictions, write_run_outputs
+from tracs_plugins.lightning.gather import all_gather, gather_predictions
 from tracs_plugins.lightning.loggers import log_images, log_run
+from tracs_plugins.lightning.test_output import unpack_test_output
 from tracs_plugins.metrics.functional import check_convention
 from tracs_plugins.other_agents import AgentSelection, agent_selection_from
-from tracs_plugins.pipeline.outputs import Predictions, write_run_outputs
 from tracs_plugins.pipeline.postprocess import TraCSPostProcessor
-from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
+from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.pipeline.run_result import RunResult
 from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec, SymbolicBatch
 from tracs_plugins.pipeline.scoring_spec import (
     build_scoring_spec,
@@ -171,6 +173,7 @@ class TraCSCallback(Callback):
         self._parts: list[ScenarioResults] = []
         self._predictions: list[Predictions] = []
         self.metrics: dict[str, float] = {}
+        self.result: RunResult | None = None  # the typed result of the last test epoch
         self.results: ScenarioResults | None = None
         self.output_path: Path | None = None
 
@@ -259,7 +262,7 @@ class TraCSCallback(Callback):
         batch_idx: int,
         dataloader_idx: int = 0,
     ) -> None:
-        forecast, truth, batch_info = self._unpack(outputs, batch_idx)
+        forecast, truth, batch_info = unpack_test_output(outputs, batch_idx)
         assert self._pool is not None
         split = self._batch_split(batch_info if batch_info is not None else batch)
         forecast = forecast.to("cpu")
@@ -282,7 +285,13 @@ class TraCSCallback(Callback):
         results = ScenarioResults.concat(gathered).deduplicated().sorted()
         n_rows = sum(len(p) for p in gathered)
         self.results = results
-        self.metrics = aggregate_metrics(results)
+        spec = self._spec if self._spec is not None else self._scoring_spec(trainer)
+        backbone = self.backbone_name or type(pl_module).__name__
+        theta = None if self._post is None or self._post.gate is None else self._post.gate.theta
+        self.result = (RunResult.from_rows(results, backbone, convention=self.metric_convention,
+                                           scoring=spec_record(spec), theta=theta, w=self.w, split=self.split)
+                       if len(results) else None)
+        self.metrics = self.result.flat() if self.result is not None else {}
         logger.info(
             "TraCS scored %d scenarios (%d rows over %d ranks; %d duplicates from sampler padding dropped)",
             len(results), n_rows, len(gathered), n_rows - len(results),
@@ -290,15 +299,14 @@ class TraCSCallback(Callback):
         if self.metrics:
             log_dict = {f"tracs/{k}": v for k, v in self.metrics.items() if np.isfinite(v)}
             pl_module.log_dict(log_dict, sync_dist=trainer.world_size > 1)
-        predictions = self._gather_predictions(trainer) if self.write_submission or self.report else None
-        spec = self._spec if self._spec is not None else self._scoring_spec(trainer)
+        predictions = gather_predictions(trainer, self._predictions) if self.write_submission or self.report else None
         if trainer.is_global_zero:
             out = self._output_dir(trainer)
             self.output_path = out
             info = {
                 "rules": list(self.rules),
                 "trust_checkpoint": self.trust_checkpoint,
-                "theta": None if self._post is None or self._post.gate is None else self._post.gate.theta,
+                "theta": theta,
                 "w": self.w,
                 "num_scenarios": len(results),
                 "num_rows_before_dedup": n_rows,
@@ -311,44 +319,20 @@ class TraCSCallback(Callback):
                 "agent_selection": None if spec.agent_selection is None else asdict(spec.agent_selection),
                 "other_agents": self._saw_other_agents,
             }
-            written = write_run_outputs(
-                out,
-                results,
-                self.metrics,
-                info,
-                backbone=self.backbone_name or type(pl_module).__name__,
-                plots=self.plots,
-                predictions=predictions if self.write_submission else None,
-            )
+            written = write_run_outputs(out, results, self.result, info, plots=self.plots,
+                                        predictions=predictions if self.write_submission else None)
             log_images(trainer.loggers, written.get("plots", []))
-            log_run(trainer.loggers, {"backbone": self.backbone_name or type(pl_module).__name__,
-                                       "backbone_hparams": dict(getattr(pl_module, "hparams", {}) or {}), **info},
-                     written.get("table1", []))
-            if self.report and results.metric_names:
+            log_run(trainer.loggers, {"backbone": backbone, "backbone_hparams": dict(getattr(pl_module, "hparams", {})
+                                                                                     or {}), **info}, self.result)
+            if self.report and self.result is not None and self.result.metrics:
                 from tracs_plugins.reports.build import report_from_callback
 
-                report_from_callback(out, self.backbone_name or type(pl_module).__name__, self._root(trainer),
-                                     predictions, trainer.loggers, trainer.global_step,
-                                     num_history_steps=spec.num_history_steps)
+                report_from_callback(out, results, self.result, info, self._root(trainer), predictions,
+                                     trainer.loggers, trainer.global_step, num_history_steps=spec.num_history_steps)
         self._parts = []
         self._predictions = []
 
     # -- helpers -----------------------------------------------------------------------------
-    def _unpack(self, outputs: Any, batch_idx: int) -> tuple[Forecast, GroundTruth | None, Any]:
-        if isinstance(outputs, Forecast):
-            return outputs, None, None
-        if not isinstance(outputs, dict) or not isinstance(outputs.get("forecast"), Forecast):
-            got = type(outputs).__name__ if not isinstance(outputs, dict) else f"dict with keys {sorted(outputs)}"
-            raise TypeError(
-                f"TraCSCallback: test batch {batch_idx}: expected `test_step` to return "
-                f"{{'forecast': Forecast, 'truth': GroundTruth | None, 'batch': dict}} but got {got}; "
-                "wrap the backbone in `BackboneWrapper`"
-            )
-        truth = outputs.get("truth")
-        if truth is not None and not isinstance(truth, GroundTruth):
-            raise TypeError(f"TraCSCallback: test batch {batch_idx}: `truth` must be a GroundTruth or None")
-        return outputs["forecast"], truth, outputs.get("batch")
-
     def _batch_split(self, batch: Any) -> str:
         split = batch.get("split") if isinstance(batch, dict) else None
         if isinstance(split, list | tuple) and split:
@@ -408,23 +392,6 @@ class TraCSCallback(Callback):
                     (list(forecast.scenario_id), [str(t) for t in forecast.track_id],
                      forecast.trajectories.detach().cpu().numpy(), rows["p_fused"])
                 )
-
-    def _gather_predictions(self, trainer: pl.Trainer) -> Predictions | None:
-        parts = gather_to_zero(trainer, self._predictions)
-        if parts is None:
-            return None
-        flat = [p for rank in parts for p in rank]
-        if not flat:
-            return None
-        sids = [s for p in flat for s in p[0]]
-        tids = [t for p in flat for t in p[1]]
-        traj = np.concatenate([p[2] for p in flat])
-        probs = np.concatenate([p[3] for p in flat])
-        seen: dict[tuple[str, str], int] = {}
-        for i, key in enumerate(zip(sids, tids, strict=True)):
-            seen.setdefault(key, i)
-        keep = np.array(sorted(seen.values()), dtype=np.int64)
-        return [sids[i] for i in keep], [tids[i] for i in keep], traj[keep], probs[keep]
 
     def _output_dir(self, trainer: pl.Trainer) -> Path:
         if self.output_dir is not None:

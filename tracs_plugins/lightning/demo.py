@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
 import os
 import sys
@@ -40,9 +39,9 @@ from pathlib import Path
 from typing import Any
 
 from tracs_plugins.config_io import ConfigError
-from tracs_plugins.files import atomic_write_text
-from tracs_plugins.lightning.demo_config import STAGES, DemoConfig, load_demo_config
-from tracs_plugins.lightning.demo_report import compare_table, report, report_draws
+from tracs_plugins.lightning.demo_compare import stage_compare
+from tracs_plugins.lightning.demo_config import STAGES, DemoConfig, load_demo_config, scoring_settings
+from tracs_plugins.lightning.demo_report import report, report_draws
 from tracs_plugins.lightning.demo_state import DemoError, DemoState
 from tracs_plugins.runtime import configure_threads, quiet_libraries
 
@@ -182,8 +181,19 @@ def stage_fit_upstream(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict
 
 
 def stage_fit(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
-    if cfg.backbone["class_path"] == QCNET_CLASS:
-        return stage_fit_upstream(cfg, run_dir, state)
+    """The backbone's fit (QCNet: its own training code), then its training curve ``fit/training_curve.png``."""
+    out = stage_fit_upstream(cfg, run_dir, state) if cfg.backbone["class_path"] == QCNET_CLASS else \
+        stage_fit_reference(cfg, run_dir, state)
+    log = Path(out.get("metrics_csv") or run_dir / "logs" / "fit" / "metrics.csv")
+    if log.is_file():
+        from tracs_plugins.reports.training_curve import plot_training_curve
+
+        out["training_curve"] = str(plot_training_curve(log, run_dir / "fit" / "training_curve.png",
+                                                        f"{backbone_name(cfg)}: training curve"))
+    return out
+
+
+def stage_fit_reference(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     import lightning.pytorch as pl
     from lightning.pytorch.callbacks import ModelCheckpoint
 
@@ -225,16 +235,6 @@ def stage_predict(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str,
     return out
 
 
-def scoring_settings(cfg: DemoConfig, rules: list[str] | None = None) -> Any:
-    """The test stage's callback settings (``rules`` overriding its program): the trust stage fits on
-    scores made exactly as the test stage's ``TraCSCallback`` makes them."""
-    from tracs_plugins.pipeline.scoring_spec import ScoringSettings
-
-    settings = cfg.test.callback
-    return ScoringSettings(list(rules or settings.rules), settings.starmap, agent_selection=cfg.trust.selection,
-                           metric_convention=settings.metric_convention, source="demo config test.callback")
-
-
 def stage_trust(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     from tracs_plugins.lightning.trust_fit import run_fit
 
@@ -262,53 +262,6 @@ def stage_test(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, An
     trainer.test(model, datamodule=dm, verbose=False)
     _completed(trainer, "test")
     return {"output_dir": str(out_dir), "num_scenarios": int(callback.metrics.get("count/overall", 0))}
-
-
-def compare_metrics(inputs: Any, w_gated: Any, convention: str) -> dict[str, dict[str, float]]:
-    """Base, ungated (w = 1) and gated fusion metrics of one program's ``TrustInputs``."""
-    import torch
-
-    from tracs_plugins.metrics import ForecastMetrics
-    from tracs_plugins.trust.sweep import fused_probabilities
-
-    probs = {
-        "base": inputs.p_backbone,
-        "ungated": fused_probabilities(inputs.p_backbone, inputs.p_tracs, torch.ones_like(w_gated)),
-        "gated": fused_probabilities(inputs.p_backbone, inputs.p_tracs, w_gated),
-    }
-    out = {}
-    for arm, p in probs.items():
-        metric = ForecastMetrics(convention=convention, on_unnormalized="renormalize")
-        metric.update(inputs.trajectories.double(), p.double(), inputs.gt.double(), inputs.agent_class,
-                      gt_valid=inputs.gt_valid)
-        out[arm] = {k: float(v) for k, v in metric.compute().items()}
-    return out
-
-
-def stage_compare(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
-    """The test split's cached predictions re-scored with ``cfg.compare.rules`` beside the test program."""
-    from tracs_plugins.trust.gate import TrustGate
-    from tracs_plugins.trust.runs import load_split
-    from tracs_plugins.trust.sweep import apply_policy
-
-    if not cfg.compare.enabled:
-        return {"skipped": True}
-    pred, root = state.done("predict"), state.done("data")["root"]
-    gate = TrustGate.from_checkpoint(state.done("trust")["checkpoint"])
-    programs = {"paper": list(cfg.test.callback.rules), cfg.compare.label: list(cfg.compare.rules)}
-    results: dict[str, Any] = {"metric_convention": cfg.compare.metric_convention, "theta": gate.theta,
-                               "labels": list(programs), "programs": programs, "metrics": {}, "gate_rate": {}}
-    for label, rules in programs.items():
-        inputs = load_split(pred["test_cache"], root, "test", None, cfg.trust, scoring=scoring_settings(cfg, rules))
-        w_hat = gate.predict(inputs.features().float(), inputs.latents)
-        w = apply_policy(w_hat, gate.theta, gate.policy).double()
-        results["metrics"][label] = compare_metrics(inputs, w, cfg.compare.metric_convention)
-        results["gate_rate"][label] = float((w > 0).double().mean())
-    out = run_dir / "compare" / "compare.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, json.dumps(results, indent=2, sort_keys=True) + "\n")
-    atomic_write_text(out.with_suffix(".md"), compare_table(results) + "\n")
-    return {"output": str(out)}
 
 
 def _finish_wandb() -> None:

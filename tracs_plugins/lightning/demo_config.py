@@ -183,3 +183,13 @@ def load_demo_config(path: str | Path | None = None, overrides: Mapping[str, Any
         raise
     except ValueError as exc:  # a section's own check, e.g. SimConfigError
         raise ConfigError(f"{source}: {' '.join(str(exc).split())}") from None
+
+
+def scoring_settings(cfg: DemoConfig, rules: list[str] | None = None) -> Any:
+    """The test stage's callback settings (``rules`` overriding its program): the trust stage fits on
+    scores made exactly as the test stage's ``TraCSCallback`` makes them."""
+    from tracs_plugins.pipeline.scoring_spec import ScoringSettings
+
+    settings = cfg.test.callback
+    return ScoringSettings(list(rules or settings.rules), settings.starmap, agent_selection=cfg.trust.selection,
+                           metric_convention=settings.metric_convention, source="demo config test.callback")

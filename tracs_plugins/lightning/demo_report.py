@@ -10,7 +10,11 @@ from typing import Any
 
 from tracs_plugins.files import atomic_write_text
 from tracs_plugins.lightning.demo_config import STAGES
-from tracs_plugins.lightning.demo_state import DemoState
+from tracs_plugins.lightning.demo_state import DemoError, DemoState
+from tracs_plugins.metrics.change import relative_change_pct
+from tracs_plugins.pipeline.run_result import RESULT_FILE, RunResult
+from tracs_plugins.reports.run_data import load_run
+from tracs_plugins.reports.table1_format import NEGLIGIBLE_PCT
 
 __all__ = ["compare_table", "report", "report_draws", "summary_table"]
 
@@ -35,8 +39,8 @@ def compare_table(results: dict[str, Any], metric: str = "bMinADE1") -> str:
         for lb in labels:
             for arm in ("ungated", "gated"):
                 v = results["metrics"][lb][arm][f"{metric}/{g}"]
-                change = 100 * (v - base) / base if base else 0.0
-                cells.append(f"{v:.4f} (±0.0%)" if abs(change) < 0.05 else f"{v:.4f} ({change:+.1f}%)")
+                change = relative_change_pct(base, v)
+                cells.append(f"{v:.4f} (±0.0%)" if abs(change) < NEGLIGIBLE_PCT else f"{v:.4f} ({change:+.1f}%)")
         lines.append(f"| {g} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -46,36 +50,37 @@ _TABLE_METRICS = ("bMinADE6", "bMinADE1", "bMinFDE1", "minADE1", "minFDE1", "MR1
 _GROUPS = ("overall", "balanced", "bus", "cyclist", "motorcyclist", "pedestrian", "vehicle")
 
 
-def summary_table(metrics: dict[str, Any]) -> str:
-    """Base vs +TraCS per group (relative change in %), as a Markdown table from ``metrics.json``."""
-    head = "| Mode | n | " + " | ".join(f"{m} Base | {m} +TraCS" for m in _TABLE_METRICS) + " |"
-    lines = [head, "|" + "---|" * (2 + 2 * len(_TABLE_METRICS))]
+def summary_table(result: RunResult) -> str:
+    """Base vs +TraCS per group (relative change in %), as a Markdown table of the run's result."""
+    metrics = [m for m in _TABLE_METRICS if m in result.metrics]
+    head = "| Mode | n | " + " | ".join(f"{m} Base | {m} +TraCS" for m in metrics) + " |"
+    lines = [head, "|" + "---|" * (2 + 2 * len(metrics))]
     for g in _GROUPS:
-        n = metrics.get(f"count/{g}")
+        n = result.count(g)
         if g != "balanced" and not n:
             continue
         cells = []
-        for m in _TABLE_METRICS:
-            base, tracs, d = (metrics.get(f"{a}/{m}/{g}") for a in ("base", "tracs", "delta_pct"))
-            cells.append("–" if base is None else f"{base:.4f}")
-            cells.append("–" if tracs is None else f"{tracs:.4f} ({d:+.1f}%)" if d is not None else f"{tracs:.4f}")
-        lines.append(f"| {g} | {'' if n is None else int(n)} | " + " | ".join(cells) + " |")
+        for m in metrics:
+            base, tracs, d = result.value("base", m, g), result.value("tracs", m, g), result.change_pct(m, g)
+            cells += [f"{base:.4f}", f"{tracs:.4f} ({d:+.1f}%)" if d == d else f"{tracs:.4f}"]
+        lines.append(f"| {g} | {'' if n != n else int(n)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def report(run_dir: Path, state: DemoState, started: float) -> str:
     out = Path(state.done("test")["output_dir"])
-    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    # the run's one result file; a run folder from before result.json existed: made from its rows
+    result = RunResult.read(out / RESULT_FILE) if (out / RESULT_FILE).is_file() else load_run(out).result
+    if result is None:
+        raise DemoError(f"{out}: the test stage wrote no metrics (a split without ground truth?); re-run its stage")
     table_md = out / "table1.md"
-    text = [f"\nTraCS demo: {int(metrics.get('count/overall', 0))} test scenarios, "
+    text = [f"\nTraCS demo: {int(result.count('overall'))} test scenarios, "
             f"trust gate theta = {state.done('trust').get('theta')}, "
-            f"gate fired on {100 * (metrics.get('gate_rate/overall') or 0):.0f}% of them\n"]
-    text.append(table_md.read_text(encoding="utf-8") if table_md.exists() else summary_table(metrics))
+            f"gate fired on {100 * (result.gate_rate.get('overall') or 0):.0f}% of them\n"]
+    text.append(table_md.read_text(encoding="utf-8") if table_md.exists() else summary_table(result))
     text.append("\nminADE6/minFDE6/MR6 cannot move: re-weighting changes probabilities, not trajectories.")
-    info_path = out / "run_info.json"
-    if info_path.exists() and not table_md.exists():  # table1.md states the convention itself
-        convention = json.loads(info_path.read_text(encoding="utf-8")).get("metric_convention", "av2")
-        text.append(f"metric convention: {convention}")
+    if not table_md.exists():  # table1.md states the convention itself
+        text.append(f"metric convention: {result.convention or 'av2'}")
     compare = state.done("compare")
     if compare and compare.get("output") and Path(compare["output"]).exists():
         results = json.loads(Path(compare["output"]).read_text(encoding="utf-8"))
@@ -86,7 +91,7 @@ def report(run_dir: Path, state: DemoState, started: float) -> str:
     pictures = sorted((out / "plots").glob("*.png")) + sorted((run_dir / "trust").glob("*.png"))
     text.append(f"\nrun folder:      {run_dir}")
     text.append(f"results:         {out / 'results.parquet'} (one row per scenario)")
-    text.append(f"metrics:         {out / 'metrics.json'}, {out / 'metrics.csv'}")
+    text.append(f"result:          {out / RESULT_FILE}, {out / 'metrics.csv'}")
     for p in sorted(out.glob("table1.*")):
         text.append(f"table 1:         {p}")
     if (out / "submission.parquet").exists():

@@ -10,6 +10,8 @@ from typing import Any
 
 from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger, WandbLogger
 
+from tracs_plugins.pipeline.run_result import RunResult
+
 logger = logging.getLogger(__name__)
 
 __all__ = ["build_loggers", "wandb_logger", "log_run", "log_images"]
@@ -59,22 +61,36 @@ def _flat(prefix: str, value: Any, out: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def log_run(loggers: Sequence[Any], config: Mapping[str, Any], table_files: Sequence[Path]) -> None:
+def log_run(loggers: Sequence[Any], config: Mapping[str, Any], result: RunResult | None) -> None:
     """The run's settings as the loggers' hyper-parameters (``tracs.*``: backbone, rules, StaR Map, eps,
-    agent selection, theta, ...), so tracker runs can be grouped, filtered and compared; and Table 1 as a
-    table where a logger takes tables (wandb)."""
-    flat = _flat("tracs", config, {})
-    table = next((p for p in table_files if Path(p).suffix == ".csv"), None)
+    agent selection, theta and, from the result, the scoring spec with the rules digest), so tracker runs can
+    be grouped, filtered and compared; and Table 1 of the result as a table where a logger takes tables (wandb)
+    or text (TensorBoard)."""
+    flat = _flat("tracs", {**config, **({"scoring": dict(result.scoring or {})} if result is not None else {})}, {})
+    frame = None
+    if result is not None and result.metrics:
+        from tracs_plugins.reports.table1 import POINT_METRICS, table1_frame
+
+        metrics = [m for m in ("bMinADE6", "bMinADE1", "bMinFDE1", *POINT_METRICS) if m in result.metrics]
+        frame = table1_frame(result, metrics)
     for lg in loggers:
         try:
             lg.log_hyperparams(flat)
         except Exception as exc:  # noqa: BLE001 - a tracker's refusal must not lose the run's files
             logger.warning("logger %s did not take the run's settings: %s", type(lg).__name__, exc)
-        if table is not None and hasattr(lg, "log_table"):
-            import pandas as pd
+        if frame is None:
+            continue
+        if hasattr(lg, "log_table"):
+            lg.log_table(key="tracs/table1", columns=list(frame.columns), data=frame.astype(str).values.tolist())
+        elif isinstance(lg, TensorBoardLogger):
+            lg.experiment.add_text("tracs/table1", frame.to_markdown(index=False) if _has_tabulate()
+                                   else frame.to_csv(index=False))
 
-            frame = pd.read_csv(table).astype(str)
-            lg.log_table(key="tracs/table1", columns=list(frame.columns), data=frame.values.tolist())
+
+def _has_tabulate() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("tabulate") is not None
 
 
 def log_images(loggers: Sequence[Any], images: Sequence[Path]) -> None:

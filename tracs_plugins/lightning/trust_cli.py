@@ -22,6 +22,7 @@ import os
 import sys
 from pathlib import Path
 
+from tracs_plugins.metrics.change import relative_change_pct
 from tracs_plugins.runtime import quiet_libraries
 
 __all__ = ["main", "build_parser"]
@@ -108,7 +109,7 @@ def _summary(summary: dict) -> str:
     for group in ("overall", "balanced"):
         base, tracs = test["base"].get(f"bMinADE1/{group}"), gated.get(f"bMinADE1/{group}")
         if base is not None and tracs is not None:
-            lines.append(f"  bMinADE1 {group:<9} Base {base:.4f} -> +TraCS {tracs:.4f} ({100 * (tracs - base) / base:+.2f}%)")
+            lines.append(f"  bMinADE1 {group:<9} Base {base:.4f} -> +TraCS {tracs:.4f} ({relative_change_pct(base, tracs):+.2f}%)")
     return "\n".join(lines)
 
 
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"results: {args.out / 'test_results.md'} (all numbers: {args.out / 'summary.json'}); "
                   f"checkpoint: {summary['checkpoint']}")
         else:
-            from tracs_plugins.trust.runs import run_evaluate
+            from tracs_plugins.jobs.trust_runs import run_evaluate
 
             evaluation = run_evaluate(args.checkpoint, args.cache, args.out, args.data_root, args.rules,
                                       args.split, args.symbolic, _config(trust), scoring=_scoring(runs))

@@ -30,6 +30,12 @@ from lightning.pytorch.loggers import CSVLogger
 
 from tracs_plugins.cache import read_manifest
 from tracs_plugins.files import atomic_write_text
+from tracs_plugins.jobs.trust_runs import (
+    check_same_scoring,
+    load_split,
+    write_sweep_plots,
+    write_table1_files,
+)
 from tracs_plugins.lightning.loggers import wandb_logger
 from tracs_plugins.lightning.trust_module import TrustDataModule, TrustHeadModule, TrustTensors, split_folds
 from tracs_plugins.metrics.functional import check_convention
@@ -42,7 +48,6 @@ from tracs_plugins.trust.evaluate import evaluate_gate, write_evaluation
 from tracs_plugins.trust.features import TrustInputError, trust_feature_names
 from tracs_plugins.trust.gate import TrustGate, save_gate_checkpoint
 from tracs_plugins.trust.inputs import TrustInputs
-from tracs_plugins.trust.runs import check_same_scoring, load_split, write_sweep_plots, write_table1_files
 from tracs_plugins.trust.sweep import SweepResult, threshold_sweep
 from tracs_plugins.trust.targets import optimal_weights
 

@@ -1,4 +1,5 @@
-"""Per-scenario TraCS results: one row per focal agent, merged across ranks, aggregated.
+"""Per-scenario TraCS results: one row per focal agent, merged across ranks (aggregated by
+:class:`~tracs_plugins.pipeline.run_result.RunResult`).
 
 The callback keeps its results as rows (not as running metric sums) because under DDP
 ``DistributedSampler`` pads the split with duplicate scenarios: rows can be gathered,
@@ -19,28 +20,16 @@ Columns of :class:`ScenarioResults`:
 from __future__ import annotations
 
 import io
-import json
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tracs_plugins.files import atomic_replace_from, atomic_write_bytes, atomic_write_text
-from tracs_plugins.vocabulary import AGENT_CLASSES
+from tracs_plugins.files import atomic_replace_from, atomic_write_bytes
 
-__all__ = [
-    "ScenarioResults",
-    "aggregate_metrics",
-    "write_metrics_files",
-    "write_submission",
-]
-
-
-#: The two arms of the comparison (Table 1's Base and +TraCS columns).
-ARMS: tuple[str, ...] = ("base", "tracs")
+__all__ = ["ScenarioResults", "write_submission"]
 
 
 @dataclass
@@ -144,68 +133,6 @@ class ScenarioResults:
             else:
                 columns[name] = col.to_numpy(zero_copy_only=False)
         return cls(columns)
-
-
-def aggregate_metrics(
-    results: ScenarioResults, classes: Sequence[str] = AGENT_CLASSES
-) -> dict[str, float]:
-    """Table-level numbers from per-scenario rows (after de-duplication).
-
-    Keys: ``"<arm>/<metric>/<group>"`` with arm ``base`` or ``tracs``, metric e.g.
-    ``bMinADE1``, group ``overall``, a class name, or ``balanced``; the group means are
-    :func:`tracs_plugins.metrics.functional.class_summary` (the one definition the
-    ``ForecastMetrics`` class also uses: a class without scenarios is NaN and left out
-    of the balanced mean). Further keys: ``"delta_pct/<metric>/<group>"`` (relative
-    change of +TraCS vs Base, percent), ``"count/<group>"`` (scenarios scored) and
-    ``"gate_rate/<group>"`` (share of scenarios whose fusion weight is > 0).
-    """
-    import torch
-
-    from tracs_plugins.metrics.functional import class_summary
-
-    out: dict[str, float] = {}
-    if not len(results):
-        return out
-    names = results["agent_class"].astype(str)
-    index = np.array([AGENT_CLASSES.index(n) if n in AGENT_CLASSES else -1 for n in names], dtype=np.int64)
-    agent_class = torch.from_numpy(index)
-    gate = torch.from_numpy((results["gate"].astype(np.float64) > 0).astype(np.float64))
-    rates = class_summary({"gate_rate": gate}, agent_class, classes)
-    out["count/overall"] = float(len(results))
-    for c in classes:
-        out[f"count/{c}"] = float((index == AGENT_CLASSES.index(c)).sum())
-    for group in ["overall", *classes, "balanced"]:
-        out[f"gate_rate/{group}"] = float(rates[f"gate_rate/{group}"])
-    metrics = results.metric_names
-    if not metrics:
-        return out
-    for arm in ARMS:
-        per_scenario = {m: torch.from_numpy(results[f"{arm}_{m}"].astype(np.float64)) for m in metrics}
-        for key, value in class_summary(per_scenario, agent_class, classes).items():
-            out[f"{arm}/{key}"] = float(value)
-    for m in metrics:
-        for group in ["overall", *classes, "balanced"]:
-            base, tracs = out[f"base/{m}/{group}"], out[f"tracs/{m}/{group}"]
-            ok = math.isfinite(base) and math.isfinite(tracs) and base != 0.0
-            out[f"delta_pct/{m}/{group}"] = 100.0 * (tracs - base) / base if ok else math.nan
-    return out
-
-
-def write_metrics_files(metrics: Mapping[str, float], out_dir: str | Path) -> list[Path]:
-    """``metrics.json`` (flat key -> value) and ``metrics.csv`` (arm, metric, group, value)."""
-    out_dir = Path(out_dir)
-    clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in metrics.items()}
-    json_path, csv_path = out_dir / "metrics.json", out_dir / "metrics.csv"
-    atomic_write_text(json_path, json.dumps(clean, indent=2, sort_keys=True) + "\n")
-    lines = ["arm,metric,group,value"]
-    for key in sorted(metrics):
-        parts = key.split("/")
-        arm, metric, group = (parts + ["", ""])[:3] if len(parts) < 3 else parts[:3]
-        if len(parts) == 2:  # count/<group>, gate_rate/<group>
-            arm, metric, group = "", parts[0], parts[1]
-        lines.append(f"{arm},{metric},{group},{metrics[key]!r}")
-    atomic_write_text(csv_path, "\n".join(lines) + "\n")
-    return [json_path, csv_path]
 
 
 def write_submission(

@@ -7,7 +7,7 @@ Python/GEOS work that holds the GIL, so threads would not overlap it with the
 backbone, processes do.
 
 Every consumer uses this one pool: ``TraCSCallback`` during ``trainer.test``, the
-trust head's scoring of a prediction cache (:mod:`tracs_plugins.trust.symbolic`) and
+trust head's scoring of a prediction cache (:mod:`tracs_plugins.pipeline.symbolic_cache`) and
 ``tools/bench_callback.py``, so the benchmark measures exactly what they run.
 """
 

@@ -11,7 +11,7 @@ what a run lacks is listed under the page's notes instead of being drawn.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.pipeline.run_result import RunResult
 from tracs_plugins.reports.figures import save_csv
 from tracs_plugins.reports.run_data import ReportError, ReportRun, load_case_inputs
 from tracs_plugins.reports.table1 import DEFAULT_METRICS, convention_line, table1_frame, write_table1
@@ -189,12 +191,13 @@ def build_report(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out, out / "index.html")
-    with_metric = [r for r in runs if f"base_{metric}" in r.results.columns]
+    with_metric = [r for r in runs if r.result is not None and f"base_{metric}" in r.results.columns]
     if not with_metric:
         raise ReportError(f"no run has per-scenario {metric} (a split without ground truth?)")
-    conventions = {r.name: str(r.info.get("metric_convention") or "av2") for r in with_metric}  # (said under Table 1)
-    report.tables.update(write_table1({r.name: r.metrics for r in with_metric}, out, convention=conventions))
-    frame = table1_frame({r.name: r.metrics for r in with_metric}, DEFAULT_METRICS)
+    results = [r.result.renamed(r.name) for r in with_metric if r.result is not None]
+    report.tables.update(write_table1(results, out))
+    frame = table1_frame(results, DEFAULT_METRICS)
+    conventions = {r.backbone: r.convention or "av2" for r in results}  # (said under Table 1)
     gates = _gate_rates(runs)
     save_csv(gates, out / "gate_rates.csv")
     report.tables["gate_rates"] = out / "gate_rates.csv"
@@ -259,18 +262,19 @@ def _png_figure(path: Path) -> Any:
 
 def report_from_callback(
     results_dir: str | Path,
-    name: str,
+    rows: ScenarioResults,
+    result: RunResult,
+    info: Mapping[str, Any],
     data_root: str | None,
     predictions: Any,
     loggers: Sequence[Any],
     step: int = 0,
     num_history_steps: int | None = None,
 ) -> Report:
-    """``TraCSCallback(report=True)``'s end of test: the report of its output folder into ``<folder>/report``,
-    every figure logged to ``loggers``."""
-    from tracs_plugins.reports.run_data import load_run
-
-    run = load_run(results_dir, name=name, data_root=data_root)
+    """``TraCSCallback(report=True)``'s end of test: the report of the run's rows and result (in memory, not
+    read back from the files just written) into ``<folder>/report``, every figure logged to ``loggers``."""
+    run = ReportRun(result.backbone, rows, Path(results_dir), result, dict(info),
+                    data_root=Path(data_root) if data_root else None)
     if num_history_steps is not None:
         run.info["num_history_steps"] = int(num_history_steps)
     report = build_report([run], Path(results_dir) / "report", predictions=predictions)

@@ -1,8 +1,10 @@
 """``tracs report ...``: tables (and later plots) from result files.
 
 ``tracs report table RESULTS... -o DIR`` writes Table 1 as Markdown, CSV and LaTeX.
-RESULTS are metrics files of test runs (``metrics.json``/``metrics.csv``/results
-parquet) or a JSON naming several; ``NAME=PATH`` names the backbone of a file.
+RESULTS are run results: a test run's ``result.json``, its output folder or a ``tracs demo``
+run folder; ``NAME=PATH`` names the backbone. Each result carries its metric convention.
+
+``tracs report curve METRICS_CSV -o PNG`` draws a backbone's training curve from its Lightning CSV log.
 
 ``tracs report build RUN_DIR [--compare RUN_DIR ...] -o DIR`` writes the paper's
 Figs. 3-7, Table 1 and one ``index.html`` (docs/report.md).
@@ -23,7 +25,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tracs report", description="tables from TraCS result files")
     sub = parser.add_subparsers(dest="command", required=True)
     table = sub.add_parser("table", help="Table 1: Base vs +TraCS per backbone and mode of mobility")
-    table.add_argument("results", nargs="+", help="results file(s); NAME=PATH sets the backbone name")
+    table.add_argument("results", nargs="+",
+                       help="result.json file(s) or run folder(s) holding one; NAME=PATH sets the backbone name")
     table.add_argument("-o", "--out", required=True, type=Path, help="output folder")
     table.add_argument(
         "--metrics", nargs="+", default=None, help="metric columns (default: bMinADE6 bMinADE1 bMinFDE1)"
@@ -34,8 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-balanced", action="store_true", help="omit the class-balanced row")
     table.add_argument("--decimals", type=int, default=4, help="digits of metric values (default 4)")
     table.add_argument("--stem", default="table1", help="file name stem (default table1)")
-    table.add_argument("--convention", choices=("av2", "paper"), default=None,
-                       help="the metric convention the results were computed with (said in the tables)")
+    curve = sub.add_parser("curve", help="a backbone's training curve from its Lightning CSV log (metrics.csv)")
+    curve.add_argument("log", type=Path, help="the CSVLogger's metrics.csv (QCNet: <fit>/qcnet/version_0/metrics.csv)")
+    curve.add_argument("-o", "--out", required=True, type=Path, help="the PNG to write")
+    curve.add_argument("--title", default="Training curve", help="the figure's title")
     build = sub.add_parser("build", help="Figs. 3-7, Table 1 and index.html of one or more runs")
     build.add_argument("run", help="a TraCS callback output folder or a `tracs demo` run folder (NAME=PATH names it)")
     build.add_argument("--compare", nargs="+", default=[], metavar="RUN_DIR", help="more runs (backbones) beside it")
@@ -64,15 +69,21 @@ def main(argv: list[str] | None = None) -> int:
         if args.point_metrics:
             metrics += tuple(m for m in POINT_METRICS if m not in metrics)
         try:
-            paths = write_table1(
-                args.results, args.out, metrics, not args.no_balanced, args.decimals, args.stem, args.convention
-            )
+            paths = write_table1(args.results, args.out, metrics, not args.no_balanced, args.decimals, args.stem)
         except Table1Error as exc:
             print(f"tracs report table: {exc}", file=sys.stderr)
             return 2
         print(paths["markdown"].read_text(encoding="utf-8"))
         for kind, path in paths.items():
             print(f"wrote {kind}: {path}")
+    elif args.command == "curve":
+        from tracs_plugins.reports.training_curve import TrainingLogError, plot_training_curve
+
+        try:
+            print(f"wrote {plot_training_curve(args.log, args.out, args.title)}")
+        except TrainingLogError as exc:
+            print(f"tracs report curve: {exc}", file=sys.stderr)
+            return 2
     elif args.command == "build":
         return _build(args)
     return 0

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from tracs_plugins.metrics.change import balanced_mean, relative_change_pct
 from tracs_plugins.pipeline.results import ScenarioResults
-from tracs_plugins.reports.style import relative_change_pct
 from tracs_plugins.vocabulary import AGENT_CLASSES
 
 __all__ = ["DRAW_METRICS", "GROUPS", "combine_draws", "draw_changes", "draws_table", "plot_class_intervals",
@@ -69,14 +69,14 @@ def draw_changes(results: ScenarioResults, metrics: Sequence[str] = DRAW_METRICS
         n = sum(len(r) for r in rows.values())
         point["overall"] = (float(base_all.mean()), float(tracs_all.mean()))
         boot["overall"] = (sums_b / n, sums_t / n)
-        point["balanced"] = tuple(float(np.mean([point[c][i] for c in present])) for i in (0, 1))
-        boot["balanced"] = tuple(np.mean([boot[c][i] for c in present], axis=0) for i in (0, 1))
+        point["balanced"] = tuple(balanced_mean(point[c][i] for c in present) for i in (0, 1))
+        boot["balanced"] = tuple(balanced_mean(boot[c][i] for c in present) for i in (0, 1))
         groups: dict[str, dict[str, float]] = {}
         for g in GROUPS:
             if g not in point:
                 continue
             changes = relative_change_pct(*boot[g])
-            groups[g] = {"change_pct": float(relative_change_pct(np.array(point[g][0]), np.array(point[g][1]))),
+            groups[g] = {"change_pct": relative_change_pct(point[g][0], point[g][1]),
                          "low": float(np.nanquantile(changes, alpha)), "high": float(np.nanquantile(changes, 1 - alpha)),
                          "base": point[g][0], "tracs": point[g][1],
                          "n": float(n if g in ("overall", "balanced") else len(rows[g]))}

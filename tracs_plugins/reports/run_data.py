@@ -1,7 +1,7 @@
 """What a report reads from a run folder: per-scenario results, its name, trust run, scenes and forecasts.
 
 A *run* is either the TraCS callback's output folder (``results.parquet``,
-``metrics.json``, ``run_info.json``, ``table1.*``, optionally ``submission.parquet``)
+``result.json``, ``run_info.json``, ``table1.*``, optionally ``submission.parquet``)
 or a ``tracs demo`` run folder (``test/tracs/`` is the callback's folder, ``trust/``
 the trust fit, ``cache/test`` the prediction cache, ``demo_state.json`` the data root).
 ``NAME=PATH`` names the backbone; otherwise the name is Table 1's backbone column
@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from tracs_plugins.errors import TracsError
-from tracs_plugins.pipeline.results import ScenarioResults, aggregate_metrics
+from tracs_plugins.pipeline.results import ScenarioResults
+from tracs_plugins.pipeline.run_result import RESULT_FILE, ResultError, RunResult
 
 __all__ = ["ReportError", "ReportRun", "load_run", "load_case_inputs", "load_forecasts"]
 
@@ -36,7 +37,8 @@ class ReportRun:
         name: the backbone's label.
         results: the per-scenario rows (``results.parquet``).
         results_dir: the callback's output folder.
-        metrics: the aggregated metrics (``metrics.json``; recomputed from the rows when absent).
+        result: the run's typed result (``result.json``; for a folder written before it existed, made from
+            the rows and ``run_info.json`` by the same code the callback runs). None without ground truth.
         info: ``run_info.json`` (rules, theta, w, split, ...).
         trust_dir: the trust fit's folder (``summary.json``, ``sweep_test.csv``), if known.
         data_root: AV2-layout root of the scenes, if known.
@@ -46,7 +48,7 @@ class ReportRun:
     name: str
     results: ScenarioResults
     results_dir: Path
-    metrics: dict[str, float] = field(default_factory=dict)
+    result: RunResult | None = None
     info: dict[str, Any] = field(default_factory=dict)
     trust_dir: Path | None = None
     data_root: Path | None = None
@@ -112,6 +114,19 @@ def locate_recorded(recorded: str | Path, anchor: Path) -> Path:
     return path
 
 
+def _result(results_dir: Path, rows: ScenarioResults, info: Mapping[str, Any], name: str) -> RunResult | None:
+    try:
+        if (results_dir / RESULT_FILE).is_file():
+            result = RunResult.read(results_dir / RESULT_FILE).renamed(name)
+            return result if result.metrics else None
+        if not rows.metric_names:
+            return None
+        return RunResult.from_rows(rows, name, convention=info.get("metric_convention"), theta=info.get("theta"),
+                                   w=info.get("w"), split=info.get("split"))
+    except ResultError as exc:
+        raise ReportError(str(exc)) from exc
+
+
 def load_run(
     spec: str | Path,
     name: str | None = None,
@@ -138,11 +153,8 @@ def load_run(
     if not len(results):
         raise ReportError(f"{results_dir / 'results.parquet'}: no scenarios")
     info = _read_json(results_dir / "run_info.json") if (results_dir / "run_info.json").is_file() else {}
-    metrics_file = results_dir / "metrics.json"
-    metrics = _read_json(metrics_file) if metrics_file.is_file() else aggregate_metrics(results)
-    metrics = {k: (np.nan if v is None else float(v)) for k, v in metrics.items()}
-    run = ReportRun(name or _name_from_table(results_dir) or (demo_root or results_dir).name, results,
-                    results_dir, metrics, info)
+    label = name or _name_from_table(results_dir) or (demo_root or results_dir).name
+    run = ReportRun(label, results, results_dir, _result(results_dir, results, info, label), info)
     if demo_root is not None:
         if (demo_root / "trust" / "summary.json").is_file():
             run.trust_dir = demo_root / "trust"

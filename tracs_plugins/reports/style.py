@@ -1,4 +1,4 @@
-"""The report's colour rule and the per-scenario relative change every figure plots.
+"""The report's colour rule (the relative change it colours is :mod:`tracs_plugins.metrics.change`'s).
 
 Green is better, red is worse, grey is unchanged: a relative change whose magnitude is
 below :data:`~tracs_plugins.reports.table1.NEGLIGIBLE_PCT` (0.05 %) is negligible, as
@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tracs_plugins.reports.table1 import NEGLIGIBLE_PCT
+from tracs_plugins.metrics.change import relative_change_pct
+from tracs_plugins.reports.table1_format import NEGLIGIBLE_PCT
 
 __all__ = ["BETTER", "WORSE", "UNCHANGED", "LINE_COLOURS", "NEGLIGIBLE_PCT", "change_colour", "relative_change_pct"]
 
@@ -25,13 +26,3 @@ def change_colour(change_pct: float) -> str:
     if not np.isfinite(change_pct) or abs(change_pct) < NEGLIGIBLE_PCT:
         return UNCHANGED
     return BETTER if change_pct < 0 else WORSE
-
-
-def relative_change_pct(base: np.ndarray, tracs: np.ndarray) -> np.ndarray:
-    """``100 (tracs - base) / base`` per scenario; NaN where the base value is 0 or not finite."""
-    base = np.asarray(base, dtype=np.float64)
-    tracs = np.asarray(tracs, dtype=np.float64)
-    ok = np.isfinite(base) & np.isfinite(tracs) & (base != 0.0)
-    out = np.full(base.shape, np.nan)
-    out[ok] = 100.0 * (tracs[ok] - base[ok]) / base[ok]
-    return out

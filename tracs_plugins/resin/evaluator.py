@@ -11,22 +11,29 @@ act as Bernoulli probabilities: the result is exact either way.
 from __future__ import annotations
 
 import os
-import sys
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from tracs_plugins.sources import DISTRIBUTIONS, Exponential, LogNormal, Normal, Uniform
+from tracs_plugins.sources import DISTRIBUTIONS
 from tracs_plugins.vocabulary import SourceKind
 
 from .circuit import DiagramArithmetic, Expressions, Tape
 from .compiler import CompiledDiagram
 from .errors import Diagnostic, ResinEvaluationError, ResinGroundingError
+from .evaluator_inputs import (
+    GENERAL,
+    common_shape,
+    context_codes,
+    distribution_problem,
+    is_torch,
+    slice_points,
+    torch_intra_op_threads,
+)
 from .grounder import GroundingLimits
 
 __all__ = ["Evaluator", "DEFAULT_CHUNK"]
@@ -36,11 +43,6 @@ DEFAULT_CHUNK = 1 << 16
 CATEGORICAL_TOLERANCE = 1e-6
 _FORM = {SourceKind.DENSITY: ": give Normal(mean, std) or another distribution",
          SourceKind.CATEGORICAL: ": one probability array per category"}
-_GENERAL = -1  # plan key for "no specialisation"
-
-
-def _is_torch(value: Any) -> bool:
-    return type(value).__module__.startswith("torch")
 
 
 class Evaluator:
@@ -87,7 +89,7 @@ class Evaluator:
         found = self._roots.get(key)
         if found is None:
             root = self.diagram.roots[target]
-            if code != _GENERAL:
+            if code != GENERAL:
                 ctx = self.context[target]
                 root = self.diagram.mdd.restrict(root, {v: (code >> i) & 1 for i, v in enumerate(ctx)})
             found = self.arith.expr(root)
@@ -161,24 +163,24 @@ class Evaluator:
         values = self.check_inputs(target, sources)
         leaves = [x for v in values.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
         given = [x for v in sources.values() for x in (v if isinstance(v, DISTRIBUTIONS) else (v,))]
-        if not any(_is_torch(x) for x in leaves) and any(_is_torch(x) for x in given):
+        if not any(is_torch(x) for x in leaves) and any(is_torch(x) for x in given):
             # torch in -> torch out even when the target needs none of the tensors given
             import torch
 
-            device = next(x for x in given if _is_torch(x)).device
+            device = next(x for x in given if is_torch(x)).device
             result = torch.as_tensor(self.evaluate_numpy(target, values, validate, chunk_size, threads),
                                      device=device)
-        elif any(_is_torch(x) for x in leaves):
+        elif any(is_torch(x) for x in leaves):
             from .evaluate_torch import evaluate_torch
 
             result = evaluate_torch(self, target, values, validate, chunk_size, threads)
         else:
             result = self.evaluate_numpy(target, values, validate, chunk_size, threads)
         # A target that needs few (or no) atoms still answers in the shape of all given sources.
-        shape = _common_shape(sources)
+        shape = common_shape(sources)
         if shape is not None and tuple(result.shape) != shape:
             try:
-                if _is_torch(result):
+                if is_torch(result):
                     import torch
 
                     result = torch.broadcast_to(result, shape)
@@ -232,21 +234,21 @@ class Evaluator:
             registers: list[np.ndarray] = []
             if validate:  # one pass over the worker's whole block: two reductions per input, not per chunk
                 lo, hi = chunk_starts[0], min(chunk_starts[-1] + size, n)
-                self.validate(env if (lo, hi) == (0, n) else {k: _slice(v, lo, hi) for k, v in env.items()})
+                self.validate(env if (lo, hi) == (0, n) else {k: slice_points(v, lo, hi) for k, v in env.items()})
             for start in chunk_starts:
                 stop = min(start + size, n)
-                chunk = env if (start, stop) == (0, n) else {k: _slice(v, start, stop) for k, v in env.items()}
+                chunk = env if (start, stop) == (0, n) else {k: slice_points(v, start, stop) for k, v in env.items()}
                 self.run_chunk(target, chunk, ctx_keys, registers, size, out[start:stop], dtype)
 
         if len(per_worker) == 1:
-            with _torch_intra_op_threads(1):
+            with torch_intra_op_threads(1):
                 work(starts)
             return out.reshape(shape)
         # Once torch is imported, Normal CDFs use its erfc kernel. This pool is the parallelism,
         # so torch's intra-op (OpenMP) team is set to one thread meanwhile, then restored: its
         # spinning workers otherwise compete with the pool (measured on 2 cores: 1 worker with
         # torch's 2 threads ran 0.3 M points per CPU-second, with 1 thread 10 M).
-        with _torch_intra_op_threads(1), ThreadPoolExecutor(threads) as pool:
+        with torch_intra_op_threads(1), ThreadPoolExecutor(threads) as pool:
             for future in [pool.submit(work, chunk_starts) for chunk_starts in per_worker]:
                 future.result()
         return out.reshape(shape)
@@ -272,7 +274,7 @@ class Evaluator:
         from .backend_numpy import run_tape
 
         m = out.shape[0]
-        codes, present = _context_codes(chunk, ctx_keys, m)
+        codes, present = context_codes(chunk, ctx_keys, m)
         tape = self.plan(target, present)
         while len(registers) < tape.n_registers:
             registers.append(np.empty(size, dtype=dtype))
@@ -290,7 +292,7 @@ class Evaluator:
         for key, value in env.items():
             kind = self.diagram.sources[key]
             if kind is SourceKind.DENSITY:
-                problem = _distribution_problem(value)
+                problem = distribution_problem(value)
                 if problem:
                     self._bad(key, problem)
             elif kind is SourceKind.NUMBER:
@@ -321,86 +323,3 @@ class Evaluator:
         raise ResinEvaluationError(Diagnostic(f"invalid values for atom '{key}': {what}", path=self.path,
                                               code="invalid-values",
                                               hint="check the StaR Map output for this atom, or pass validate=False"))
-
-
-@contextmanager
-def _torch_intra_op_threads(n: int) -> Iterator[None]:
-    """Set torch's intra-op threads to ``n`` for the block if torch is imported; restore after."""
-    torch = sys.modules.get("torch")
-    old = torch.get_num_threads() if torch is not None else n
-    if old != n:
-        torch.set_num_threads(n)  # type: ignore[union-attr]
-    try:
-        yield
-    finally:
-        if old != n:
-            torch.set_num_threads(old)  # type: ignore[union-attr]
-
-
-def _distribution_problem(value: Any) -> str | None:
-    """What is wrong with a Density value's parameters (min/max reductions), or None."""
-    def finite(x: Any) -> bool:
-        return bool(np.isfinite(np.min(x)) and np.isfinite(np.max(x)))
-
-    if isinstance(value, Normal):
-        if not (finite(value.mean) and np.min(value.std) >= 0):
-            return "Normal parameters must be finite with std >= 0"
-    elif isinstance(value, LogNormal):
-        if not (finite(value.mu) and np.min(value.sigma) >= 0 and np.isfinite(np.max(value.sigma))):
-            return "LogNormal parameters must be finite with sigma >= 0"
-    elif isinstance(value, Exponential):
-        if not (np.min(value.rate) > 0 and np.isfinite(np.max(value.rate))):
-            return "Exponential rates must be finite and > 0"
-    elif isinstance(value, Uniform):
-        if not (finite(value.low) and finite(value.high) and np.min(np.subtract(value.high, value.low)) >= 0):
-            return "Uniform bounds must be finite with low <= high"
-    return None
-
-
-def _common_shape(sources: Mapping[str, Any]) -> tuple[int, ...] | None:
-    """Broadcast shape of every given source value, or None if they do not broadcast."""
-    shapes = []
-    for value in sources.values():
-        x = value[0] if isinstance(value, DISTRIBUTIONS) else value
-        shapes.append(tuple(getattr(x, "shape", np.shape(x))))
-    try:
-        return tuple(np.broadcast_shapes(*shapes)) if shapes else None
-    except ValueError:
-        return None
-
-
-def _slice(value: Any, start: int, stop: int) -> Any:
-    if isinstance(value, DISTRIBUTIONS):
-        return type(value)(*(_slice(x, start, stop) for x in value))
-    return value[start:stop] if np.ndim(value) else value
-
-
-def _context_codes(chunk: dict[str, Any], ctx_keys: list[str], m: int) -> tuple[Any, tuple[int, ...]]:
-    """Agent-class code per point (bit i = context atom i) and the codes present; (_GENERAL,) if fractional."""
-    if not ctx_keys or len(ctx_keys) > 8:  # more than 8 context atoms: no specialisation
-        return None, (_GENERAL,)
-    scalar = all(np.ndim(chunk[k]) == 0 for k in ctx_keys)
-    if scalar:
-        code = 0
-        for i, key in enumerate(ctx_keys):
-            v = float(chunk[key])
-            if v not in (0.0, 1.0):
-                return None, (_GENERAL,)
-            code |= int(v) << i
-        return None, (code,)
-    codes = np.zeros(m, dtype=np.uint8)
-    for i, key in enumerate(ctx_keys):
-        v = chunk[key]
-        if np.ndim(v) == 0:
-            if float(v) not in (0.0, 1.0):
-                return None, (_GENERAL,)
-            if float(v) == 1.0:
-                codes += np.uint8(1 << i)
-            continue
-        one = np.equal(v, 1)
-        if np.count_nonzero(one) + np.count_nonzero(np.equal(v, 0)) != m:  # some value is fractional
-            return None, (_GENERAL,)
-        codes += one.view(np.uint8) << np.uint8(i)
-    counts = np.bincount(codes, minlength=1 << len(ctx_keys))
-    present = tuple(int(c) for c in np.flatnonzero(counts))
-    return codes, present

@@ -8,7 +8,7 @@ each weight is a logit, ``p = sigmoid(theta)``, so it stays in (0, 1) without cl
 :func:`fit_weights` is the optimiser (L-BFGS with a strong-Wolfe line search, or Adam)
 over any objective of the weights; :func:`learn_from_table` is maximum likelihood of an
 observed 0/1 (or soft) target given the source values (Bernoulli log-likelihood), and
-``trajectories.py`` ranks ground-truth futures first. Torch is imported only here.
+``tracs_plugins.rules.trajectories`` ranks ground-truth futures first. Torch is imported only here.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 from tracs_plugins.sources import Normal
 
 from .errors import Diagnostic, ResinError
-from .evaluator import _torch_intra_op_threads
+from .evaluator_inputs import torch_intra_op_threads
 from .program import CompiledProgram
 
 __all__ = ["FitResult", "ResinLearnError", "fit_weights", "learn_from_table", "table_nll", "resolve_fixed"]
@@ -109,7 +109,7 @@ def fit_weights(program: CompiledProgram, objective: Callable[[dict[str, Any]], 
     """
     if torch_threads is None:
         return _fit(program, objective, fixed, initial, optimizer, steps, lr, tolerance, progress, std_errors)
-    with _torch_intra_op_threads(torch_threads):
+    with torch_intra_op_threads(torch_threads):
         return _fit(program, objective, fixed, initial, optimizer, steps, lr, tolerance, progress, std_errors)
 
 

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from .config import DEFAULT_AGENT_RADIUS, DEFAULT_PLACEMENT_STD, StarMapConfig
 from .errors import StarMapError
-from .features import SceneFeatures, mark_category
+from .features import SceneFeatures
 from .geometry import MapFeature
 from .kinematics import Kinematics, kinematics
+from .map_part import mark_category
 from .starmap import StarMap
 
 __all__ = [

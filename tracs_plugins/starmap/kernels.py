@@ -1,4 +1,4 @@
-"""Vectorised geometry over all K*T*N sample points: distances, inside tests, segment hits.
+"""Vectorised geometry over all K*T*N sample points: the pruning, nearest distances and tangents.
 
 "Sample the points, not the map": the n-th sampled map translates a feature type by
 ``d_n``, which is the same as querying ``x - d_n`` against the unmoved geometry. So every
@@ -11,6 +11,8 @@ edges within R of a centre segment can be hit by its translated copies. Candidat
 found for a ball holding all centres, then (if many pairs remain) per block of B consecutive
 centres, before any per-centre work. Nearest distances, the hottest of them, run as one
 compiled loop (:mod:`compiled`); the rest are NumPy array calls.
+The inside tests (:mod:`.inside_kernel`) and segment hits (:mod:`.segment_kernels`) use
+the same pruning, from here.
 """
 
 from __future__ import annotations
@@ -19,9 +21,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import shapely
 
-from . import compiled
+from . import compiled, compiled_distance
 
 __all__ = [
     "point_segment_d2",
@@ -31,9 +32,6 @@ __all__ = [
     "nearest_distance",
     "nearest_tangent",
     "vertex_directions",
-    "inside",
-    "segment_hits",
-    "segment_distance_within",
 ]
 
 _CHUNK = 1 << 21  # elements of one [M, E] block, bounds temporary memory
@@ -235,7 +233,7 @@ def nearest_distance(
 
     The edges that can be nearest to some sample are those within ``min + rho + 2R`` of the
     centres' ball (centroid g, radius rho; any centre's nearest edge is within ``d(g) + rho``
-    and a sample moves at most R); :func:`compiled.nearest_distance_blocks` prunes them further
+    and a sample moves at most R); :func:`compiled_distance.nearest_distance_blocks` prunes them further
     per block of ``BLOCK`` consecutive centres and per centre, and measures the rest sample by
     sample with the clamped point-segment formula. (It replaced a NumPy pair path that found,
     classified and gathered the pairs in a few hundred array calls per type: 5x slower on
@@ -260,7 +258,7 @@ def nearest_distance(
     keep = dg - rho <= _MIN(dg) + rho + window
     near = edges if _ALL(keep) else edges[keep]
     ask = np.ones(m, dtype=bool) if rows is None else np.ascontiguousarray(rows, dtype=bool)
-    return compiled.nearest_distance_blocks(
+    return compiled_distance.nearest_distance_blocks(
         np.ascontiguousarray(centers, dtype=np.float64),
         np.ascontiguousarray(offsets, dtype=np.float64),
         np.ascontiguousarray(near, dtype=np.float64),
@@ -314,149 +312,3 @@ def vertex_directions(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([pts, pts], axis=1), dirs
 
 
-def inside(
-    prepared: Any,
-    centers: np.ndarray,
-    offsets: np.ndarray,
-    edges: np.ndarray,
-    radius: float | None = None,
-    around: tuple[np.ndarray, float] | None = None,
-    shared: bool = False,
-) -> np.ndarray:
-    """``[M, N]`` bool: ``centers[m] - offsets[n]`` lies in the (prepared) polygonal geometry.
-
-    The centres are tested with shapely. A sample within the largest offset R of no edge shares
-    its centre's answer; the others differ from it where the segment from the centre crosses
-    the boundary an odd number of times (:func:`compiled.inside_flips`), and the few whose
-    segment touches a vertex or an end lies on the boundary go to shapely too, so the answers
-    are shapely's (``contains``: the boundary is outside). ``radius`` and ``around`` (the
-    centres' :func:`ball`) are computed if not given. ``shared``: when every sample shares its
-    centre's answer, return it as ``[M, 1]`` (it broadcasts).
-    """
-    n = len(offsets)
-    cols = 1 if shared else n
-    radius = _radius(offsets) if radius is None else radius
-    ball = _ball(centers, edges, around) if len(centers) and len(edges) else None
-    if ball is not None and _MIN(ball[2]) - ball[1] > radius + 1e-9:
-        # no edge comes within rho + R of the centroid: every sample shares its answer
-        g = ball[0]
-        return np.full((len(centers), cols), bool(shapely.contains_xy(prepared, g[0], g[1])))
-    inc = shapely.contains_xy(prepared, centers[:, 0], centers[:, 1])
-    if radius > 0 and ball is not None:
-        near = ball[2] - ball[1] <= radius + 1e-6 * (1.0 + radius)  # d(c, e) >= d(g, e) - rho
-        close, flips, unsure = compiled.inside_flips(
-            np.ascontiguousarray(centers, dtype=np.float64),
-            np.ascontiguousarray(offsets, dtype=np.float64),
-            np.ascontiguousarray(edges[near], dtype=np.float64),
-            float(radius),
-            BLOCK,
-        )
-        if _ANY(close):
-            out = inc[:, None].repeat(n, axis=1)
-            out ^= flips
-            if _ANY(unsure, axis=None):
-                m_idx, n_idx = unsure.nonzero()
-                px = centers[m_idx, 0] - offsets[n_idx, 0]  # the same points as the kernel's
-                py = centers[m_idx, 1] - offsets[n_idx, 1]
-                out[m_idx, n_idx] = shapely.contains_xy(prepared, px, py)
-            return out
-    return inc[:, None] if shared else inc[:, None].repeat(n, axis=1)
-
-
-def _orient_hits(ax, ay, bx, by, cx, cy, dx, dy) -> tuple[np.ndarray, np.ndarray]:
-    """(touch, proper) intersection of segments ab and cd by orientation signs."""
-    o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    o2 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
-    o3 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
-    o4 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
-    proper = (o1 * o2 < 0) & (o3 * o4 < 0)
-    touch = (o1 * o2 <= 0) & (o3 * o4 <= 0)
-    collinear = (o1 == 0) & (o2 == 0)
-    if np.any(collinear):  # collinear: overlap iff the projections overlap
-        overlap = (np.minimum(ax, bx) <= np.maximum(cx, dx)) & (np.minimum(cx, dx) <= np.maximum(ax, bx))
-        overlap &= (np.minimum(ay, by) <= np.maximum(cy, dy)) & (np.minimum(cy, dy) <= np.maximum(ay, by))
-        touch = np.where(collinear, overlap, touch)
-    return touch, proper
-
-
-def _segment_pairs(
-    a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray, reach: float
-) -> tuple:
-    """(segment, edge) pairs that translated copies of segment a->b can bring within ``reach``."""
-    limit = _radius(offsets) + reach + 1e-9
-    g, rho = _blocks(np.stack([a, b], axis=1))  # a block's ball holds all its segments
-    dg = center_edge_distance(g, edges)
-    rows, cols = _expand(dg - rho[:, None] <= limit, len(a))
-    if not len(rows):
-        return rows, cols
-    sa, sb = a[rows], b[rows]
-    cx, cy, dx, dy = (v[cols] for v in _split(edges))
-    d2 = np.minimum.reduce(
-        [
-            point_segment_d2(sa[:, 0], sa[:, 1], (cx, cy, dx, dy)),
-            point_segment_d2(sb[:, 0], sb[:, 1], (cx, cy, dx, dy)),
-            point_segment_d2(cx, cy, (sa[:, 0], sa[:, 1], sb[:, 0], sb[:, 1])),
-            point_segment_d2(dx, dy, (sa[:, 0], sa[:, 1], sb[:, 0], sb[:, 1])),
-        ]
-    )
-    touch, _ = _orient_hits(sa[:, 0], sa[:, 1], sb[:, 0], sb[:, 1], cx, cy, dx, dy)
-    keep = touch | (d2 <= limit * limit)
-    return rows[keep], cols[keep]
-
-
-def segment_hits(
-    a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """``[M, N]`` (touch, proper): translated segment ``(a-d_n, b-d_n)`` meets / properly crosses some edge."""
-    m, n = len(a), len(offsets)
-    touch = np.zeros((m, n), dtype=bool)
-    proper = np.zeros((m, n), dtype=bool)
-    if m == 0 or len(edges) == 0:
-        return touch, proper
-    rows, cols = _segment_pairs(a, b, offsets, edges, 0.0)
-    if not len(rows):
-        return touch, proper
-    ax = a[rows, 0:1] - offsets[None, :, 0]
-    ay = a[rows, 1:2] - offsets[None, :, 1]
-    bx = b[rows, 0:1] - offsets[None, :, 0]
-    by = b[rows, 1:2] - offsets[None, :, 1]
-    cx, cy, dx, dy = (v[cols, None] for v in _split(edges))
-    t, p = _orient_hits(ax, ay, bx, by, cx, cy, dx, dy)
-    _any_into(touch, rows, t)
-    _any_into(proper, rows, p)
-    return touch, proper
-
-
-def segment_distance_within(
-    a: np.ndarray, b: np.ndarray, offsets: np.ndarray, edges: np.ndarray, tol: float
-) -> np.ndarray:
-    """``[M, N]`` bool: translated segment ``(a-d_n, b-d_n)`` comes within ``tol`` of some edge."""
-    m, n = len(a), len(offsets)
-    out = np.zeros((m, n), dtype=bool)
-    if m == 0 or len(edges) == 0:
-        return out
-    rows, cols = _segment_pairs(a, b, offsets, edges, tol)
-    if not len(rows):
-        return out
-    ax = a[rows, 0:1] - offsets[None, :, 0]
-    ay = a[rows, 1:2] - offsets[None, :, 1]
-    bx = b[rows, 0:1] - offsets[None, :, 0]
-    by = b[rows, 1:2] - offsets[None, :, 1]
-    cx, cy, dx, dy = (v[cols, None] for v in _split(edges))
-    d2 = np.minimum.reduce(
-        [
-            point_segment_d2(ax, ay, (cx, cy, dx, dy)),
-            point_segment_d2(bx, by, (cx, cy, dx, dy)),
-            point_segment_d2(cx, cy, (ax, ay, bx, by)),
-            point_segment_d2(dx, dy, (ax, ay, bx, by)),
-        ]
-    )
-    t, _ = _orient_hits(ax, ay, bx, by, cx, cy, dx, dy)
-    _any_into(out, rows, t | (d2 <= tol * tol))
-    return out
-
-
-def _any_into(out: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
-    """``out[r] |= any(values[rows == r])`` for row-sorted ``rows`` (one reduceat, no Python loop)."""
-    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
-    out[rows[starts]] |= np.logical_or.reduceat(values, starts, axis=0)

@@ -26,13 +26,16 @@ from tracs_plugins.vocabulary import (
     lookup,
 )
 
-from . import compiled
+from . import compiled_moments
+from .agent_probe import AgentProbe
 from .config import StarMapConfig
 from .errors import StarMapError
 from .features import SceneFeatures
-from .geometry import check_members
 from .kinematics import KMH_PER_MS, Kinematics, kinematics
-from .relations import AgentProbe, MapProbe, _States, absent_value
+from .map_probe import MapProbe
+from .members import check_members
+from .probe_states import _States
+from .relations import absent_value
 
 __all__ = ["StarMap"]
 
@@ -309,14 +312,14 @@ class StarMap:
         return MapProbe(mf, states, self.map_offsets(feature), self.config)
 
     def _moments(self, samples: np.ndarray, kind: SourceKind, shape: tuple[int, int]) -> Any:
-        """Mean (and, for densities, std) over the samples, in one compiled pass (:func:`compiled.sample_moments`)."""
+        """Mean (and, for densities, std) over the samples, in one compiled pass (:func:`compiled_moments.sample_moments`)."""
         n = samples.shape[1]
         density = kind == SourceKind.DENSITY
         ddof = self.config.std_ddof if n > self.config.std_ddof else 0
         values = samples if samples.flags.c_contiguous else np.ascontiguousarray(samples)
         if values.dtype != np.float64 and values.dtype != np.bool_:
             values = values.astype(np.float64)
-        mean, std = compiled.sample_moments(values, int(ddof), density)
+        mean, std = compiled_moments.sample_moments(values, int(ddof), density)
         if density:
             return Normal(mean.reshape(shape), std.reshape(shape))
         return mean.reshape(shape)

@@ -5,8 +5,10 @@
 - :mod:`.network`: the two-branch MLP (:class:`TrustHead`, plain ``nn.Module``).
 - :mod:`.sweep`: gate policies and the theta sweep for bMinADE1.
 - :mod:`.gate`: :class:`TrustGate`, loaded from the fitted checkpoint.
-- :mod:`.inputs` / :mod:`.symbolic`: a split's inputs from its prediction cache and TraCS scores.
-- :mod:`.evaluate` / :mod:`.runs`: a fitted gate on a split (``tracs trust evaluate``).
+- :mod:`.inputs`: a split's inputs (prediction cache + TraCS scores; the scores are made by
+  :mod:`tracs_plugins.pipeline.symbolic_cache`).
+- :mod:`.evaluate`: a fitted gate on a split (``tracs trust evaluate`` runs it end to end from
+  :mod:`tracs_plugins.jobs.trust_runs`, above this package).
 
 The fit trains with Lightning, so it lives in :mod:`tracs_plugins.lightning`
 (:mod:`~tracs_plugins.lightning.trust_module`, :mod:`~tracs_plugins.lightning.trust_fit`);
@@ -32,8 +34,6 @@ __all__ = [
     "TrustInputs",
     "threshold_sweep",
     "apply_policy",
-    "load_split",
-    "run_evaluate",
 ]
 
 _WHERE = {
@@ -49,8 +49,6 @@ _WHERE = {
     "TrustInputs": "inputs",
     "threshold_sweep": "sweep",
     "apply_policy": "sweep",
-    "load_split": "runs",
-    "run_evaluate": "runs",
 }
 
 

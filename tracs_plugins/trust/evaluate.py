@@ -18,6 +18,7 @@ from typing import Any
 import torch
 
 from tracs_plugins.files import atomic_write_text
+from tracs_plugins.metrics.change import relative_change_pct
 from tracs_plugins.trust.config import DEFAULT_THRESHOLDS
 from tracs_plugins.trust.csv_io import write_csv, write_sweep_csv
 from tracs_plugins.trust.features import TrustInputError
@@ -146,7 +147,7 @@ def _json_safe(x: Any) -> Any:
 def _fmt_change(value: float, base: float) -> str:
     if base == 0 or value != value or base != base:
         return ""
-    return f" ({100.0 * (value - base) / abs(base):+.2f}%)"
+    return f" ({relative_change_pct(base, value):+.2f}%)"
 
 
 def _markdown(ev: TrustEvaluation, title: str) -> str:

@@ -32,11 +32,13 @@ from tracs_plugins.vocabulary import AGENT_CLASSES
 __all__ = [
     "NUM_MODES",
     "PROB_FLOOR",
+    "RANK_DTYPE",
     "TRUST_FEATURE_NAMES",
     "TrustInputError",
     "trust_feature_names",
     "trust_features",
     "trust_latents",
+    "tie_aware_argmax",
     "average_ranks",
     "spearman",
     "focal_origins",
@@ -46,6 +48,13 @@ __all__ = [
 NUM_MODES = 6
 #: Floor for probabilities inside logarithms (entropy, KL).
 PROB_FLOOR = 1e-12
+#: The precision the rank features (argmax, competition ranks, Spearman's ranks) compare probabilities in.
+#: A gate is fitted on a prediction cache, which stores the probabilities in float32, and applied by the
+#: callback to the same numbers in float64. Ranked in float64, modes tied in float32 (TraCS scores cluster)
+#: break their tie by rounding noise, and the gate sees other features at test time than it was fitted on
+#: (measured on QCNet: 8 of 400 gate decisions flipped). Both paths round the same float64 values, so in
+#: float32 they rank alike.
+RANK_DTYPE = torch.float32
 
 
 class TrustInputError(TracsError, ValueError):
@@ -92,10 +101,17 @@ def _kl_bits(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     return torch.where(p > 0, p * ratio, torch.zeros_like(p)).sum(-1)
 
 
+def tie_aware_argmax(x: torch.Tensor) -> torch.Tensor:
+    """The first index of the row's maximum, compared in :data:`RANK_DTYPE` (a cached and a live copy of the
+    same scores pick the same mode)."""
+    return x.to(RANK_DTYPE).argmax(-1)
+
+
 def average_ranks(x: torch.Tensor) -> torch.Tensor:
-    """1-based ascending ranks along the last axis, ties sharing their average rank."""
-    less = (x.unsqueeze(-1) > x.unsqueeze(-2)).sum(-1).to(x.dtype)  # #{j: x_j < x_i}
-    equal = (x.unsqueeze(-1) == x.unsqueeze(-2)).sum(-1).to(x.dtype)  # includes i itself
+    """1-based ascending ranks along the last axis, ties (in :data:`RANK_DTYPE`) sharing their average rank."""
+    r = x.to(RANK_DTYPE)
+    less = (r.unsqueeze(-1) > r.unsqueeze(-2)).sum(-1).to(x.dtype)  # #{j: x_j < x_i}
+    equal = (r.unsqueeze(-1) == r.unsqueeze(-2)).sum(-1).to(x.dtype)  # includes i itself
     return less + (equal + 1.0) / 2.0
 
 
@@ -112,9 +128,10 @@ def spearman(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def _competition_rank(scores: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """1 + number of candidates scored strictly higher than candidate ``index`` (per row)."""
-    at = scores.gather(-1, index.unsqueeze(-1))
-    return 1.0 + (scores > at).sum(-1).to(scores.dtype)
+    """1 + number of candidates scored strictly higher than candidate ``index`` (per row, in :data:`RANK_DTYPE`)."""
+    r = scores.to(RANK_DTYPE)
+    at = r.gather(-1, index.unsqueeze(-1))
+    return 1.0 + (r > at).sum(-1).to(scores.dtype)
 
 
 def _check_probabilities(name: str, p: torch.Tensor, shape: tuple[int, ...] | None = None) -> None:
@@ -179,8 +196,8 @@ def trust_features(
     h_tr = _entropy_bits(p_tr)
     sorted_bb = p_bb.sort(-1, descending=True).values
     sorted_tr = p_tr.sort(-1, descending=True).values
-    top_bb = p_bb.argmax(-1)
-    top_tr = p_tr.argmax(-1)
+    top_bb = tie_aware_argmax(p_bb)
+    top_tr = tie_aware_argmax(p_tr)
     margin = (lambda s: s[:, 0] - s[:, 1]) if k > 1 else (lambda s: torch.zeros_like(s[:, 0]))
 
     traj = trajectories.to(device=p_bb.device, dtype=dtype)

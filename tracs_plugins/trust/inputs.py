@@ -2,7 +2,7 @@
 
 The backbone side comes from the prediction cache (:func:`tracs_plugins.cache.load_cache`);
 the TraCS side (symbolic scores ``p_tracs[B, K]`` and the focal agent's last observed
-position) from :mod:`tracs_plugins.trust.symbolic`, or from a symbolic-scores file
+position) from :mod:`tracs_plugins.pipeline.symbolic_cache`, or from a symbolic-scores file
 computed elsewhere. Rows are joined by scenario id, never by position.
 """
 

@@ -15,6 +15,7 @@ from tracs_plugins.adapters import RANDOM_WEIGHTS
 from tracs_plugins.cache import load_cache, read_manifest
 from tracs_plugins.config_io import ConfigError
 from tracs_plugins.metrics.functional import check_convention
+from tracs_plugins.pipeline.run_result import RESULT_FILE, RunResult
 from tracs_plugins.pipeline.scoring_spec import (
     ScoringSettings,
     check_fitted_convention,
@@ -22,6 +23,7 @@ from tracs_plugins.pipeline.scoring_spec import (
     first_difference,
     spec_record,
 )
+from tracs_plugins.pipeline.symbolic_cache import cached_symbolic
 from tracs_plugins.reports.table1 import DEFAULT_METRICS, POINT_METRICS, write_table1
 from tracs_plugins.reports.trust_plots import plot_threshold_sweep
 from tracs_plugins.trust.config import TrustConfig
@@ -30,10 +32,9 @@ from tracs_plugins.trust.features import TrustInputError
 from tracs_plugins.trust.gate import TrustGate
 from tracs_plugins.trust.inputs import TrustInputs, join_inputs, load_symbolic_file
 from tracs_plugins.trust.sweep import SweepResult
-from tracs_plugins.trust.symbolic import cached_symbolic
 
 __all__ = ["load_split", "scoring_settings", "check_same_scoring", "run_evaluate", "write_sweep_plots",
-           "write_table1_files"]
+           "write_table1_files", "evaluation_result"]
 
 log = logging.getLogger(__name__)
 
@@ -149,12 +150,19 @@ def write_sweep_plots(evaluation: TrustEvaluation, out: Path, gate: TrustGate) -
     return paths
 
 
+def evaluation_result(evaluation: TrustEvaluation, backbone: str, split: str | None = None) -> RunResult:
+    """The evaluation as a run result: Base vs the gated fusion with the saved policy."""
+    return RunResult.from_group_means(
+        evaluation.metrics["base"], evaluation.metrics["gated_" + evaluation.policy], backbone,
+        counts={"overall": float(len(evaluation.scenarios)), **evaluation.counts},
+        convention=check_convention(evaluation.convention), theta=evaluation.theta, split=split)
+
+
 def write_table1_files(evaluation: TrustEvaluation, out: Path, backbone: str) -> list[Path]:
-    """The project's Table 1 files (Base vs gated fusion with the saved policy)."""
-    arms = {"base": evaluation.metrics["base"], "tracs": evaluation.metrics["gated_" + evaluation.policy]}
-    written = write_table1({backbone: arms}, out / "table1", metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS),
-                           convention=check_convention(evaluation.convention))
-    return [Path(p) for p in written.values()]
+    """The project's Table 1 files (Base vs gated fusion with the saved policy) and their ``result.json``."""
+    result = evaluation_result(evaluation, backbone)
+    written = write_table1(result, out / "table1", metrics=tuple(DEFAULT_METRICS) + tuple(POINT_METRICS))
+    return [Path(p) for p in written.values()] + [result.write(out / "table1" / RESULT_FILE)]
 
 
 def run_evaluate(

@@ -13,11 +13,10 @@ import argparse
 import sys
 
 from tracs_plugins.errors import debug_enabled, one_line
-
-from .diagram_graph import diagram_graph, specialisation
-from .draw import check_writable, output_format, write_drawing
-from .errors import ResinError
-from .program import load_rules
+from tracs_plugins.resin.diagram_graph import diagram_graph, specialisation
+from tracs_plugins.resin.draw import check_writable, output_format, write_drawing
+from tracs_plugins.resin.errors import ResinError
+from tracs_plugins.resin.program import load_rules
 
 __all__ = ["register", "draw_command"]
 

@@ -27,11 +27,10 @@ from typing import Any
 
 import numpy as np
 
+from tracs_plugins.resin.errors import Diagnostic
+from tracs_plugins.resin.learn import FitResult, ResinLearnError, fit_weights
+from tracs_plugins.resin.program import CompiledProgram
 from tracs_plugins.sources import Normal
-
-from .errors import Diagnostic
-from .learn import FitResult, ResinLearnError, fit_weights
-from .program import CompiledProgram
 
 __all__ = ["TrajectorySet", "collect_trajectories", "pooled_cross_entropy", "learn_from_trajectories"]
 
@@ -81,8 +80,8 @@ def collect_trajectories(program: CompiledProgram, data_root: Path, cache_dir: P
     from tracs_plugins.metrics import best_mode
     from tracs_plugins.other_agents import select_other_agents
     from tracs_plugins.pipeline.scoring_pool import SymbolicStage
+    from tracs_plugins.pipeline.symbolic_cache import scene_dir
     from tracs_plugins.scorer import _stack_sources
-    from tracs_plugins.trust.symbolic import scene_dir
 
     if program.path is None:
         raise ResinLearnError(Diagnostic("learning from trajectories needs the program as a file", code="no-file",

@@ -11,10 +11,10 @@ import torch
 
 from tracs_plugins.cache import chunk_from_forecast, load_cache, write_chunk
 from tracs_plugins.contracts import Forecast, GroundTruth
+from tracs_plugins.pipeline import symbolic_cache as symbolic_mod
 from tracs_plugins.pipeline.scoring_pool import ScoringPool, ScoringSpec
-from tracs_plugins.trust import symbolic as symbolic_mod
+from tracs_plugins.pipeline.symbolic_cache import cached_symbolic, scene_dir, symbolic_cache_key
 from tracs_plugins.trust.features import TrustInputError
-from tracs_plugins.trust.symbolic import cached_symbolic, scene_dir, symbolic_cache_key
 
 RULES = Path(__file__).resolve().parents[2] / "tracs_plugins" / "resources" / "rules" / "all.resin"
 
@@ -154,9 +154,9 @@ def test_other_agents_scored_as_the_callback_scores_them(synthetic_root: Path, t
 
 
 def test_trust_config_selection_reaches_the_scores(synthetic_root: Path, tmp_path: Path) -> None:
+    from tracs_plugins.jobs.trust_runs import load_split
     from tracs_plugins.other_agents import AgentSelection
     from tracs_plugins.trust.config import TrustConfig
-    from tracs_plugins.trust.runs import load_split
 
     cache = tmp_path / "cache"
     _, cached = _with_other_agents(synthetic_root, cache)

@@ -16,11 +16,10 @@ from pathlib import Path
 
 from tracs_plugins.errors import TracsError, one_line
 from tracs_plugins.files import atomic_write_text
-
-from .errors import ResinError
-from .learn import INIT_MARGIN, FitResult
-from .parameters import format_probability, rewrite_probabilities
-from .program import load_rules
+from tracs_plugins.resin.errors import ResinError
+from tracs_plugins.resin.learn import INIT_MARGIN, FitResult
+from tracs_plugins.resin.parameters import format_probability, rewrite_probabilities
+from tracs_plugins.resin.program import load_rules
 
 __all__ = ["main"]
 
@@ -115,7 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         program = load_rules(args.rules)
-        from .learn import resolve_fixed
+        from tracs_plugins.resin.learn import resolve_fixed
 
         fixed = resolve_fixed(program, args.fix)
         options = {"optimizer": args.optimizer, "steps": args.steps, "lr": args.lr}
@@ -124,8 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         update, stop = _progress(args.steps, show)
         try:
             if args.table is not None:
-                from .learn import learn_from_table
-                from .table import read_table
+                from tracs_plugins.resin.learn import learn_from_table
+                from tracs_plugins.resin.table import read_table
 
                 table = read_table(args.table, program, args.target)
                 for name in table.ignored:

@@ -14,14 +14,13 @@ import re
 import sys
 from collections.abc import Sequence
 
+from tracs_plugins.resin.checker import check_program
+from tracs_plugins.resin.errors import Diagnostic, ResinError
+from tracs_plugins.resin.parser import parse_with_diagnostics
+from tracs_plugins.resin.program import compile_program, load_rules
 from tracs_plugins.resources import locate_rules, shipped_rules
 from tracs_plugins.sources import Exponential, LogNormal, Normal, Uniform
 from tracs_plugins.vocabulary import SourceKind
-
-from .checker import check_program
-from .errors import Diagnostic, ResinError
-from .parser import parse_with_diagnostics
-from .program import compile_program, load_rules
 
 __all__ = ["main", "parse_assignment", "check_file"]
 
@@ -160,7 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                    "(`tracs rules explain RULES SCENARIO_DIR [--cache DIR]`)")
     sub.add_parser("learn", help="fit the P(...) clause weights to data (tracs rules learn --help)")
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["explain"]:  # its own parser (tracs_plugins/resin/cli_explain.py)
+    if argv[:1] == ["explain"]:  # its own parser (tracs_plugins/rules/cli_explain.py)
         from .cli_explain import main as explain_main
 
         return explain_main(argv[1:])
