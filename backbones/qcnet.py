@@ -271,6 +271,7 @@ class QCNetForecaster(nn.Module):
         return item
 
     def _process(self, folder: Path, split: str) -> dict[str, Any]:
+        folder = Path(folder).resolve()  # the upstream joins raw_dir with the map path its glob returns
         if not any(folder.glob("log_map_archive_*.json")) or not (folder / f"scenario_{folder.name}.parquet").exists():
             raise FileNotFoundError(f"QCNet: {folder} is not an AV2 scenario folder (scenario_{folder.name}.parquet "
                                     "and log_map_archive_*.json expected)")

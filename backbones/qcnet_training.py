@@ -98,7 +98,8 @@ def train_qcnet(data_root: str | Path, out_dir: str | Path, max_epochs: int, bat
     from backbones.qcnet import QCNET_REPO
     from backbones.upstream import import_upstream, resolve_root, upstream_context
 
-    data_root, out = Path(data_root), Path(out_dir)
+    # absolute: the upstream joins raw_dir with the map path its glob returns (a relative root doubles)
+    data_root, out = Path(data_root).resolve(), Path(out_dir).resolve()
     for split in ("train", "val"):
         if not (data_root / split).is_dir() or not any((data_root / split).iterdir()):
             raise FileNotFoundError(f"QCNet training: {data_root / split} has no scenario folders; generate the data "

@@ -16,7 +16,8 @@ import secrets
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_replace_from", "folder_fingerprint"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_replace_from", "folder_fingerprint", "recorded_path",
+           "resolve_recorded"]
 
 _FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
 
@@ -83,3 +84,18 @@ def folder_fingerprint(folder: str | Path) -> str:
         stats = [(e.name, e.stat()) for e in it if e.is_file()]
     entries = sorted((name, st.st_size, st.st_mtime_ns) for name, st in stats)
     return hashlib.sha1(json.dumps(entries).encode()).hexdigest()[:16]
+
+
+def recorded_path(path: str | Path, folder: str | Path) -> str:
+    """How a run file in ``folder`` records ``path``: relative to ``folder`` where inside it, else absolute.
+
+    So a run folder can be moved, and read from any working directory (:func:`resolve_recorded`).
+    """
+    target, base = Path(path).resolve(), Path(folder).resolve()
+    return target.relative_to(base).as_posix() if target.is_relative_to(base) else str(target)
+
+
+def resolve_recorded(recorded: str | Path, folder: str | Path) -> Path:
+    """The path a run file in ``folder`` recorded with :func:`recorded_path`."""
+    path = Path(recorded)
+    return path if path.is_absolute() else Path(folder) / path

@@ -217,6 +217,17 @@ def test_preprocessing_is_cached_per_scenario(sim_root, tmp_path) -> None:
     assert len(list((tmp_path / "pre").rglob("*.pt"))) == 2
 
 
+def test_a_relative_scenario_folder_gives_the_same_input(qcnet, sim_root, monkeypatch) -> None:
+    """The upstream joins raw_dir with the map path its glob returns: a relative folder must not double."""
+    folder = sorted((sim_root / "val").iterdir())[0]
+    absolute = qcnet.preprocess(folder)
+    monkeypatch.chdir(sim_root)
+    relative = _forecaster().preprocess(Path("val") / folder.name)  # a fresh model: nothing cached
+    for key in ("position", "heading", "valid_mask"):
+        assert torch.equal(relative["agent"][key], absolute["agent"][key]), key
+    assert torch.equal(relative["map_point"]["position"], absolute["map_point"]["position"])
+
+
 def test_missing_checkout_is_a_clear_error(monkeypatch, tmp_path) -> None:
     from backbones.qcnet import QCNetForecaster
     from backbones.upstream import UpstreamError

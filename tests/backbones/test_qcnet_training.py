@@ -30,7 +30,7 @@ def data_root(tmp_path_factory):
     return generate_dataset(cfg, progress=False)
 
 
-def test_upstream_training_writes_its_checkpoint_resumes_and_feeds_the_wrapper(data_root, tmp_path,
+def test_upstream_training_writes_its_checkpoint_resumes_and_feeds_the_wrapper(data_root, tmp_path, monkeypatch,
                                                                                one_torch_thread) -> None:
     from backbones.qcnet_training import CPU_SIZE, train_qcnet
     from tracs_plugins.lightning.wrapper import BackboneWrapper
@@ -41,7 +41,9 @@ def test_upstream_training_writes_its_checkpoint_resumes_and_feeds_the_wrapper(d
     assert "pytorch-lightning_version" in ckpt  # the upstream's own format, written by its trainer
     assert any(k.startswith("decoder.") for k in ckpt["state_dict"])
     # cut off after one epoch: a second call with more epochs resumes from last.ckpt
-    again = train_qcnet(data_root, tmp_path / "fit", max_epochs=2, batch_size=4, limit_train_batches=1)
+    # ... also when given relative paths, as the demo's run state records them
+    monkeypatch.chdir(tmp_path)
+    again = train_qcnet(os.path.relpath(data_root, tmp_path), "fit", max_epochs=2, batch_size=4, limit_train_batches=1)
     last = torch.load(again["last"], map_location="cpu", weights_only=False)
     assert last["global_step"] == 2 * ckpt["global_step"] > 0  # one more epoch of one batch, not two
     # everything after: from the file alone, the checkpoint's hyper-parameters build the model

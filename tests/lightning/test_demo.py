@@ -125,6 +125,31 @@ def test_tiny_demo_end_to_end(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, c
     assert sorted(compare["metrics"]) == ["guarded", "paper"] and compare["metric_convention"] == "av2"
     assert compare["metrics"]["paper"]["base"] == compare["metrics"]["guarded"]["base"]
     assert "Second program on the same cached test predictions" in printed and "guarded ungated" in printed
+    _moved_run_reports_every_figure(run, tmp_path)
+
+
+def _moved_run_reports_every_figure(run: Path, tmp_path: Path) -> None:
+    """The run records its paths relative to itself; moved, it still builds Fig. 4 from elsewhere."""
+    import os
+    import shutil
+
+    from tracs_plugins.reports.build import build_report
+    from tracs_plugins.reports.run_data import load_run
+
+    stages = json.loads((run / "demo_state.json").read_text())["stages"]
+    assert stages["data"]["root"] == "data" and stages["trust"]["checkpoint"] == "trust/trust_head.ckpt"
+    assert stages["predict"]["test_cache"] == "cache/test"
+    moved = tmp_path / "archive" / "renamed-run"
+    moved.parent.mkdir()
+    shutil.move(run, moved)
+    (tmp_path / "elsewhere").mkdir()
+    os.chdir(tmp_path / "elsewhere")  # the test's monkeypatch.chdir restores the cwd
+    loaded = load_run(moved)
+    assert loaded.data_root.resolve() == (moved / "data").resolve() and loaded.trust_dir == moved / "trust"
+    report = build_report([loaded], Path("report"), n_boot=20)
+    keys = {f["key"] for f in report.figures}
+    for figure in ("fig3_", "fig4_case_", "fig5_", "fig6_", "fig7_"):  # Figs. 6-7 from the trust fit, 4 from the data
+        assert any(k.startswith(figure) for k in keys), (figure, keys)
 
 
 def test_repeats_run_independent_draws_and_print_intervals(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

@@ -9,13 +9,17 @@ from typing import Any
 
 import numpy as np
 
-from tracs_plugins.files import atomic_write_text
+from tracs_plugins.files import atomic_write_text, recorded_path
 from tracs_plugins.pipeline.results import ScenarioResults, write_submission
 from tracs_plugins.pipeline.run_result import RESULT_FILE, RunResult
 from tracs_plugins.reports.run_plots import write_plots
 from tracs_plugins.reports.table1 import DEFAULT_METRICS, write_table1
 
-__all__ = ["Predictions", "write_metrics_csv", "write_run_outputs"]
+__all__ = ["Predictions", "RECORDED_PATHS", "write_metrics_csv", "write_run_outputs"]
+
+#: the ``run_info.json`` entries that name files or folders: recorded relative to the output folder
+#: (absolute where outside it; ``files.recorded_path``), so the run reads the same from anywhere
+RECORDED_PATHS = ("data_root", "trust_checkpoint")
 
 #: ``(scenario ids, track ids, trajectories [N, K, T, 2], fused probabilities [N, K])``.
 Predictions = tuple[list[str], list[str], np.ndarray, np.ndarray]
@@ -47,7 +51,8 @@ def write_run_outputs(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written: dict[str, list[Path]] = {"results": [results.write_parquet(out_dir / "results.parquet")]}
-    atomic_write_text(out_dir / "run_info.json", json.dumps(dict(info), indent=2, sort_keys=True, default=str) + "\n")
+    info = {k: recorded_path(v, out_dir) if k in RECORDED_PATHS and v is not None else v for k, v in info.items()}
+    atomic_write_text(out_dir / "run_info.json", json.dumps(info, indent=2, sort_keys=True, default=str) + "\n")
     written["info"] = [out_dir / "run_info.json"]
     if result is not None:
         written["result"] = [result.write(out_dir / RESULT_FILE), write_metrics_csv(result, out_dir / "metrics.csv")]

@@ -305,7 +305,7 @@ class TraCSCallback(Callback):
             self.output_path = out
             info = {
                 "rules": list(self.rules),
-                "trust_checkpoint": self.trust_checkpoint,
+                "trust_checkpoint": self.trust_checkpoint, "data_root": self._root(trainer),
                 "theta": theta,
                 "w": self.w,
                 "num_scenarios": len(results),

@@ -29,7 +29,7 @@ from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, Mode
 from lightning.pytorch.loggers import CSVLogger
 
 from tracs_plugins.cache import read_manifest
-from tracs_plugins.files import atomic_write_text
+from tracs_plugins.files import atomic_write_text, recorded_path
 from tracs_plugins.jobs.trust_runs import (
     check_same_scoring,
     load_split,
@@ -305,5 +305,7 @@ def run_fit(
         "scoring_spec": val.scoring,
         "metric_convention": convention,
     }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+    recorded = {**summary, "checkpoint": recorded_path(fit.checkpoint, out),  # the folder reads from anywhere
+                "files": sorted(recorded_path(p, out) for p in files)}
+    atomic_write_text(out / "summary.json", json.dumps(recorded, indent=2, sort_keys=True))
     return summary

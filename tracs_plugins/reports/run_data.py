@@ -92,13 +92,17 @@ def _name_from_table(results_dir: Path) -> str | None:
 def locate_recorded(recorded: str | Path, anchor: Path) -> Path:
     """A path a run recorded, found from any working directory.
 
-    Runs record paths as they were given (``runs/demo-x/data``: relative to where the run was
-    started; a checkpoint absolute). Existing from here: as it is. Otherwise, when the path
-    (relative or absolute: the run folder may have moved) runs through the folder ``anchor``
-    (or one above it) was created as, the rest of it under that folder now; else relative to
-    ``anchor``'s parent folders, nearest first; else as recorded.
+    Runs record paths relative to the folder of the file that records them (``anchor``), or
+    absolute where outside it (``files.recorded_path``): a relative one is under ``anchor``. An
+    absolute one that is gone but runs through the folder ``anchor`` (or one above it) was
+    created as (the run folder moved): the rest of it under that folder now. Runs recorded
+    before this recorded paths as they were given (``runs/demo-x/data``, relative to where the
+    run started): those are tried from here, through the run folder's name and against
+    ``anchor``'s parent folders, nearest first. Not found: as recorded.
     """
     path = Path(recorded)
+    if not path.is_absolute() and (anchor / path).exists():
+        return anchor / path
     if path.exists():
         return path
     for base in (anchor, *anchor.parents):
@@ -108,7 +112,7 @@ def locate_recorded(recorded: str | Path, anchor: Path) -> Path:
             if candidate.exists():
                 return candidate
     if not path.is_absolute():
-        for base in (anchor, *anchor.parents):
+        for base in anchor.parents:
             if (base / path).exists():
                 return base / path
     return path
