@@ -117,7 +117,27 @@ def test_deterministic_across_runs_and_workers(sim_root: Path, tmp_path: Path) -
         assert a[sid][1] == b[sid][1]
     ma, mb = _manifest(sim_root), _manifest(again)
     ma["config"].pop("root"), mb["config"].pop("root"), ma["config"].pop("workers"), mb["config"].pop("workers")
-    assert ma == mb
+    assert ma == mb and len(ma["data_digest"]) == 64  # the same bytes: the same digest
+
+
+def test_the_data_digest_is_the_scenarios_bytes(sim_root: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from tracs_plugins.sim.dataset import data_digest
+
+    manifest = _manifest(sim_root)
+    splits = {sid: s["split"] for sid, s in manifest["scenarios"].items()}
+    assert data_digest(sim_root, splits) == manifest["data_digest"]
+    copy = tmp_path / "copy"
+    shutil.copytree(sim_root, copy)
+    assert data_digest(copy, splits) == manifest["data_digest"]  # where the data lie does not count
+    sid, split = sorted(splits.items())[0]
+    parquet = copy / split / sid / f"scenario_{sid}.parquet"
+    data = bytearray(parquet.read_bytes())
+    data[len(data) // 2] ^= 1
+    parquet.write_bytes(bytes(data))
+    assert data_digest(copy, splits) != manifest["data_digest"]  # one bit of one scenario
+    assert data_digest(copy, dict(sorted(splits.items())[1:])) != manifest["data_digest"]  # one scenario fewer
 
 
 def test_resume_skips_finished_work_and_restores_missing(sim_root: Path, tmp_path: Path,

@@ -30,7 +30,7 @@ from tracs_plugins.sim.errors import DemandError, SimError
 from tracs_plugins.sim.netmodel import read_network
 from tracs_plugins.sim.scenario import is_complete
 
-__all__ = ["generate_dataset", "plan_episodes", "config_hash", "MANIFEST_NAME"]
+__all__ = ["generate_dataset", "plan_episodes", "config_hash", "data_digest", "MANIFEST_NAME"]
 
 logger = logging.getLogger(__name__)
 
@@ -206,9 +206,25 @@ def generate_dataset(config: SimConfig, progress: bool = True) -> Path:
         next_index += len(extra)
         _run(config, extra, records, progress)
     manifest = _manifest(config, digest, records, targets)
+    manifest["data_digest"] = data_digest(root, {sid: s["split"] for sid, s in manifest["scenarios"].items()})
     atomic_write_text(root / MANIFEST_NAME, json.dumps(manifest, indent=1, sort_keys=False))
     logger.info("wrote %d scenarios under %s", manifest["num_scenarios"], root)
     return root
+
+
+def data_digest(root: str | Path, splits: dict[str, str]) -> str:
+    """sha256 over every file of the scenarios ``{scenario id: split}`` (names and bytes, in sorted order).
+
+    The generator is deterministic, so two data sets agree exactly when their digests do: on
+    another machine too, which tells a changed data set from a backbone that trained differently.
+    """
+    total = hashlib.sha256()
+    for sid, split in sorted(splits.items(), key=lambda item: (item[1], item[0])):
+        folder = Path(root) / split / sid
+        for file in sorted(p for p in folder.iterdir() if p.is_file()):
+            total.update(f"{split}/{sid}/{file.name}\0".encode())
+            total.update(hashlib.sha256(file.read_bytes()).digest())
+    return total.hexdigest()
 
 
 def _manifest(cfg: SimConfig, digest: str, records: dict[int, dict[str, Any]], targets: dict[str, int]) -> dict[str, Any]:
