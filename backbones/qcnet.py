@@ -217,6 +217,13 @@ class QCNetForecaster(nn.Module):
             self._build(hp)
 
     @staticmethod
+    def check_upstream(upstream_root: str | None = None) -> None:
+        """What :meth:`train_upstream` needs (checkout, torch-scatter, ...), checked before ``tracs demo`` starts."""
+        from backbones.qcnet_training import check_training
+
+        check_training(upstream_root)
+
+    @staticmethod
     def train_upstream(data_root: str | Path, out_dir: str | Path, max_epochs: int, batch_size: int = 4,
                        seed: int = 0, num_history_steps: int = AV2_HISTORY_STEPS,
                        num_future_steps: int = AV2_FUTURE_STEPS) -> dict[str, Any]:

@@ -82,6 +82,15 @@ def _target_builder(transforms: Any, num_history_steps: int, num_future_steps: i
     return TargetBuilder(num_history_steps, num_future_steps)
 
 
+def check_training(upstream_root: str | None = None) -> None:
+    """What :func:`train_qcnet` needs, checked before long work: the checkout, and the packages its
+    LightningModule, dataset and transforms import (raises ``UpstreamError`` naming the first missing)."""
+    from backbones.qcnet import QCNET_REPO
+    from backbones.upstream import import_upstream, resolve_root
+
+    import_upstream(QCNET_REPO, resolve_root(QCNET_REPO, upstream_root), ["predictors", "datasets", "transforms"])
+
+
 def train_qcnet(data_root: str | Path, out_dir: str | Path, max_epochs: int, batch_size: int = 4, seed: int = 0,
                 upstream_root: str | None = None, overrides: dict[str, Any] | None = None,
                 num_history_steps: int = 50, num_future_steps: int = 60,

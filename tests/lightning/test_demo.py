@@ -82,6 +82,21 @@ def test_bad_config_is_reported(tmp_path: Path, capsys) -> None:
     assert not (tmp_path / "r").exists()  # reported before any stage started
 
 
+def test_a_missing_qcnet_checkout_is_reported_before_any_stage(tmp_path: Path, monkeypatch, capsys) -> None:
+    """``--backbone qcnet`` checks the checkout (and its builds) first, not after minutes of data generation."""
+    from tracs_plugins.cli import main as tracs
+
+    monkeypatch.delenv("TRACS_QCNET_ROOT", raising=False)
+    monkeypatch.delenv("TRACS_DEBUG", raising=False)
+    assert tracs(["demo", "--backbone", "qcnet", "--run-dir", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "TRACS_QCNET_ROOT" in err and "no checkout given" in err
+    monkeypatch.setenv("TRACS_QCNET_ROOT", str(tmp_path))  # a folder, but no QCNet checkout
+    assert tracs(["demo", "--backbone", "qcnet", "--run-dir", str(tmp_path / "r")]) == 2
+    assert "is not a ZikangZhou/QCNet checkout" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
 def test_shipped_config_is_valid_and_names_shipped_rules() -> None:
     from tracs_plugins.resources import resolve_rules
 

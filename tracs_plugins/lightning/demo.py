@@ -165,6 +165,16 @@ def backbone_name(cfg: DemoConfig) -> str:
     return "QCNet" if cfg.backbone["class_path"] == QCNET_CLASS else "Reference"
 
 
+def check_backbone(cfg: DemoConfig) -> None:
+    """Before any stage: a backbone that trains with its upstream's code checks that code can run here
+    (its class's ``check_upstream``: QCNet's checkout and builds), so a missing one is not found after the data."""
+    from tracs_plugins.lightning.wrapper import backbone_class
+
+    check = getattr(backbone_class(cfg.backbone["class_path"]), "check_upstream", None)
+    if check is not None:
+        check(cfg.backbone.get("init_args", {}).get("upstream_root"))
+
+
 def stage_fit_upstream(cfg: DemoConfig, run_dir: Path, state: DemoState) -> dict[str, Any]:
     """The backbone's own upstream training code (its class's ``train_upstream``) on the generated
     train/val splits; the upstream-format checkpoint file."""
@@ -327,6 +337,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_demo_config(args.config, overrides)
         if args.backbone == "qcnet":
             cfg = with_qcnet(cfg)
+        check_backbone(cfg)
         run_dir = choose_run_dir(args)
         run_dir.mkdir(parents=True, exist_ok=True)
         print(f"tracs demo: run folder {run_dir}")

@@ -14,6 +14,7 @@ from tracs_plugins.lightning.demo_state import DemoError, DemoState
 from tracs_plugins.metrics.change import relative_change_pct
 from tracs_plugins.pipeline.run_result import RESULT_FILE, RunResult
 from tracs_plugins.reports.run_data import load_run
+from tracs_plugins.reports.table1 import DEFAULT_METRICS, POINT_METRICS
 from tracs_plugins.reports.table1_format import NEGLIGIBLE_PCT
 
 __all__ = ["compare_table", "report", "report_draws", "summary_table"]
@@ -46,7 +47,7 @@ def compare_table(results: dict[str, Any], metric: str = "bMinADE1") -> str:
 
 
 # -- reporting -----------------------------------------------------------------------------
-_TABLE_METRICS = ("bMinADE6", "bMinADE1", "bMinFDE1", "minADE1", "minFDE1", "MR1")
+_TABLE_METRICS = (*DEFAULT_METRICS, *POINT_METRICS)
 _GROUPS = ("overall", "balanced", "bus", "cyclist", "motorcyclist", "pedestrian", "vehicle")
 
 

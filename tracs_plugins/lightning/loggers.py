@@ -69,9 +69,9 @@ def log_run(loggers: Sequence[Any], config: Mapping[str, Any], result: RunResult
     flat = _flat("tracs", {**config, **({"scoring": dict(result.scoring or {})} if result is not None else {})}, {})
     frame = None
     if result is not None and result.metrics:
-        from tracs_plugins.reports.table1 import POINT_METRICS, table1_frame
+        from tracs_plugins.reports.table1 import DEFAULT_METRICS, POINT_METRICS, table1_frame
 
-        metrics = [m for m in ("bMinADE6", "bMinADE1", "bMinFDE1", *POINT_METRICS) if m in result.metrics]
+        metrics = [m for m in (*DEFAULT_METRICS, *POINT_METRICS) if m in result.metrics]
         frame = table1_frame(result, metrics)
     for lg in loggers:
         try:
